@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from foveate.daemon.bench_realtime import cycle_limit_s
+from foveate.daemon.bench.realtime import cycle_limit_s
 from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
 from foveate.sim_backend.bus import Bus, WireTiming
 from foveate.sim_backend.clock import RealClock

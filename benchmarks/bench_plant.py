@@ -56,7 +56,7 @@ class _Emulator:
             self._pty = PtyBus(bus)
             self.path = self._pty.path
         else:
-            args = [sys.executable, "-m", "foveate.daemon.cli", "sim-bus", "--model", MODEL]
+            args = [sys.executable, "-m", "foveate.daemon.cli.main", "sim-bus", "--model", MODEL]
             args += ["--ids", ",".join(map(str, IDS)), "--baud", str(baud)]
             if wire:
                 args.append("--wire-model")

@@ -26,9 +26,9 @@ import sys
 
 import numpy as np
 
-from foveate.daemon import config as config_mod
-from foveate.daemon.reporter import image_error_px
-from foveate.daemon.rig import build
+from foveate.daemon.app.rig import build
+from foveate.daemon.config import schema as config_mod
+from foveate.daemon.io.reporter import image_error_px
 
 TUNING_SCENARIOS = (
     {"trajectory": "random_walk", "trajectory_params": {"seed": 11, "speed_deg_s": 25.0}},

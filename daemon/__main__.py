@@ -2,6 +2,6 @@
 
 import sys
 
-from foveate.daemon.cli import main
+from foveate.daemon.cli.main import main
 
 sys.exit(main())

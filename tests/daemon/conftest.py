@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from foveate.daemon import config as config_mod
-from foveate.daemon.config import Config
-from foveate.daemon.reporter import image_error_px
+from foveate.daemon.config import schema as config_mod
+from foveate.daemon.config.schema import Config
+from foveate.daemon.io.reporter import image_error_px
 
 
 def sim_config(base: str | None = None, **sections: dict[str, Any]) -> Config:
@@ -54,7 +54,7 @@ class Recorder:
 @pytest.fixture
 def sim_rig() -> Iterator[Any]:
     """A factory of simulated rigs, all closed at the end of the test."""
-    from foveate.daemon.rig import build
+    from foveate.daemon.app.rig import build
 
     rigs: list[Any] = []
 

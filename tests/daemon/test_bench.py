@@ -7,8 +7,8 @@ import dataclasses
 import json
 from pathlib import Path
 
-from foveate.daemon import bench
-from foveate.daemon.cli import main
+from foveate.daemon.bench import scoreboard as bench
+from foveate.daemon.cli.main import main
 
 RUN_KEYS = {
     "scenario",

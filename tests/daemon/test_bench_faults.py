@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from foveate.daemon import bench_faults as bf
+from foveate.daemon.bench import faults as bf
 
 
 @pytest.mark.parametrize(
@@ -37,7 +37,7 @@ def test_fault_case_passes(case) -> None:
 def test_the_bench_json_carries_the_fault_entries(tmp_path) -> None:
     import json
 
-    from foveate.daemon.cli import main
+    from foveate.daemon.cli.main import main
 
     out = tmp_path / "faults.json"
     assert main(["bench", "--faults-only", "--short", "--json", str(out)]) == 0

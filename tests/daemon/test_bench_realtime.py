@@ -3,7 +3,7 @@ figures (the figures themselves are benchmark results, not assertions)."""
 
 from __future__ import annotations
 
-from foveate.daemon.bench_realtime import cycle_limit_s, run_all
+from foveate.daemon.bench.realtime import cycle_limit_s, run_all
 
 KEYS = {
     "loop_hz_target",

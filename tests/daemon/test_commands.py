@@ -19,10 +19,10 @@ import zmq
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from foveate.daemon import commands as commands_mod
-from foveate.daemon.commands import COMMANDS, CommandServer, help_result
-from foveate.daemon.config import ConfigError
-from foveate.daemon.service import CommandError
+from foveate.daemon.app.service import CommandError
+from foveate.daemon.config.schema import ConfigError
+from foveate.daemon.io import commands as commands_mod
+from foveate.daemon.io.commands import COMMANDS, CommandServer, help_result
 
 from .conftest import sim_config
 
@@ -672,7 +672,7 @@ def test_fuzz_every_message_is_answered(
 
 
 def test_real_daemon_on_the_simulated_rig(ctx: zmq.Context[Any], tmp_path: Path) -> None:
-    from foveate.daemon.service import Daemon
+    from foveate.daemon.app.service import Daemon
 
     cfg = sim_config(status={"endpoint": f"ipc://{tmp_path / 's.sock'}"})
     daemon = Daemon(cfg)
@@ -738,7 +738,7 @@ def test_real_daemon_on_the_simulated_rig(ctx: zmq.Context[Any], tmp_path: Path)
 
 def _cli(*args: str, timeout_s: float = 20.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "foveate.daemon.cmd_cli", *args],
+        [sys.executable, "-m", "foveate.daemon.cli.cmd", *args],
         capture_output=True,
         text=True,
         timeout=timeout_s,
@@ -771,7 +771,7 @@ def test_cli_without_a_daemon_exits_69(tmp_path: Path) -> None:
 def test_cli_in_process(
     server: CommandServer, fake: FakeDaemon, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from foveate.daemon.cmd_cli import build_request, main, parse_value
+    from foveate.daemon.cli.cmd import build_request, main, parse_value
 
     assert parse_value("2") == 2 and parse_value('"2"') == "2" and parse_value("abc") == "abc"
     assert parse_value("[1, 2]") == [1, 2] and parse_value("true") is True

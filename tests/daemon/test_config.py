@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from foveate.daemon import config as C
-from foveate.daemon.bench_faults import bad_values
+from foveate.daemon.bench.faults import bad_values
+from foveate.daemon.config import schema as C
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -65,7 +65,7 @@ def test_cross_key_constraints() -> None:
 def test_defaults_and_shipped_configs_load() -> None:
     default = C.load_default()
     assert default.rig.simulated and default.tracking.controller == "exact"
-    assert (ROOT / "daemon" / "default.toml").read_text() == (
+    assert (ROOT / "daemon" / "config" / "default.toml").read_text() == (
         ROOT / "config" / "default.toml"
     ).read_text()
     for f in sorted((ROOT / "config").glob("*.toml")):

@@ -24,8 +24,8 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from foveate.control import pan_tilt
-from foveate.daemon import figures
-from foveate.daemon.cli import main
+from foveate.daemon.bench import figures
+from foveate.daemon.cli.main import main
 
 Array = NDArray[np.float64]
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
@@ -221,8 +221,10 @@ def test_unwritable_out_dir_fails_with_status_1(
 def test_default_out_dir_is_figures() -> None:
     import argparse
 
+    from foveate.daemon.cli import figures as figures_cli
+
     parser = argparse.ArgumentParser()
-    figures.add_parser(parser.add_subparsers())
+    figures_cli.add_parser(parser.add_subparsers())
     args = parser.parse_args(["figures"])
     assert args.out == "figures"
     assert callable(args.func)

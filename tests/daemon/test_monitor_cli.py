@@ -13,10 +13,11 @@ from typing import Any
 import pytest
 import zmq
 
-from foveate.daemon import cli, monitor_cli
-from foveate.daemon.monitor_cli import MonitorState, ReceivedEvent, render_panel
-from foveate.daemon.reporter import one_line
-from foveate.daemon.status import schema
+from foveate.daemon.cli import main as cli
+from foveate.daemon.cli import monitor as monitor_cli
+from foveate.daemon.cli.monitor import MonitorState, ReceivedEvent, render_panel
+from foveate.daemon.io.reporter import one_line
+from foveate.daemon.io.status import schema
 
 GARBAGE: list[list[bytes]] = [
     [b"status", b"{not json"],
@@ -117,7 +118,7 @@ class Publisher:
 @pytest.fixture
 def with_monitor(monkeypatch: pytest.MonkeyPatch) -> None:
     """``monitor`` is registered in the ``foveate`` command line."""
-    assert ("monitor", "foveate.daemon.monitor_cli") in cli.SUBCOMMANDS
+    assert ("monitor", "foveate.daemon.cli.monitor") in cli.SUBCOMMANDS
 
 
 @pytest.fixture

@@ -111,8 +111,8 @@ def test_rebooting_one_servo_keeps_the_other_axis_powered(sim_rig) -> None:
 def test_reload_applies_the_tracking_keys(tmp_path) -> None:
     from pathlib import Path
 
-    from foveate.daemon import config as config_mod
-    from foveate.daemon.service import Daemon
+    from foveate.daemon.app.service import Daemon
+    from foveate.daemon.config import schema as config_mod
 
     base = (Path(__file__).resolve().parents[2] / "config" / "default.toml").read_text()
     base = (

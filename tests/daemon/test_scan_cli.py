@@ -13,7 +13,8 @@ from dynamixel_sdk import PacketHandler
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from foveate.daemon import cli, scan_cli
+from foveate.daemon.cli import main as cli
+from foveate.daemon.cli import scan as scan_cli
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
@@ -26,7 +27,7 @@ P2_SERVOS = {1: "XM430-W350", 2: "XL430-W250", 7: "MX-28(2.0)"}
 @pytest.fixture
 def with_scan(monkeypatch: pytest.MonkeyPatch) -> None:
     """``scan`` is registered in the ``foveate`` command line."""
-    assert ("scan", "foveate.daemon.scan_cli") in cli.SUBCOMMANDS
+    assert ("scan", "foveate.daemon.cli.scan") in cli.SUBCOMMANDS
 
 
 @pytest.fixture

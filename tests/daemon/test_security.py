@@ -19,9 +19,9 @@ import pytest
 import zmq
 import zmq.auth
 
-from foveate.daemon import keys_cli
-from foveate.daemon.config import ConfigError, load_default
-from foveate.daemon.security import (
+from foveate.daemon.cli import keys as keys_cli
+from foveate.daemon.config.schema import ConfigError, load_default
+from foveate.daemon.io.security import (
     CurveServer,
     check_bind,
     check_security,
@@ -170,7 +170,7 @@ def _client(ctx: zmq.Context[Any], secret_file: Path | None, server_public: byte
 def test_curve_admits_allowed_keys_and_logs_a_refused_key_once(
     keys: dict[str, Path], ctx: zmq.Context[Any], caplog: pytest.LogCaptureFixture
 ) -> None:
-    caplog.set_level(logging.INFO, logger="foveate.daemon.security")
+    caplog.set_level(logging.INFO, logger="foveate.daemon.io.security")
     sec = dataclasses.replace(
         load_default().security,
         curve_secret_key_file=str(keys["server_secret"]),

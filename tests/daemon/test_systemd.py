@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from foveate.daemon.logs import JournalFormatter, setup_logging, syslog_priority, under_journald
-from foveate.daemon.systemd import LoopWatchdog, Notifier, watchdog_interval_s
+from foveate.daemon.io.logs import JournalFormatter, setup_logging, syslog_priority, under_journald
+from foveate.daemon.io.systemd import LoopWatchdog, Notifier, watchdog_interval_s
 
 _counter = itertools.count()
 
@@ -114,7 +114,7 @@ def test_notifier_is_a_no_op_without_notify_socket() -> None:
 
 def test_unreachable_socket_fails_quietly(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     n = Notifier(str(tmp_path / "nobody-listens"))
-    with caplog.at_level(logging.WARNING, logger="foveate.daemon.systemd"):
+    with caplog.at_level(logging.WARNING, logger="foveate.daemon.io.systemd"):
         assert not any([n.watchdog() for _ in range(5)])
     assert len([r for r in caplog.records if "cannot notify" in r.getMessage()]) == 1
 

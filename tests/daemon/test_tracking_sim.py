@@ -116,8 +116,8 @@ def test_stale_frames_never_drive_motion(sim_rig, kind: str) -> None:
 
 def test_status_messages_follow_the_schema(sim_rig) -> None:
     jsonschema = pytest.importorskip("jsonschema")
-    from foveate.daemon.reporter import StatusReporter
-    from foveate.daemon.status import schema
+    from foveate.daemon.io.reporter import StatusReporter
+    from foveate.daemon.io.status import schema
 
     rig, rec = sim_rig(sim_config(sim=STILL))
     reporter = StatusReporter(

@@ -12,7 +12,7 @@ from pathlib import Path
 import dynamixel_sdk as sdk
 import pytest
 
-from foveate.daemon.cli import main as foveate_main
+from foveate.daemon.cli.main import main as foveate_main
 from foveate.sim_backend.bus_cli import EX_CONFIG, load_config
 from foveate.sim_backend.control_server import control_request
 
@@ -105,7 +105,7 @@ def test_load_config(tmp_path: Path) -> None:
 
 def _start(args: list[str]) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "foveate.daemon.cli", "sim-bus", *args],
+        [sys.executable, "-m", "foveate.daemon.cli.main", "sim-bus", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 
 from foveate.control.estimators import ConstantVelocityKalman, Estimate
-from foveate.daemon.behaviour import Action, Behaviour, Event, State
-from foveate.daemon.controllers import Controller, TickInput
-from foveate.daemon.kinematics import Kinematics
-from foveate.daemon.perception import FrameResult, Perception
-from foveate.daemon.pose_history import PoseHistory
+from foveate.control.kinematics import Kinematics
+from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
+from foveate.daemon.core.controllers import Controller, TickInput
+from foveate.daemon.core.perception import FrameResult, Perception
+from foveate.daemon.core.pose_history import PoseHistory
 from foveate.drivers.interfaces import Clock, FloatArray, Head, HeadState
 
 log = logging.getLogger(__name__)

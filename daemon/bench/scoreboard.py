@@ -1,4 +1,4 @@
-"""``foveate bench``: the tracking scoreboard on the simulated rig.
+"""The tracking scoreboard on the simulated rig (``foveate bench``).
 
 Scenarios × controllers, each run through the full production path — the daemon's loop,
 the Dynamixel head driver and ``dynamixel-sdk``, the emulator on a pty, rendered frames,
@@ -12,13 +12,9 @@ Output: a table on stdout, ``--json FILE`` in the ``foveate.bench/1`` shape, and
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import logging
 import math
-import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from foveate.daemon import config as config_mod
-from foveate.daemon.config import Config
-from foveate.daemon.reporter import image_error_px
+from foveate.daemon.config import schema as config_mod
+from foveate.daemon.config.schema import Config
+from foveate.daemon.io.reporter import image_error_px
 
 log = logging.getLogger(__name__)
 
@@ -210,7 +206,7 @@ class RunResult:
 
 def run_once(cfg: Config, duration_s: float) -> RunResult:
     """One simulated run; metrics from the ground truth."""
-    from foveate.daemon.rig import build
+    from foveate.daemon.app.rig import build
 
     rig = build(cfg)
     sim = rig.sim
@@ -288,69 +284,6 @@ def score(scen: Scenario, controller: str, seed: int) -> tuple[dict[str, Any], l
 
 def _r(v: Any) -> float:
     return round(float(v), 3)
-
-
-def add_parser(sub: Any) -> None:
-    p = sub.add_parser("bench", help="the tracking scoreboard on the simulated rig")
-    p.add_argument("--scenario", action="append", choices=sorted(SCENARIOS), default=None)
-    p.add_argument("--controller", action="append", choices=CONTROLLERS, default=None)
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--json", metavar="FILE", help="write the results as foveate.bench/1 JSON")
-    p.add_argument("--report", metavar="DIR", help="write a Markdown report with plots")
-    p.add_argument("--faults", action="store_true", help="run the fault-injection suite too")
-    p.add_argument(
-        "--faults-only",
-        action="store_true",
-        help="no scoreboard: only the fault suite (and --realtime if given)",
-    )
-    p.add_argument("--short", action="store_true", help="short fault cases (as in the tests)")
-    p.add_argument(
-        "--realtime",
-        action="store_true",
-        help="the loop on the real clock at 200 and 500 Hz, 1 and 4 Mbps",
-    )
-    p.set_defaults(func=cmd_bench)
-
-
-def cmd_bench(args: argparse.Namespace) -> int:
-    scenarios = [] if args.faults_only else (args.scenario or list(SCENARIOS))
-    controllers = args.controller or list(CONTROLLERS)
-    runs: list[dict[str, Any]] = []
-    traces: dict[tuple[str, str], list[RunResult]] = {}
-    total = len(scenarios) * len(controllers)
-    t_start = time.monotonic()
-    for i, (name, ctrl) in enumerate((s, c) for s in scenarios for c in controllers):
-        scen = SCENARIOS[name]
-        if ctrl == "decoupled" and scen.rig == "omni":
-            continue  # the decoupled approximation is the pan-tilt one (Eq. 56)
-        sys.stderr.write(f"\r[{i + 1}/{total}] {name} × {ctrl} ...\033[K")
-        sys.stderr.flush()
-        run, results = score(scen, ctrl, args.seed)
-        runs.append(run)
-        traces[(name, ctrl)] = results
-    sys.stderr.write(f"\rdone in {time.monotonic() - t_start:.0f} s\033[K\n")
-    faults: list[dict[str, Any]] = []
-    if args.faults or args.faults_only:
-        from foveate.daemon.bench_faults import run_all
-
-        faults = run_all(short=args.short)
-        for f in faults:
-            print(f"fault case {f['name']}: {'passed' if f['passed'] else 'FAILED'}  {f}")
-    realtime: list[dict[str, Any]] = []
-    if args.realtime:
-        from foveate.daemon.bench_realtime import run_all as run_realtime
-
-        realtime = run_realtime(3.0 if args.short else 10.0)
-        for r in realtime:
-            print(f"realtime {r['loop_hz_target']:.0f} Hz at {r['baud']} baud: {r}")
-    doc = {"schema": "foveate.bench/1", "runs": runs, "realtime": realtime, "faults": faults}
-    if runs:
-        print(table(runs))
-    if args.json:
-        Path(args.json).write_text(json.dumps(doc, indent=1) + "\n")
-    if args.report:
-        write_report(Path(args.report), doc, traces)
-    return 0
 
 
 def table(runs: Sequence[dict[str, Any]]) -> str:

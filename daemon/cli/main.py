@@ -16,14 +16,14 @@ from collections.abc import Sequence
 
 #: (subcommand, module providing ``add_parser``)
 SUBCOMMANDS: tuple[tuple[str, str], ...] = (
-    ("run", "foveate.daemon.run"),
-    ("sim", "foveate.daemon.sim_cmd"),
-    ("cmd", "foveate.daemon.cmd_cli"),
-    ("bench", "foveate.daemon.bench"),
-    ("keys", "foveate.daemon.keys_cli"),
-    ("monitor", "foveate.daemon.monitor_cli"),
-    ("scan", "foveate.daemon.scan_cli"),
-    ("figures", "foveate.daemon.figures"),
+    ("run", "foveate.daemon.cli.run"),
+    ("sim", "foveate.daemon.cli.sim"),
+    ("cmd", "foveate.daemon.cli.cmd"),
+    ("bench", "foveate.daemon.cli.bench"),
+    ("keys", "foveate.daemon.cli.keys"),
+    ("monitor", "foveate.daemon.cli.monitor"),
+    ("scan", "foveate.daemon.cli.scan"),
+    ("figures", "foveate.daemon.cli.figures"),
     ("sim-bus", "foveate.sim_backend.bus_cli"),
 )
 

@@ -16,7 +16,7 @@ import sys
 import threading
 from typing import Any
 
-from foveate.daemon.config import EX_CONFIG, Config, ConfigError, load, load_default
+from foveate.daemon.config.schema import EX_CONFIG, Config, ConfigError, load, load_default
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ def cmd_check_config(args: argparse.Namespace) -> int:
 
 def _check_runtime(cfg: Config) -> None:
     """Checks that need more than the schema (endpoints, trajectory names)."""
-    from foveate.daemon.security import check_security
+    from foveate.daemon.io.security import check_security
 
     check_security(cfg)  # both endpoints, and the CURVE keys when configured
     if cfg.rig.simulated:
@@ -87,10 +87,10 @@ def run(
     config_path: str | None = None,
 ) -> int:
     """Start the daemon, run the loop until a signal (or ``duration_s``), stop the head."""
-    from foveate.daemon.commands import CommandServer
-    from foveate.daemon.reporter import one_line
-    from foveate.daemon.service import CommandError, Daemon
-    from foveate.daemon.systemd import LoopWatchdog, Notifier, watchdog_interval_s
+    from foveate.daemon.app.service import CommandError, Daemon
+    from foveate.daemon.io.commands import CommandServer
+    from foveate.daemon.io.reporter import one_line
+    from foveate.daemon.io.systemd import LoopWatchdog, Notifier, watchdog_interval_s
 
     notifier = Notifier.from_env(enabled=cfg.service.notify)
     daemon = Daemon(cfg, config_path=config_path)

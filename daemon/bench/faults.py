@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from foveate.daemon import config as config_mod
-from foveate.daemon.config import Config, ConfigError
-from foveate.daemon.reporter import image_error_px
+from foveate.daemon.config import schema as config_mod
+from foveate.daemon.config.schema import Config, ConfigError
+from foveate.daemon.io.reporter import image_error_px
 
 PURSUIT = {
     "trajectory": "sinusoid",
@@ -51,7 +51,7 @@ class _Run:
     """A simulated rig with the ground-truth error of every tick recorded."""
 
     def __init__(self, cfg: Config) -> None:
-        from foveate.daemon.rig import build
+        from foveate.daemon.app.rig import build
 
         self.rig = build(cfg)
         assert self.rig.sim is not None
@@ -170,7 +170,7 @@ def camera_fault(kind: str) -> dict[str, Any]:
 def command_fuzz(n: int = 10_000, seed: int = 1) -> dict[str, Any]:
     import zmq
 
-    from foveate.daemon.commands import CommandServer
+    from foveate.daemon.io.commands import CommandServer
 
     class Stub:
         def call(self, fn: Callable[[], Any], timeout_s: float = 1.0) -> Any:

@@ -13,7 +13,7 @@ Arguments are ``key=value``; a value is parsed as JSON when it parses (``2`` is 
 ``true`` a boolean, ``"2"`` a string) and taken as a string otherwise. The request gets a
 fresh id. ``--json`` sends a raw request: a JSON object without an ``id`` gets a fresh
 one, anything else is sent exactly as given. The protocol is described in
-:mod:`foveate.daemon.commands`.
+:mod:`foveate.daemon.io.commands`.
 
 Exit status: 0 when the daemon answered ``ok``, 1 when it refused the command, 69
 (EX_UNAVAILABLE) when no reply came within ``--timeout``, 64 (EX_USAGE) for a bad
@@ -31,7 +31,7 @@ from typing import Any
 
 import zmq
 
-from foveate.daemon.config import EX_CONFIG, ConfigError, load
+from foveate.daemon.config.schema import EX_CONFIG, ConfigError, load
 
 #: The default ``commands.endpoint``.
 DEFAULT_ENDPOINT = "tcp://127.0.0.1:7711"
@@ -178,7 +178,7 @@ def cmd_cmd(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m foveate.daemon.cmd_cli ARGS`` is ``foveate cmd ARGS``."""
+    """``python -m foveate.daemon.cli.cmd ARGS`` is ``foveate cmd ARGS``."""
     parser = argparse.ArgumentParser(prog="foveate")
     add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["cmd", *(sys.argv[1:] if argv is None else argv)])

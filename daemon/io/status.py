@@ -20,10 +20,10 @@ from urllib.parse import urlsplit
 import numpy as np
 import zmq
 
-from foveate.daemon.config import ConfigError
+from foveate.daemon.config.schema import ConfigError
 
 if TYPE_CHECKING:
-    from foveate.daemon.security import CurveServer
+    from foveate.daemon.io.security import CurveServer
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,7 @@ SCHEMA_ID = "foveate.status/1"
 
 def schema() -> dict[str, Any]:
     """The JSON Schema of ``status`` and ``snapshot`` messages."""
-    text = resources.files("foveate.daemon").joinpath("status.schema.json").read_text("utf-8")
+    text = resources.files("foveate.daemon.io").joinpath("status.schema.json").read_text("utf-8")
     data: dict[str, Any] = json.loads(text)
     return data
 
@@ -78,7 +78,7 @@ class StatusPublisher:
         context: zmq.Context[Any] | None = None,
         curve: CurveServer | None = None,
     ):
-        from foveate.daemon.security import check_bind
+        from foveate.daemon.io.security import check_bind
 
         check_bind("status.endpoint", endpoint, curve)
         if context is None and curve is not None:

@@ -117,12 +117,12 @@ a DEALER must be exactly one frame, from a REQ socket the delimiter and one fram
 other framing is answered with an error.
 
 From the shell: ``foveate cmd status``, ``foveate cmd set_controller controller=decoupled``
-(see :mod:`foveate.daemon.cmd_cli`).
+(see :mod:`foveate.daemon.cli.cmd`).
 
 Requests are served one at a time, in the order they arrive. Parsing, validation and
 replies all happen on the server's own thread; only the
 operation itself runs on the loop thread, between two ticks, through
-:meth:`foveate.daemon.service.Daemon.call`.
+:meth:`foveate.daemon.app.service.Daemon.call`.
 """
 
 from __future__ import annotations
@@ -139,8 +139,8 @@ from typing import Any, Protocol
 import numpy as np
 import zmq
 
-from foveate.daemon.config import Config, ConfigError
-from foveate.daemon.status import is_loopback
+from foveate.daemon.config.schema import Config, ConfigError
+from foveate.daemon.io.status import is_loopback
 
 log = logging.getLogger(__name__)
 
@@ -169,7 +169,7 @@ class RequestError(ValueError):
 def check_command_endpoint(endpoint: str, *, authenticated: bool = False) -> None:
     """Raise :class:`ConfigError` for ``commands.endpoint`` unless it may be bound:
     tcp/ipc/inproc, and loopback unless ``authenticated`` (CURVE)."""
-    from foveate.daemon.security import check_bind
+    from foveate.daemon.io.security import check_bind
 
     check_bind("commands.endpoint", endpoint, authenticated)
 
@@ -393,10 +393,10 @@ STAT_KEYS = (
 
 
 class CommandServer:
-    """The command channel of a running :class:`~foveate.daemon.service.Daemon`.
+    """The command channel of a running :class:`~foveate.daemon.app.service.Daemon`.
 
     ``start()`` binds the ROUTER socket and starts the server thread; ``close()`` stops
-    it. ``curve`` (a :class:`foveate.daemon.security.CurveServer`, or anything with
+    it. ``curve`` (a :class:`foveate.daemon.io.security.CurveServer`, or anything with
     ``apply(socket)``) is needed for a non-loopback endpoint and applied only there
     (loopback and ``ipc://`` stay unauthenticated, as in the security module). Without
     ``context`` the server uses ``curve.context`` when there is one (ZAP works per

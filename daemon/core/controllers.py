@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from foveate.control.estimators import Estimate
-from foveate.daemon.kinematics import Kinematics
+from foveate.control.kinematics import Kinematics
 from foveate.drivers.interfaces import FloatArray
 
 

@@ -18,7 +18,7 @@ import threading
 import time
 from typing import Any
 
-from foveate.daemon.config import EX_CONFIG, ConfigError, load, load_default
+from foveate.daemon.config.schema import EX_CONFIG, ConfigError, load, load_default
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +39,7 @@ def add_parser(sub: Any) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from foveate.daemon.rig import axis_configs, camera_model, sim_plant
+    from foveate.daemon.app.rig import axis_configs, camera_model, sim_plant
     from foveate.drivers.interfaces import MonotonicClock
     from foveate.drivers.zmq_frames import ZmqFramePublisher
 

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from foveate.daemon.behaviour import Event
-from foveate.daemon.loop import TickRecord, TrackingLoop, event_dict
-from foveate.daemon.status import SCHEMA_ID, StatusPublisher
+from foveate.daemon.core.behaviour import Event
+from foveate.daemon.core.loop import TickRecord, TrackingLoop, event_dict
+from foveate.daemon.io.status import SCHEMA_ID, StatusPublisher
 
 log = logging.getLogger(__name__)
 

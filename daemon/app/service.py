@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import zmq
 
-from foveate.daemon.config import Config, ConfigError, load
-from foveate.daemon.controllers import make_controller
+from foveate.daemon.config.schema import Config, ConfigError, load
+from foveate.daemon.core.controllers import make_controller
 
 log = logging.getLogger(__name__)
 
@@ -54,10 +54,10 @@ class Daemon:
 
     def start(self) -> None:
         """Bind the status stream and build (connect) the rig. Raises ConfigError."""
-        from foveate.daemon.reporter import StatusReporter
-        from foveate.daemon.rig import build
-        from foveate.daemon.security import CurveServer
-        from foveate.daemon.status import StatusPublisher
+        from foveate.daemon.app.rig import build
+        from foveate.daemon.io.reporter import StatusReporter
+        from foveate.daemon.io.security import CurveServer
+        from foveate.daemon.io.status import StatusPublisher
 
         cfg = self.cfg
         self.context = zmq.Context()
@@ -348,7 +348,7 @@ class Daemon:
 
     def _apply_live(self, cfg: Config) -> None:
         """Apply the keys that may change while running: tracking, estimator, status rate."""
-        from foveate.daemon.rig import behaviour_config
+        from foveate.daemon.app.rig import behaviour_config
 
         rig = self.rig
         f = float(rig.camera.K[0, 0])

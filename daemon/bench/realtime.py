@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from foveate.daemon import config as config_mod
+from foveate.daemon.config import schema as config_mod
 
 CONFIGS = ((200.0, 1_000_000), (200.0, 4_000_000), (500.0, 1_000_000), (500.0, 4_000_000))
 
@@ -55,7 +55,7 @@ def _pct(data: list[float], p: float) -> float:
 
 
 def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[str, Any]:
-    from foveate.daemon.service import Daemon
+    from foveate.daemon.app.service import Daemon
 
     link = tmp / f"bus-{int(rate_hz)}-{baud}"
     frames = f"ipc://{tmp}/frames-{int(rate_hz)}-{baud}"

@@ -29,7 +29,7 @@ import zmq.auth
 from zmq.auth.thread import ThreadAuthenticator
 from zmq.utils import z85
 
-from foveate.daemon.config import ConfigError
+from foveate.daemon.config.schema import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -105,7 +105,7 @@ def load_allowed_clients(
 
 def is_loopback(endpoint: str) -> bool:
     """True for ``ipc://``/``inproc://`` and loopback TCP endpoints (see ``status``)."""
-    from foveate.daemon.status import is_loopback as _is_loopback
+    from foveate.daemon.io.status import is_loopback as _is_loopback
 
     return _is_loopback(endpoint)
 

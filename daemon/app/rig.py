@@ -20,12 +20,12 @@ import numpy as np
 
 from foveate.control.cameras import Catadioptric, Perspective
 from foveate.control.estimators import ConstantVelocityKalman
-from foveate.daemon.behaviour import Behaviour, BehaviourConfig, Event
-from foveate.daemon.config import Config, ConfigError
-from foveate.daemon.controllers import Controller, make_controller
-from foveate.daemon.kinematics import Kinematics, OmniKinematics, PanTiltKinematics
-from foveate.daemon.loop import LoopSettings, TrackingLoop
-from foveate.daemon.perception import Perception
+from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics
+from foveate.daemon.config.schema import Config, ConfigError
+from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
+from foveate.daemon.core.controllers import Controller, make_controller
+from foveate.daemon.core.loop import LoopSettings, TrackingLoop
+from foveate.daemon.core.perception import Perception
 from foveate.drivers.detectors import make_detector
 from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
 from foveate.drivers.interfaces import Clock, Detector, FloatArray, Frame, FrameSource

@@ -492,7 +492,7 @@ def load(path: str | Path) -> Config:
 
 def default_text() -> str:
     """The embedded default configuration (the simulated pan-tilt rig)."""
-    return resources.files("foveate.daemon").joinpath("default.toml").read_text("utf-8")
+    return resources.files("foveate.daemon.config").joinpath("default.toml").read_text("utf-8")
 
 
 def load_default() -> Config:
@@ -559,9 +559,3 @@ def reference_markdown() -> str:
         name = key_name.split(".", 1)[1]
         lines.append(f"| `{name}` | {allowed} | {shown} | {doc} |")
     return "\n".join(lines) + "\n"
-
-
-if __name__ == "__main__":  # pragma: no cover - documentation generator
-    import sys
-
-    sys.stdout.write(reference_markdown())

@@ -1,7 +1,7 @@
 """``foveate monitor``: watch a running daemon's status stream in the terminal.
 
 Subscribes to the ``status``, ``snapshot`` and ``event`` topics of the status stream
-(see :mod:`foveate.daemon.status`). On a terminal it draws a small panel that refreshes in
+(see :mod:`foveate.daemon.io.status`). On a terminal it draws a small panel that refreshes in
 place (plain ANSI escapes: cursor home, clear to end of line / screen; no curses); without
 one, or with ``--plain``, it writes one line per status message (:func:`one_line`) and one
 line per event. ``--once`` writes the first status and exits, with exit status 69 if none
@@ -30,8 +30,8 @@ from typing import Any, TextIO
 
 import zmq
 
-from foveate.daemon.reporter import one_line
-from foveate.daemon.status import SCHEMA_ID
+from foveate.daemon.io.reporter import one_line
+from foveate.daemon.io.status import SCHEMA_ID
 
 log = logging.getLogger(__name__)
 
