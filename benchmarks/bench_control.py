@@ -36,14 +36,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from foveate.control import pan_tilt
+from foveate.control.types import FloatArray
 
 TICK_TARGET_US = 30.0
 THROUGHPUT_TARGET_POINTS_PER_S = 5e6
 WARMUP_REPS = 2000
 #: Block size of the cache-blocked diagnostic run (32768 points = 256 KiB per component).
 BLOCK_POINTS = 32_768
-
-FloatArray = NDArray[np.float64]
 
 
 def _tick_inputs() -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:

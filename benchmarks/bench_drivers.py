@@ -23,8 +23,8 @@ import numpy as np
 
 from foveate.daemon.bench.realtime import cycle_limit_s
 from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
+from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend.bus import Bus, WireTiming
-from foveate.sim_backend.clock import RealClock
 from foveate.sim_backend.transport import PtyBus
 
 AXES = (
@@ -35,7 +35,7 @@ AXES = (
 
 def run_head(baud: int | None, cycles: int) -> dict[str, float]:
     timing = WireTiming(enabled=True, baud=baud) if baud else None
-    bus = Bus(2, RealClock(), timing=timing)
+    bus = Bus(2, MonotonicClock(), timing=timing)
     for a in AXES:
         bus.add(a.model, a.id)
     with PtyBus(bus) as pty:

@@ -31,10 +31,10 @@ from typing import Any
 
 import dynamixel_sdk as sdk
 
+from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend import control_tables as ct
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
-from foveate.sim_backend.clock import RealClock
 from foveate.sim_backend.transport import PtyBus
 
 MODEL = "XM430-W350"
@@ -50,7 +50,7 @@ class _Emulator:
         self._pty: PtyBus | None = None
         self._proc: subprocess.Popen[str] | None = None
         if in_thread:
-            bus = Bus(2, RealClock(), timing=WireTiming(wire, baud, 0.0))
+            bus = Bus(2, MonotonicClock(), timing=WireTiming(wire, baud, 0.0))
             for sid in IDS:
                 bus.add(MODEL, sid)
             self._pty = PtyBus(bus)

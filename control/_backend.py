@@ -15,9 +15,9 @@ from types import SimpleNamespace
 from typing import Any, TypeVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
-FloatArray = NDArray[np.float64]
+from foveate.control.types import FloatArray
 
 #: Scalar namespace (Python floats).
 M = SimpleNamespace(

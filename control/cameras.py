@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
+from foveate.control.types import FloatArray
 
 _UNDISTORT_ITERATIONS = 20
 

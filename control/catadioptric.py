@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
 from foveate.control.cameras import Catadioptric, Perspective
+from foveate.control.types import FloatArray
 
 
 def _split(x: ArrayLike, p: float) -> tuple[FloatArray, FloatArray, FloatArray, float]:

@@ -16,9 +16,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
 from foveate.control.cameras import Camera
 from foveate.control.rotations import Rz, fick_rotation
+from foveate.control.types import FloatArray
 
 Mapping = Callable[..., FloatArray]
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
+from foveate.control.types import FloatArray
 
 
 @dataclass(frozen=True)

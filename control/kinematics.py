@@ -14,7 +14,7 @@ import numpy as np
 
 from foveate.control import omni, pan_tilt
 from foveate.control.cameras import Catadioptric
-from foveate.drivers.interfaces import FloatArray
+from foveate.control.types import FloatArray
 
 
 class Kinematics(Protocol):

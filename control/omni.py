@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray, M, pack
+from foveate.control._backend import M, pack
 from foveate.control.cameras import Catadioptric
 from foveate.control.pan_tilt import DEFAULT_EPS, SingularityError
+from foveate.control.types import FloatArray
 
 
 def _xy(x: ArrayLike) -> tuple[Any, Any, Any]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
+from foveate.control.types import FloatArray
 
 
 def _rot(a: ArrayLike, axis: int) -> FloatArray:

@@ -10,7 +10,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.drivers.interfaces import FloatArray, Frame, Observation
+from foveate.control.types import FloatArray
+from foveate.drivers.interfaces import Frame, Observation
 
 
 @runtime_checkable

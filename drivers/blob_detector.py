@@ -48,6 +48,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from foveate.control.types import FloatArray
 from foveate.drivers._detector_common import (
     PixelCameraModel,
     bad,
@@ -58,7 +59,7 @@ from foveate.drivers._detector_common import (
     image_of,
     observation,
 )
-from foveate.drivers.interfaces import FloatArray, Frame, Observation
+from foveate.drivers.interfaces import Frame, Observation
 
 logger = logging.getLogger(__name__)
 

@@ -11,16 +11,23 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from foveate.control.types import FloatArray
 
 # --- time -----------------------------------------------------------------------------
 
 
 @runtime_checkable
 class Clock(Protocol):
-    """Monotonic time in seconds (the real clock, or a simulated one in benches)."""
+    """Monotonic time in seconds (the real clock, or a simulated one in benches).
+
+    ``simulated`` is true for a clock that moves only when told to (a simulated rig in
+    simulated time): nothing may then wait for another thread to make progress.
+    """
+
+    @property
+    def simulated(self) -> bool:
+        """Whether time moves only when the program moves it."""
 
     def now_s(self) -> float:
         """Current time in seconds."""
@@ -32,6 +39,8 @@ class Clock(Protocol):
 class MonotonicClock:
     """The real clock: :func:`time.monotonic`."""
 
+    simulated = False
+
     def now_s(self) -> float:
         return time.monotonic()
 
@@ -39,6 +48,9 @@ class MonotonicClock:
         remaining_s = t_s - time.monotonic()
         if remaining_s > 0:
             time.sleep(remaining_s)
+
+    def __repr__(self) -> str:
+        return "MonotonicClock()"
 
 
 # --- camera ---------------------------------------------------------------------------

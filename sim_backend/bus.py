@@ -38,10 +38,10 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from types import ModuleType
 
+from foveate.drivers.interfaces import Clock
 from foveate.sim_backend import control_tables as ct
 from foveate.sim_backend import protocol1 as p1
 from foveate.sim_backend import protocol2 as p2
-from foveate.sim_backend.clock import Clock
 from foveate.sim_backend.servo import EmulatedServo, ErrorKind, ServoError, protocol1_error_bit
 from foveate.sim_backend.wire_faults import Reply, WireFaults
 

@@ -346,8 +346,8 @@ def _merge_args(cfg: BusConfig, args: argparse.Namespace) -> None:
 
 def run_sim_bus(args: argparse.Namespace) -> int:
     """Run the emulator until SIGINT / SIGTERM; see the module documentation."""
+    from foveate.drivers.interfaces import MonotonicClock
     from foveate.sim_backend.bus import Bus, WireTiming
-    from foveate.sim_backend.clock import RealClock
     from foveate.sim_backend.control_server import ControlServer
     from foveate.sim_backend.transport import PtyBus
     from foveate.sim_backend.wire_faults import WireFaults
@@ -371,7 +371,7 @@ def run_sim_bus(args: argparse.Namespace) -> int:
         parser.error(str(exc))  # exits with status 2
 
     timing = WireTiming(cfg.wire_model, cfg.baud, cfg.usb_latency_ms / 1000.0)
-    bus = Bus(protocol, RealClock(), timing=timing, faults=WireFaults(cfg.seed))
+    bus = Bus(protocol, MonotonicClock(), timing=timing, faults=WireFaults(cfg.seed))
     for group in cfg.servos:
         for sid in group.ids:
             bus.add(group.model, sid, seed=cfg.seed + sid)

@@ -1,9 +1,10 @@
-"""Clocks for the emulator: real monotonic time, or a simulated time that tests drive.
+"""Simulated time that tests and the scoreboard drive.
 
-Every time-dependent part of the mock plant reads time through a :class:`Clock`, so that
-the same code runs against wall-clock time (:class:`RealClock`) or against a simulated
-time that only moves when told to (:class:`SimClock`). With a :class:`SimClock` a jump of
-10 s costs nothing and the result is exactly reproducible.
+Every time-dependent part of the mock plant reads time through the project's one
+:class:`~foveate.drivers.interfaces.Clock` protocol, so that the same code runs against
+wall-clock time (:class:`~foveate.drivers.interfaces.MonotonicClock`) or against a
+simulated time that only moves when told to (:class:`SimClock`). With a :class:`SimClock`
+a jump of 10 s costs nothing and the result is exactly reproducible.
 """
 
 from __future__ import annotations
@@ -11,42 +12,16 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
-from typing import Protocol, runtime_checkable
+
+from foveate.control.errors import FoveateError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Clock", "ClockError", "RealClock", "SimClock"]
+__all__ = ["ClockError", "SimClock"]
 
 
-class ClockError(ValueError):
+class ClockError(FoveateError, ValueError):
     """An invalid clock operation (a time that is not finite, or going backwards)."""
-
-
-@runtime_checkable
-class Clock(Protocol):
-    """Anything that tells the current time in seconds (monotonic, arbitrary origin)."""
-
-    def now_s(self) -> float:
-        """Current time in seconds."""
-        ...
-
-
-class RealClock:
-    """Wall-clock monotonic time (:func:`time.monotonic`)."""
-
-    def now_s(self) -> float:
-        """Current monotonic time in seconds."""
-        return time.monotonic()
-
-    def sleep_until(self, t_s: float) -> None:
-        """Block until :meth:`now_s` reaches ``t_s`` (returns at once if already past)."""
-        remaining_s = t_s - time.monotonic()
-        if remaining_s > 0.0:
-            time.sleep(remaining_s)
-
-    def __repr__(self) -> str:
-        return "RealClock()"
 
 
 class SimClock:
@@ -55,6 +30,8 @@ class SimClock:
     Time never goes backwards. The clock is thread-safe (a lock guards the value), so a
     transport thread and a test thread can share it.
     """
+
+    simulated = True
 
     def __init__(self, start_s: float = 0.0) -> None:
         if not math.isfinite(start_s):

@@ -112,7 +112,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from foveate.sim_backend.clock import Clock
+from foveate.drivers.interfaces import Clock
 from foveate.sim_backend.control_tables import Field, ModelSpec
 from foveate.sim_backend.motion import (
     ProfileType,

@@ -47,10 +47,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
 from foveate.control.cameras import Catadioptric, Perspective
 from foveate.control.rotations import Rz, fick_rotation
-from foveate.sim_backend.clock import Clock
+from foveate.control.types import FloatArray
+from foveate.drivers.interfaces import Clock
 from foveate.sim_backend.targets import (
     aruco_dictionary,
     homography_from_corners,
@@ -315,7 +315,7 @@ class SimCamera(Generic[FrameT]):
     ``camera_model`` is a :class:`~foveate.control.cameras.Perspective` or
     :class:`~foveate.control.cameras.Catadioptric`; ``rig`` ``"pan_tilt"`` or ``"omni"``;
     ``pose_at(t_s)`` the true joint angles at ``t_s``; ``clock`` the time base
-    (:class:`~foveate.sim_backend.clock.SimClock` or ``RealClock``). Frames are
+    (:class:`~foveate.sim_backend.clock.SimClock` or ``MonotonicClock``). Frames are
     :class:`SimFrame` unless ``frame_factory(image, t_capture_s, seq)`` makes them (pass
     ``foveate.drivers.interfaces.Frame``). The trajectory runs on world time
     ``clock time - world_t0_s`` (default: the clock time at construction, so that a scenario
@@ -372,7 +372,7 @@ class SimCamera(Generic[FrameT]):
         if not isinstance(trajectory, Trajectory):
             raise _bad("trajectory", trajectory, "a foveate.sim_backend.world.Trajectory")
         if not hasattr(clock, "now_s"):
-            raise _bad("clock", clock, "a clock with now_s() (SimClock, RealClock)")
+            raise _bad("clock", clock, "a clock with now_s() (SimClock, MonotonicClock)")
         self.camera = camera_model
         self.rig = rig
         self.pose_at = pose_at

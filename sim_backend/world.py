@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from foveate.control._backend import FloatArray
+from foveate.control.types import FloatArray
 
 logger = logging.getLogger(__name__)
 

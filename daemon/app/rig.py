@@ -21,6 +21,7 @@ import numpy as np
 from foveate.control.cameras import Catadioptric, Perspective
 from foveate.control.estimators import ConstantVelocityKalman
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics
+from foveate.control.types import FloatArray
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
 from foveate.daemon.core.controllers import Controller, make_controller
@@ -28,7 +29,7 @@ from foveate.daemon.core.loop import LoopSettings, TrackingLoop
 from foveate.daemon.core.perception import Perception
 from foveate.drivers.detectors import make_detector
 from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
-from foveate.drivers.interfaces import Clock, Detector, FloatArray, Frame, FrameSource
+from foveate.drivers.interfaces import Clock, Detector, Frame, FrameSource
 
 log = logging.getLogger(__name__)
 
@@ -304,7 +305,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     estimator = ConstantVelocityKalman(
         accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=cfg.estimator.meas_sigma_px / f
     )
-    perception = Perception(source, det, threaded=not _is_sim_clock(clock))
+    perception = Perception(source, det, threaded=not clock.simulated)
     settings = LoopSettings(
         rate_hz=cfg.loop.rate_hz,
         stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
@@ -352,10 +353,6 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
 
 def _focal(cam: Camera) -> float:
     return float(cam.K[0, 0] * (cam.m - cam.l if isinstance(cam, Catadioptric) else 1.0))
-
-
-def _is_sim_clock(clock: Clock) -> bool:
-    return type(clock).__name__ == "SimClock"
 
 
 def _real_source(cfg: Config) -> FrameSource:

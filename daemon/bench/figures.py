@@ -30,13 +30,13 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.polynomial.hermite_e import hermegauss
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from foveate.control import pan_tilt
+from foveate.control.types import FloatArray
 
 logger = logging.getLogger(__name__)
 
-FloatArray = NDArray[np.float64]
 #: A figure's data: column name -> 1-D array, all of the same length, in column order.
 Table = dict[str, FloatArray]
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from foveate.control.estimators import Estimate
 from foveate.control.kinematics import Kinematics
-from foveate.drivers.interfaces import FloatArray
+from foveate.control.types import FloatArray
 
 
 @dataclass(frozen=True)

@@ -29,11 +29,12 @@ import numpy as np
 
 from foveate.control.estimators import ConstantVelocityKalman, Estimate
 from foveate.control.kinematics import Kinematics
+from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
 from foveate.daemon.core.pose_history import PoseHistory
-from foveate.drivers.interfaces import Clock, FloatArray, Head, HeadState
+from foveate.drivers.interfaces import Clock, Head, HeadState
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,8 @@ from collections import deque
 
 import numpy as np
 
-from foveate.drivers.interfaces import FloatArray, HeadState
+from foveate.control.types import FloatArray
+from foveate.drivers.interfaces import HeadState
 
 
 class PoseHistory:

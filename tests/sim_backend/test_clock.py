@@ -7,7 +7,8 @@ import threading
 
 import pytest
 
-from foveate.sim_backend.clock import Clock, ClockError, RealClock, SimClock
+from foveate.drivers.interfaces import Clock, MonotonicClock
+from foveate.sim_backend.clock import ClockError, SimClock
 
 
 def test_sim_clock_advance_and_set() -> None:
@@ -57,7 +58,7 @@ def test_sim_clock_thread_safe_advance() -> None:
 
 
 def test_real_clock_monotonic_and_sleep() -> None:
-    c = RealClock()
+    c = MonotonicClock()
     t0 = c.now_s()
     c.sleep_until(t0 + 0.02)
     t1 = c.now_s()
@@ -68,5 +69,9 @@ def test_real_clock_monotonic_and_sleep() -> None:
 
 
 def test_both_satisfy_the_protocol() -> None:
-    assert isinstance(RealClock(), Clock)
+    assert isinstance(MonotonicClock(), Clock)
     assert isinstance(SimClock(), Clock)
+
+
+def test_only_the_simulated_clock_says_so() -> None:
+    assert SimClock().simulated and not MonotonicClock().simulated

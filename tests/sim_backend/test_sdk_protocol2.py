@@ -15,10 +15,11 @@ from collections.abc import Callable, Iterator
 import dynamixel_sdk as sdk
 import pytest
 
+from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend import control_tables as ct
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
-from foveate.sim_backend.clock import RealClock, SimClock
+from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.servo import REBOOT_DURATION_S, HardwareFault
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
@@ -416,7 +417,7 @@ def test_each_hardware_fault_as_the_sdk_sees_it(make_rig: MakeRig, fault: Hardwa
 
 
 def test_real_clock_moves_the_servo_in_real_time() -> None:
-    bus = Bus(2, RealClock())
+    bus = Bus(2, MonotonicClock())
     bus.add("XM430-W350", 1)
     with PtyBus(bus) as pty:
         port = SlackPortHandler(pty.path)

@@ -16,9 +16,9 @@ from hypothesis import strategies as st
 from foveate.control import omni, pan_tilt
 from foveate.control.cameras import Catadioptric, Perspective
 from foveate.drivers.blob_detector import ColorBlobDetector
-from foveate.drivers.interfaces import Frame, FrameSource
+from foveate.drivers.interfaces import Frame, FrameSource, MonotonicClock
 from foveate.drivers.marker_detector import MarkerDetector
-from foveate.sim_backend.clock import RealClock, SimClock
+from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.sim_camera import (
     OLD_TIMESTAMP_OFFSET_S,
     PoseHistory,
@@ -419,7 +419,7 @@ def test_latest_waits_for_the_next_frame() -> None:
 
 
 def test_latest_on_the_real_clock() -> None:
-    clock = RealClock()
+    clock = MonotonicClock()
     sc = SimCamera(
         Perspective.from_focal(500, 320, 240),
         "pan_tilt",
