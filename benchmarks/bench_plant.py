@@ -31,8 +31,8 @@ from typing import Any
 
 import dynamixel_sdk as sdk
 
+from foveate.drivers import control_tables as ct
 from foveate.drivers.interfaces import MonotonicClock
-from foveate.sim_backend import control_tables as ct
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
 from foveate.sim_backend.transport import PtyBus

@@ -21,6 +21,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from foveate.daemon.bench.realtime import TABLE_COLUMNS as REALTIME_COLUMNS
+from foveate.daemon.bench.scoreboard import table
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -79,10 +82,6 @@ def machine() -> str:
     )
 
 
-def _row(r: dict[str, Any], cols: tuple[str, ...]) -> str:
-    return "| " + " | ".join("—" if r.get(c) is None else str(r.get(c)) for c in cols) + " |"
-
-
 def render(c: dict[str, Any], p: dict[str, Any], d: dict[str, Any], b: dict[str, Any]) -> str:
     today = datetime.date.today().isoformat()
     lines = [
@@ -134,43 +133,13 @@ def render(c: dict[str, Any], p: dict[str, Any], d: dict[str, Any], b: dict[str,
         "frame while it is visible, acquisition included.",
         "",
     ]
-    cols = (
-        "scenario",
-        "controller",
-        "rms_px",
-        "p95_px",
-        "max_px",
-        "on_target_pct",
-        "saccade_residual_px",
-        "settle_ms",
-        "lost_events",
-        "bus_errors",
-    )
-    lines += ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += [_row(r, cols) for r in b["runs"]]
-    rt_cols = (
-        "loop_hz_target",
-        "loop_hz",
-        "baud",
-        "lateness_p50_us",
-        "lateness_p99_us",
-        "lateness_max_us",
-        "compute_p50_us",
-        "compute_p99_us",
-        "latency_p50_ms",
-        "latency_p99_ms",
-        "cpu_pct",
-        "bus_cycle_us",
-        "wire_limit_us",
-    )
+    lines += [table(b["runs"])]
     lines += [
         "",
         "## The loop on the real clock (`foveate bench --realtime`)",
         "",
-        "| " + " | ".join(rt_cols) + " |",
-        "|" + "---|" * len(rt_cols),
+        table(b["realtime"], REALTIME_COLUMNS),
     ]
-    lines += [_row(r, rt_cols) for r in b["realtime"]]
     lines += [
         "",
         "## Fault injection (`foveate bench --faults`)",

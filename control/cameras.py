@@ -11,6 +11,7 @@ reports without NaNs.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 
@@ -50,6 +51,15 @@ def _invert_K(K: FloatArray, uv: ArrayLike) -> FloatArray:
 def _unit(v: FloatArray) -> FloatArray:
     n: FloatArray = v / np.linalg.norm(v, axis=-1, keepdims=True)
     return n
+
+
+class CameraModel(enum.StrEnum):
+    """The camera models (``camera.model``)."""
+
+    PERSPECTIVE = "perspective"
+    PARABOLIC = "parabolic"
+    HYPERBOLIC = "hyperbolic"
+    ELLIPTICAL = "elliptical"
 
 
 @dataclass(frozen=True)

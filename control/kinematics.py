@@ -7,6 +7,7 @@ what the estimator tracks; joints ``q`` are what the head is commanded in.
 
 from __future__ import annotations
 
+import enum
 import math
 from typing import Protocol
 
@@ -15,6 +16,13 @@ import numpy as np
 from foveate.control import omni, pan_tilt
 from foveate.control.cameras import Catadioptric
 from foveate.control.types import FloatArray
+
+
+class RigKind(enum.StrEnum):
+    """The rigs foveate drives (``rig.kind``)."""
+
+    PAN_TILT = "pan_tilt"  # a Fick head, Sec. 3.5: joints (α_p, α_t)
+    OMNI = "omni"  # a camera rotating about its axis, Sec. 3.6: joint α
 
 
 class Kinematics(Protocol):
@@ -97,7 +105,21 @@ class OmniKinematics:
         return np.array([float(q[0]) + math.remainder(float(omega[0]) - float(q[0]), 2 * math.pi)])
 
     def pursuit(self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray) -> FloatArray:
-        return np.array([float(omega_dot[0])])
+        """The rate that holds ``x_i`` still: ``α̇ = (∂x_i/∂Ω · Ω̇) / y_i``.
+
+        ``ẋ_i = ∂x_i/∂Ω · Ω̇ + ∂x_i/∂α · α̇`` with ``∂x_i/∂α = −y_i`` (Eq. 61); the first
+        term is the derivative of the image point (Table 7 F) along ``Ω̇``. At the goal
+        (``x_i = 0``) it is ``y_i φ̇`` and ``α̇ = φ̇``. One joint cannot hold ``y_i`` too.
+        """
+        y_i = float(self.image_point(omega, q)[1])
+        phi_dot = float(omega_dot[0])
+        if abs(y_i) < 1e-12 or not math.isfinite(y_i):
+            return np.array([phi_dot])
+        h = 1e-6
+        om = np.asarray(omega, dtype=float)
+        step = h * np.asarray(omega_dot, dtype=float)
+        dx_i = float(self.image_point(om + step, q)[0] - self.image_point(om - step, q)[0])
+        return np.array([dx_i / (2.0 * h) / y_i])
 
     def decoupled_error(self, x: FloatArray, x_d: FloatArray, q: FloatArray) -> FloatArray:
         return np.array([float(omni.angular_error(x))])

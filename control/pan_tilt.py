@@ -33,11 +33,12 @@ from foveate.control._backend import (
     pairs,
     wrap_angle,
 )
+from foveate.control.errors import FoveateError
 
 DEFAULT_EPS = 1e-9
 
 
-class SingularityError(ValueError):
+class SingularityError(FoveateError, ValueError):
     """A law was evaluated on (or within ``eps`` of) a singular configuration."""
 
 

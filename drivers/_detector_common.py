@@ -10,6 +10,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from foveate.control.errors import FoveateError
 from foveate.control.types import FloatArray
 from foveate.drivers.interfaces import Frame, Observation
 
@@ -26,7 +27,7 @@ class PixelCameraModel(Protocol):
         ...
 
 
-class DetectorParameterError(ValueError):
+class DetectorParameterError(FoveateError, ValueError):
     """A detector parameter has a value outside what is allowed.
 
     ``name`` is the parameter's name (e.g. ``"hsv_low"``; ``"kind"`` for an unknown kind),
@@ -38,7 +39,7 @@ class DetectorParameterError(ValueError):
         self.name = name
 
 
-class DetectorFrameError(ValueError):
+class DetectorFrameError(FoveateError, ValueError):
     """A frame's image cannot be processed by a detector (wrong shape or type)."""
 
 

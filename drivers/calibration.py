@@ -56,6 +56,7 @@ import cv2
 import numpy as np
 
 from foveate.control.cameras import Catadioptric, Perspective
+from foveate.control.errors import FoveateError
 
 logger = logging.getLogger(__name__)
 
@@ -76,7 +77,7 @@ _D_KEYS = ("distortion_coefficients", "D")
 _REL_TOL = 1e-9
 
 
-class CalibrationError(ValueError):
+class CalibrationError(FoveateError, ValueError):
     """A calibration file that cannot be read: names the file and the offending key."""
 
     def __init__(self, path: str | os.PathLike[str], key: str | None, problem: str) -> None:

@@ -37,6 +37,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from foveate.control.errors import FoveateError
 from foveate.drivers.interfaces import Frame
 
 logger = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ _CATCH_UP_LIMIT_S = 1.0
 schedule from now instead of bursting to catch up."""
 
 
-class CameraError(ConnectionError):
+class CameraError(FoveateError, ConnectionError):
     """A camera source that could not be opened (names the source)."""
 
 

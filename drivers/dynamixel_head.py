@@ -34,6 +34,8 @@ from dynamixel_sdk import (
     PacketHandler,
 )
 
+from foveate.control.errors import FoveateError
+from foveate.control.types import FloatArray
 from foveate.drivers.dynamixel_port import PortError, PortHandler, warn_if_slow_latency
 from foveate.drivers.dynamixel_registers import (
     HW_ERROR_BITS,
@@ -42,10 +44,10 @@ from foveate.drivers.dynamixel_registers import (
     family_of,
 )
 from foveate.drivers.interfaces import (
+    BusErrorKind,
     Clock,
     CommandReport,
     Fault,
-    FloatArray,
     HeadState,
     MonotonicClock,
 )
@@ -56,16 +58,16 @@ ALERT_BIT = 0x80
 _PROFILE_ACCEL_RAD_S2 = 214.577 * 2.0 * math.pi / 3600.0  # one Profile Acceleration unit
 
 
-class BusError(ConnectionError):
-    """A bus transaction failed; ``kind`` is timeout, corrupt, servo_error or port_gone."""
+class BusError(FoveateError, ConnectionError):
+    """A bus transaction failed; ``kind`` says how, ``servo_id`` which servo (if one)."""
 
-    def __init__(self, message: str, kind: str, servo_id: int | None = None) -> None:
+    def __init__(self, message: str, kind: BusErrorKind, servo_id: int | None = None) -> None:
         super().__init__(message)
         self.kind = kind
         self.servo_id = servo_id
 
 
-class HeadConfigError(ValueError):
+class HeadConfigError(FoveateError, ValueError):
     """The head's configuration does not match the servos found on the bus."""
 
 
@@ -177,7 +179,12 @@ class DynamixelHead:
         self.ph: Any = None
         self._last = np.zeros(len(axes)), np.zeros(len(axes))
         self._last_t = 0.0
-        self.errors = {"timeout": 0, "corrupt": 0, "servo_error": 0, "port_gone": 0}
+        self.errors = {
+            BusErrorKind.TIMEOUT: 0,
+            BusErrorKind.CORRUPT: 0,
+            BusErrorKind.SERVO_ERROR: 0,
+            BusErrorKind.PORT_GONE: 0,
+        }
         self.clamp_count = 0
         self.latency_timer_ms: int | None = None
         # Error bits that mean "instruction refused" (not a latched hardware state).
@@ -223,7 +230,7 @@ class DynamixelHead:
         raise BusError(
             f"servo id {servo_id} does not answer ping on {self.bus.port}: "
             f"{ph.getTxRxResult(result)}",
-            "timeout",
+            BusErrorKind.TIMEOUT,
             servo_id,
         )
 
@@ -235,8 +242,8 @@ class DynamixelHead:
         except PortError as exc:
             if self.port is not None:
                 self.port.is_using = False
-            self.errors["port_gone"] += 1
-            raise BusError(str(exc), "port_gone", servo_id) from exc
+            self.errors[BusErrorKind.PORT_GONE] += 1
+            raise BusError(str(exc), BusErrorKind.PORT_GONE, servo_id) from exc
 
     def _flush_late_replies(self) -> None:
         """Before a retry: let a late reply arrive and discard it, so that it cannot be
@@ -246,12 +253,12 @@ class DynamixelHead:
 
     def _ph(self) -> Any:
         if self.ph is None:
-            raise BusError("head is not connected", "port_gone")
+            raise BusError("head is not connected", BusErrorKind.PORT_GONE)
         return self.ph
 
     def _port(self) -> PortHandler:
         if self.port is None:
-            raise BusError("head is not connected", "port_gone")
+            raise BusError("head is not connected", BusErrorKind.PORT_GONE)
         return self.port
 
     def _write(self, servo_id: int, name: str, value: int) -> None:
@@ -268,7 +275,7 @@ class DynamixelHead:
         raise BusError(
             f"servo id {servo_id}: writing {name}={value} failed: "
             f"{ph.getTxRxResult(result)} {ph.getRxPacketError(error)}",
-            "servo_error" if result == COMM_SUCCESS else "timeout",
+            BusErrorKind.SERVO_ERROR if result == COMM_SUCCESS else BusErrorKind.TIMEOUT,
             servo_id,
         )
 
@@ -283,7 +290,7 @@ class DynamixelHead:
             self._flush_late_replies()
         raise BusError(
             f"servo id {servo_id}: reading {name} failed: {ph.getTxRxResult(result)}",
-            "timeout",
+            BusErrorKind.TIMEOUT,
             servo_id,
         )
 
@@ -419,7 +426,7 @@ class DynamixelHead:
                     return self._decode([e for e, _ in out], [d for _, d in out])
                 last = result
             except PortError as exc:
-                raise BusError(str(exc), "port_gone") from exc
+                raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
         raise self._comm_error(last, "sync read")
 
     def _parse_fast(self, raw: bytes, length: int) -> tuple[list[int], list[int], bool]:
@@ -432,7 +439,8 @@ class DynamixelHead:
             found[s[1]] = (s[0], s[2 : 2 + length])
         if set(found) != set(self.ids):
             raise BusError(
-                f"fast sync read answered ids {sorted(found)}, expected {self.ids}", "corrupt"
+                f"fast sync read answered ids {sorted(found)}, expected {self.ids}",
+                BusErrorKind.CORRUPT,
             )
         return self._decode([found[i][0] for i in self.ids], [found[i][1] for i in self.ids])
 
@@ -451,7 +459,7 @@ class DynamixelHead:
                 try:
                     data, result, err = ph.readTxRx(port, sid, start, 4)
                 except PortError as exc:
-                    raise BusError(str(exc), "port_gone", sid) from exc
+                    raise BusError(str(exc), BusErrorKind.PORT_GONE, sid) from exc
                 if result == COMM_SUCCESS:
                     break
                 if attempt == self.bus.retries:
@@ -462,7 +470,9 @@ class DynamixelHead:
         return ticks, vel, alert
 
     def _comm_error(self, result: int, what: str, servo_id: int | None = None) -> BusError:
-        kind = {COMM_RX_TIMEOUT: "timeout", COMM_RX_CORRUPT: "corrupt"}.get(result, "timeout")
+        kind = {COMM_RX_TIMEOUT: BusErrorKind.TIMEOUT, COMM_RX_CORRUPT: BusErrorKind.CORRUPT}.get(
+            result, BusErrorKind.TIMEOUT
+        )
         desc = self._ph().getTxRxResult(result)
         return BusError(f"{what} on {self.bus.port} failed: {desc}", kind, servo_id)
 
@@ -535,7 +545,7 @@ class DynamixelHead:
         with self._port_errors():
             result = group.txPacket()
         if result != COMM_SUCCESS:
-            self.errors["timeout"] += 1
+            self.errors[BusErrorKind.TIMEOUT] += 1
             ok = False
         return CommandReport(np.asarray(goal_rad, dtype=float), tuple(clamped), ok)
 
@@ -609,7 +619,9 @@ class DynamixelHead:
                 break
             if self.clock.now_s() > deadline:
                 raise BusError(
-                    f"servo id {servo_id} did not come back after reboot", "timeout", servo_id
+                    f"servo id {servo_id} did not come back after reboot",
+                    BusErrorKind.TIMEOUT,
+                    servo_id,
                 )
         self.configure([servo_id])  # the other axes keep their torque and their goals
 

@@ -25,13 +25,15 @@ from typing import Any
 import serial
 from dynamixel_sdk import PortHandler as _SdkPortHandler
 
+from foveate.control.errors import FoveateError
+
 log = logging.getLogger(__name__)
 
 #: Margin added to every packet timeout, ms (the SDK uses 2 ms).
 DEFAULT_MARGIN_MS = 2.0
 
 
-class PortError(ConnectionError):
+class PortError(FoveateError, ConnectionError):
     """The serial port could not be opened or went away."""
 
 

@@ -53,6 +53,15 @@ class MonotonicClock:
         return "MonotonicClock()"
 
 
+class BusErrorKind(enum.StrEnum):
+    """How a bus transaction failed (the status's ``bus.by_kind`` keys)."""
+
+    TIMEOUT = "timeout"  # no (complete) reply in time
+    CORRUPT = "corrupt"  # a reply that failed its checks
+    SERVO_ERROR = "servo_error"  # the servo answered with an error in its status
+    PORT_GONE = "port_gone"  # the serial port failed or disappeared
+
+
 # --- camera ---------------------------------------------------------------------------
 
 

@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 import zmq
 
+from foveate.control.errors import FoveateError
 from foveate.drivers.interfaces import Frame
 
 logger = logging.getLogger(__name__)
@@ -52,11 +53,11 @@ _DTYPES = frozenset(
 )
 
 
-class FrameTransportError(ConnectionError):
+class FrameTransportError(FoveateError, ConnectionError):
     """A ZeroMQ socket that could not be bound or connected (names the endpoint)."""
 
 
-class _MalformedError(ValueError):
+class _MalformedError(FoveateError, ValueError):
     """A message that is not a valid frame (internal: counted, never raised to callers)."""
 
 

@@ -38,11 +38,15 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from types import ModuleType
 
+from foveate.control.errors import FoveateError
+from foveate.drivers import control_tables as ct
 from foveate.drivers.interfaces import Clock
-from foveate.sim_backend import control_tables as ct
 from foveate.sim_backend import protocol1 as p1
 from foveate.sim_backend import protocol2 as p2
-from foveate.sim_backend.servo import EmulatedServo, ErrorKind, ServoError, protocol1_error_bit
+from foveate.sim_backend.firmware_errors import ErrorKind, ServoError, protocol1_error_bit
+from foveate.sim_backend.framing import Corrupt, Instruction
+from foveate.sim_backend.instructions import READ_CLASS, Opcode
+from foveate.sim_backend.servo import EmulatedServo
 from foveate.sim_backend.wire_faults import Reply, WireFaults
 
 logger = logging.getLogger(__name__)
@@ -51,7 +55,7 @@ __all__ = [
     "BROADCAST_ID",
     "MAX_ID",
     "Bus",
-    "BusError",
+    "BusSetupError",
     "Reply",
     "UnknownServoError",
     "WireTiming",
@@ -62,33 +66,29 @@ __all__ = [
 BROADCAST_ID = 0xFE
 MAX_ID = 252
 
-# instruction codes (identical in both protocols where they exist)
-PING = 0x01
-READ = 0x02
-WRITE = 0x03
-REG_WRITE = 0x04
-ACTION = 0x05
-FACTORY_RESET = 0x06
-REBOOT = 0x08
-CLEAR = 0x10
-STATUS = 0x55
-SYNC_READ = 0x82
-SYNC_WRITE = 0x83
-FAST_SYNC_READ = 0x8A
-BULK_READ = 0x92
-BULK_WRITE = 0x93
-FAST_BULK_READ = 0x9A
-
-_READ_CLASS = frozenset({READ, SYNC_READ, FAST_SYNC_READ, BULK_READ, FAST_BULK_READ})
+PING = Opcode.PING
+READ = Opcode.READ
+WRITE = Opcode.WRITE
+REG_WRITE = Opcode.REG_WRITE
+ACTION = Opcode.ACTION
+FACTORY_RESET = Opcode.FACTORY_RESET
+REBOOT = Opcode.REBOOT
+CLEAR = Opcode.CLEAR
+SYNC_READ = Opcode.SYNC_READ
+SYNC_WRITE = Opcode.SYNC_WRITE
+FAST_SYNC_READ = Opcode.FAST_SYNC_READ
+BULK_READ = Opcode.BULK_READ
+BULK_WRITE = Opcode.BULK_WRITE
+FAST_BULK_READ = Opcode.FAST_BULK_READ
 
 ALERT_BIT = 0x80
 
 
-class BusError(ValueError):
-    """A bus configuration error (protocol mismatch, duplicate id); names the servo."""
+class BusSetupError(FoveateError, ValueError):
+    """A servo cannot be put on this bus (protocol mismatch, duplicate or invalid id)."""
 
 
-class UnknownServoError(KeyError):
+class UnknownServoError(FoveateError, KeyError):
     """No servo with that id on the bus."""
 
 
@@ -180,7 +180,7 @@ class Bus:
         wire_clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if protocol not in (1, 2):
-            raise BusError(f"protocol must be 1 or 2, got {protocol}")
+            raise BusSetupError(f"protocol must be 1 or 2, got {protocol}")
         self.protocol = protocol
         self.clock = clock
         self.timing = timing or WireTiming()
@@ -200,12 +200,12 @@ class Bus:
         """Put ``servo`` on the bus (its protocol must match; its id must be free)."""
         with self.lock:
             if servo.protocol != self.protocol:
-                raise BusError(
+                raise BusSetupError(
                     f"servo id {servo.id} ({servo.model.name}) speaks protocol "
                     f"{servo.protocol}, the bus protocol {self.protocol}"
                 )
             if self.get(servo.id) is not None:
-                raise BusError(f"servo id {servo.id} is already on the bus")
+                raise BusSetupError(f"servo id {servo.id} is already on the bus")
             self._servos.append(servo)
             return servo
 
@@ -213,9 +213,9 @@ class Bus:
         """Create an :class:`EmulatedServo` of ``model`` with ``servo_id`` and add it."""
         spec = ct.get_model(model) if isinstance(model, str) else model
         if not 0 <= servo_id <= MAX_ID:
-            raise BusError(f"servo id {servo_id} not in 0..{MAX_ID}")
+            raise BusSetupError(f"servo id {servo_id} not in 0..{MAX_ID}")
         if spec.protocol != self.protocol:
-            raise BusError(
+            raise BusSetupError(
                 f"model {spec.name} speaks protocol {spec.protocol}, "
                 f"the bus protocol {self.protocol} (servo id {servo_id})"
             )
@@ -343,7 +343,7 @@ class Bus:
         level = servo.status_return_level
         if instruction == PING:
             return True
-        if instruction in _READ_CLASS:
+        if instruction in READ_CLASS:
             return level >= 1
         return level >= 2
 
@@ -351,9 +351,9 @@ class Bus:
 
     def _dispatch(self, pkt: object) -> tuple[list[_Out], int]:
         request_len = 10 if self.protocol == 2 else 6
-        if isinstance(pkt, p2.Corrupt | p1.Corrupt):
+        if isinstance(pkt, Corrupt):
             return self._corrupt(pkt.id, pkt.instruction), request_len
-        if not isinstance(pkt, p2.Instruction | p1.Instruction):
+        if not isinstance(pkt, Instruction):
             return [], request_len  # another device's status packet: ignore
         sid, inst, params = pkt.id, pkt.instruction, bytes(pkt.params)
         if self.timing.enabled:

@@ -29,7 +29,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from foveate.sim_backend import control_tables as ct
+from foveate.control.errors import FoveateError
+from foveate.drivers import control_tables as ct
 
 logger = logging.getLogger(__name__)
 
@@ -37,7 +38,7 @@ __all__ = [
     "EX_CONFIG",
     "EX_UNAVAILABLE",
     "BusConfig",
-    "ConfigError",
+    "SimBusConfigError",
     "ServoGroup",
     "add_parser",
     "load_config",
@@ -61,7 +62,7 @@ VALID_BAUDS = (
 )
 
 
-class ConfigError(ValueError):
+class SimBusConfigError(FoveateError, ValueError):
     """A bad sim-bus setting (config file key or command-line value); names it."""
 
 
@@ -87,37 +88,41 @@ class BusConfig:
     seed: int = 0
 
     def validate(self) -> int:
-        """Check models, ids and protocol; return the bus protocol. Raises ConfigError."""
+        """Check models, ids and protocol; return the bus protocol. Raises SimBusConfigError."""
         if not self.servos:
-            raise ConfigError("no servos: give --model NAME --ids 1,2 (or [[servos]] in config)")
+            raise SimBusConfigError(
+                "no servos: give --model NAME --ids 1,2 (or [[servos]] in config)"
+            )
         seen: set[int] = set()
         protocols: set[int] = set()
         for group in self.servos:
             spec = _model(group.model)
             protocols.add(spec.protocol)
             if not group.ids:
-                raise ConfigError(f"no ids for model {group.model}")
+                raise SimBusConfigError(f"no ids for model {group.model}")
             for sid in group.ids:
                 if not 0 <= sid <= MAX_ID:
-                    raise ConfigError(f"servo id {sid} not allowed: ids are 0..{MAX_ID}")
+                    raise SimBusConfigError(f"servo id {sid} not allowed: ids are 0..{MAX_ID}")
                 if sid in seen:
-                    raise ConfigError(f"servo id {sid} given twice")
+                    raise SimBusConfigError(f"servo id {sid} given twice")
                 seen.add(sid)
             if self.protocol is not None and spec.protocol != self.protocol:
-                raise ConfigError(
+                raise SimBusConfigError(
                     f"model {spec.name} speaks protocol {spec.protocol}, not protocol "
                     f"{self.protocol}; protocol {self.protocol} models: "
                     f"{_models_of(self.protocol)}"
                 )
         if len(protocols) > 1:
-            raise ConfigError(
+            raise SimBusConfigError(
                 f"models of protocols {sorted(protocols)} cannot share one bus; "
                 f"protocol 1: {_models_of(1)}, protocol 2: {_models_of(2)}"
             )
         if self.baud not in VALID_BAUDS:
-            raise ConfigError(f"baud rate {self.baud} not allowed; allowed: {list(VALID_BAUDS)}")
+            raise SimBusConfigError(
+                f"baud rate {self.baud} not allowed; allowed: {list(VALID_BAUDS)}"
+            )
         if self.usb_latency_ms < 0:
-            raise ConfigError(f"usb_latency_ms {self.usb_latency_ms} must be >= 0")
+            raise SimBusConfigError(f"usb_latency_ms {self.usb_latency_ms} must be >= 0")
         return self.protocol if self.protocol is not None else protocols.pop()
 
 
@@ -129,7 +134,9 @@ def _model(name: str) -> ct.ModelSpec:
     try:
         return ct.get_model(name)
     except KeyError:
-        raise ConfigError(f"unknown model {name!r}; known models: {sorted(ct.MODELS)}") from None
+        raise SimBusConfigError(
+            f"unknown model {name!r}; known models: {sorted(ct.MODELS)}"
+        ) from None
 
 
 def _parse_ids(text: str) -> tuple[int, ...]:
@@ -165,7 +172,7 @@ def _ids_type(text: str) -> tuple[int, ...]:
 def _model_type(text: str) -> str:
     try:
         return _model(text).name
-    except ConfigError as exc:
+    except SimBusConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
@@ -182,14 +189,14 @@ _CONFIG_KEYS = {
 
 
 def load_config(path: str | Path) -> BusConfig:
-    """Read a sim-bus TOML config file; :class:`ConfigError` names the bad key."""
+    """Read a sim-bus TOML config file; :class:`SimBusConfigError` names the bad key."""
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
     except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from None
+        raise SimBusConfigError(f"cannot read config file {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+        raise SimBusConfigError(f"config file {path} is not valid TOML: {exc}") from None
     return config_from_mapping(data, source=str(path))
 
 
@@ -197,35 +204,37 @@ def config_from_mapping(data: Mapping[str, Any], *, source: str = "config") -> B
     """Build a :class:`BusConfig` from parsed TOML (see :func:`load_config`)."""
     unknown = set(data) - _CONFIG_KEYS
     if unknown:
-        raise ConfigError(
+        raise SimBusConfigError(
             f"{source}: unknown key(s) {sorted(unknown)}; allowed: {sorted(_CONFIG_KEYS)}"
         )
     cfg = BusConfig()
     servos = data.get("servos", [])
     if not isinstance(servos, list):
-        raise ConfigError(f"{source}: 'servos' must be an array of tables ([[servos]])")
+        raise SimBusConfigError(f"{source}: 'servos' must be an array of tables ([[servos]])")
     for i, entry in enumerate(servos):
         if not isinstance(entry, Mapping) or set(entry) - {"model", "ids"}:
-            raise ConfigError(f"{source}: servos[{i}] needs exactly the keys 'model' and 'ids'")
+            raise SimBusConfigError(
+                f"{source}: servos[{i}] needs exactly the keys 'model' and 'ids'"
+            )
         model, ids = entry.get("model"), entry.get("ids")
         if not isinstance(model, str):
-            raise ConfigError(f"{source}: servos[{i}].model must be a string")
+            raise SimBusConfigError(f"{source}: servos[{i}].model must be a string")
         if isinstance(ids, int):
             ids = [ids]
         if not isinstance(ids, list) or not all(isinstance(x, int) for x in ids):
-            raise ConfigError(f"{source}: servos[{i}].ids must be a list of integers")
+            raise SimBusConfigError(f"{source}: servos[{i}].ids must be a list of integers")
         cfg.servos.append(ServoGroup(model, tuple(ids)))
 
     def typed(key: str, kind: type | tuple[type, ...]) -> Any:
         value = data[key]
         if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
-            raise ConfigError(f"{source}: {key} has the wrong type ({type(value).__name__})")
+            raise SimBusConfigError(f"{source}: {key} has the wrong type ({type(value).__name__})")
         return value
 
     if "protocol" in data:
         cfg.protocol = typed("protocol", int)
         if cfg.protocol not in (1, 2):
-            raise ConfigError(f"{source}: protocol {cfg.protocol} not allowed; allowed: 1, 2")
+            raise SimBusConfigError(f"{source}: protocol {cfg.protocol} not allowed; allowed: 1, 2")
     if "baud" in data:
         cfg.baud = typed("baud", int)
     if "link" in data:
@@ -334,7 +343,7 @@ def _merge_args(cfg: BusConfig, args: argparse.Namespace) -> None:
     """Add the command line's servos to ``cfg`` and let its options override."""
     if args.model or args.ids:
         if len(args.model) != len(args.ids):
-            raise ConfigError(
+            raise SimBusConfigError(
                 f"{len(args.model)} --model but {len(args.ids)} --ids: give one --ids per --model"
             )
         cfg.servos.extend(ServoGroup(m, i) for m, i in zip(args.model, args.ids, strict=True))
@@ -355,16 +364,16 @@ def run_sim_bus(args: argparse.Namespace) -> int:
     parser: argparse.ArgumentParser = args._parser
     try:
         cfg = load_config(args.config) if args.config else BusConfig()
-    except ConfigError as exc:
+    except SimBusConfigError as exc:
         print(f"foveate sim-bus: bad config: {exc}", file=sys.stderr)  # noqa: T201
         return EX_CONFIG
     try:
         _merge_args(cfg, args)
-    except ConfigError as exc:
+    except SimBusConfigError as exc:
         parser.error(str(exc))  # exits with status 2
     try:
         protocol = cfg.validate()
-    except ConfigError as exc:
+    except SimBusConfigError as exc:
         if args.config:
             print(f"foveate sim-bus: bad config {args.config}: {exc}", file=sys.stderr)  # noqa: T201
             return EX_CONFIG

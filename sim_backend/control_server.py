@@ -40,6 +40,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from foveate.control.errors import FoveateError
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.servo import EmulatedServo, HardwareFault
 from foveate.sim_backend.wire_faults import WireFaultError
@@ -51,7 +52,7 @@ __all__ = ["ControlError", "ControlServer", "control_request", "handle_request"]
 _MAX_LINE = 65536
 
 
-class ControlError(ConnectionError):
+class ControlError(FoveateError, ConnectionError):
     """The control server could not be reached, or answered with an error."""
 
 

@@ -44,6 +44,8 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from foveate.control.errors import FoveateError
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -63,7 +65,7 @@ __all__ = [
 _EPS = 1e-12
 
 
-class MotionError(ValueError):
+class MotionError(FoveateError, ValueError):
     """Invalid profile parameters (negative or non-finite limits)."""
 
 

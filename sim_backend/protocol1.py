@@ -8,7 +8,9 @@ Packet layout (ROBOTIS e-manual, https://emanual.robotis.com/docs/en/dxl/protoco
 ``LEN`` = number of parameters + 2 (the instruction/error byte and the checksum);
 ``CHECKSUM = ~(ID + LEN + INST/ERR + PARAM...) & 0xFF``. There is no byte stuffing, and an
 instruction packet cannot be told from a status packet by its bytes alone, so a
-:class:`Parser` is built for one direction (``mode="instruction"`` or ``"status"``).
+:class:`Parser` is built for one direction (``mode="instruction"`` or ``"status"``). The
+packet types and the parser shell are shared with Protocol 2.0
+(:mod:`foveate.sim_backend.framing`); this module holds the Protocol 1.0 layout.
 
 IDs are 0..253, 0xFE is the broadcast ID. BULK_READ (0x92, MX series) parameters are
 ``0x00`` followed by ``[LEN ID ADDR]`` triples (note the order); its replies are ordinary
@@ -21,10 +23,22 @@ firmware share this weakness).
 
 from __future__ import annotations
 
+import enum
 import logging
 from collections.abc import Iterable
-from dataclasses import dataclass
 from typing import Literal, NamedTuple
+
+from foveate.drivers.control_tables import Protocol1ErrorBit
+from foveate.sim_backend.framing import (
+    Corrupt,
+    CorruptReason,
+    Instruction,
+    Packet,
+    PacketFormatError,
+    Status,
+    StreamParser,
+)
+from foveate.sim_backend.instructions import PROTOCOL1, Opcode, instruction_names
 
 logger = logging.getLogger(__name__)
 
@@ -40,6 +54,7 @@ __all__ = [
     "ERR_OVERLOAD",
     "ERR_RANGE",
     "HEADER",
+    "INSTRUCTION_NAMES",
     "MAX_ID",
     "MAX_LENGTH",
     "PING",
@@ -54,6 +69,7 @@ __all__ = [
     "Packet",
     "PacketFormatError",
     "Parser",
+    "ParserMode",
     "ReadParams",
     "Status",
     "SyncWriteEntry",
@@ -80,82 +96,33 @@ MAX_ID = 0xFD
 MAX_LENGTH = 250
 """Default limit on the LEN byte (dynamixel_sdk's ``RXPACKET_MAX_LEN`` for Protocol 1.0)."""
 
-PING = 0x01
-READ = 0x02
-WRITE = 0x03
-REG_WRITE = 0x04
-ACTION = 0x05
-RESET = 0x06
-SYNC_WRITE = 0x83
-BULK_READ = 0x92
+# The Protocol 1.0 instruction codes (defined in :mod:`foveate.sim_backend.instructions`).
+PING = Opcode.PING
+READ = Opcode.READ
+WRITE = Opcode.WRITE
+REG_WRITE = Opcode.REG_WRITE
+ACTION = Opcode.ACTION
+RESET = Opcode.FACTORY_RESET
+SYNC_WRITE = Opcode.SYNC_WRITE
+BULK_READ = Opcode.BULK_READ
 
-INSTRUCTION_NAMES: dict[int, str] = {
-    PING: "PING",
-    READ: "READ",
-    WRITE: "WRITE",
-    REG_WRITE: "REG_WRITE",
-    ACTION: "ACTION",
-    RESET: "RESET",
-    SYNC_WRITE: "SYNC_WRITE",
-    BULK_READ: "BULK_READ",
-}
+INSTRUCTION_NAMES = instruction_names(PROTOCOL1, 1)
 """Instruction code -> name, for log messages."""
 
-# Error bits of the status packet's error byte (bit 7 is always 0).
-ERR_INPUT_VOLTAGE = 1
-ERR_ANGLE_LIMIT = 2
-ERR_OVERHEATING = 4
-ERR_RANGE = 8
-ERR_CHECKSUM = 16
-ERR_OVERLOAD = 32
-ERR_INSTRUCTION = 64
-
-# Corrupt.reason values.
-REASON_CHECKSUM = "checksum"
-
-
-class PacketFormatError(ValueError):
-    """A parameter block does not have the layout its instruction needs."""
+# Error bits of the status packet's error byte (bit 7 is always 0); defined with the
+# control tables in :class:`foveate.drivers.control_tables.Protocol1ErrorBit`.
+ERR_INPUT_VOLTAGE = Protocol1ErrorBit.INPUT_VOLTAGE
+ERR_ANGLE_LIMIT = Protocol1ErrorBit.ANGLE_LIMIT
+ERR_OVERHEATING = Protocol1ErrorBit.OVERHEATING
+ERR_RANGE = Protocol1ErrorBit.RANGE
+ERR_CHECKSUM = Protocol1ErrorBit.CHECKSUM
+ERR_OVERLOAD = Protocol1ErrorBit.OVERLOAD
+ERR_INSTRUCTION = Protocol1ErrorBit.INSTRUCTION
 
 
 def checksum(data: bytes | bytearray | memoryview) -> int:
     """``~sum(data) & 0xFF``; ``data`` is ID, LEN, instruction/error and parameters."""
     return ~sum(data) & 0xFF
-
-
-@dataclass(frozen=True)
-class Instruction:
-    """A decoded instruction packet."""
-
-    id: int
-    instruction: int
-    params: bytes
-
-
-@dataclass(frozen=True)
-class Status:
-    """A decoded status packet."""
-
-    id: int
-    error: int
-    params: bytes
-
-
-@dataclass(frozen=True)
-class Corrupt:
-    """A framed packet (header and length read) whose checksum is wrong.
-
-    ``reason`` is ``"checksum"``; the firmware answers such a packet addressed to it with a
-    status carrying :data:`ERR_CHECKSUM`. ``id`` and ``instruction`` are the (unverified)
-    bytes at those positions; ``instruction`` holds the error byte for a status parser.
-    """
-
-    reason: str
-    id: int | None
-    instruction: int | None
-
-
-Packet = Instruction | Status | Corrupt
 
 
 def _frame(packet_id: int, second: int, params: bytes, max_length: int) -> bytes:
@@ -190,7 +157,16 @@ def encode_status(
     return _frame(id, error, params, max_length)
 
 
-class Parser:
+class ParserMode(enum.StrEnum):
+    """Which direction a Protocol 1.0 parser decodes (the bytes alone cannot tell)."""
+
+    INSTRUCTION = "instruction"
+    """Instruction packets: what a servo hears."""
+    STATUS = "status"
+    """Status packets: what the host hears."""
+
+
+class Parser(StreamParser):
     """Streaming Protocol 1.0 parser: feed bus bytes in any chunking, get packets back.
 
     ``mode="instruction"`` yields :class:`Instruction` (what a servo hears),
@@ -198,7 +174,8 @@ class Parser:
     is skipped; an ID of 0xFF (or, for statuses, above 253), a LEN below 2 or above
     ``max_length``, or a status error byte with bit 7 set are not packets: one byte is
     skipped and the search goes on. A framed packet with a wrong checksum is reported as
-    :class:`Corrupt` and the search resumes one byte after its header.
+    :class:`Corrupt` (reason ``"checksum"``) and the search resumes one byte after its
+    header.
 
     Call :meth:`idle` when the bus has been silent long enough to give up on an
     incomplete packet.
@@ -206,85 +183,46 @@ class Parser:
 
     def __init__(
         self,
-        mode: Literal["instruction", "status"] = "instruction",
+        mode: ParserMode | Literal["instruction", "status"] = ParserMode.INSTRUCTION,
         max_length: int = MAX_LENGTH,
     ) -> None:
-        if mode not in ("instruction", "status"):
-            raise ValueError(f"Parser mode must be 'instruction' or 'status', not {mode!r}")
+        try:
+            direction = ParserMode(mode)
+        except ValueError:
+            raise ValueError(
+                f"Parser mode must be 'instruction' or 'status', not {mode!r}"
+            ) from None
         if not 2 <= max_length <= 0xFF:
             raise ValueError(f"max_length must be in 2..255, not {max_length}")
-        self._status = mode == "status"
+        # FF FF | ID | LEN | INST/ERR: the instruction byte is read with the length.
+        super().__init__(HEADER, 5)
+        self._status = direction is ParserMode.STATUS
+        self._max_id = MAX_ID if self._status else BROADCAST_ID
         self._max_length = max_length
-        self._buf = bytearray()
 
-    def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
-        """Append ``data`` to the buffer and return every packet completed by it."""
-        self._buf += data
-        out: list[Packet] = []
-        self._parse(out)
-        return out
+    def _frame_end(self, buf: bytearray, i: int) -> int:
+        length = buf[i + 3]
+        if (
+            buf[i + 2] > self._max_id
+            or length < 2
+            or length > self._max_length
+            or (self._status and buf[i + 4] & 0x80)
+        ):
+            return -1
+        return i + 4 + length
 
-    def idle(self) -> list[Packet]:
-        """The bus went silent: drop any incomplete packet and parse what was behind it."""
-        out: list[Packet] = []
-        self._parse(out)
-        while self._buf:
-            logger.debug("bus idle: dropping an incomplete packet (%d bytes)", len(self._buf))
-            del self._buf[:1]
-            self._parse(out)
-        return out
+    def _intact(self, buf: bytearray, i: int, end: int) -> bool:
+        return ~sum(memoryview(buf)[i + 2 : end - 1]) & 0xFF == buf[end - 1]
 
-    def pending(self) -> int:
-        """Number of bytes buffered (an incomplete packet, or a possible header start)."""
-        return len(self._buf)
+    def _corrupt(self, buf: bytearray, i: int, end: int) -> Corrupt:
+        logger.debug("checksum error in packet for ID %d", buf[i + 2])
+        return Corrupt(CorruptReason.CHECKSUM, buf[i + 2], buf[i + 4])
 
-    def reset(self) -> None:
-        """Discard all buffered bytes."""
-        self._buf.clear()
-
-    def _parse(self, out: list[Packet]) -> None:
-        buf = self._buf
-        n = len(buf)
-        max_id = MAX_ID if self._status else BROADCAST_ID
-        max_length = self._max_length
-        status = self._status
-        pos = 0
-        while True:
-            i = buf.find(HEADER, pos)
-            if i < 0:
-                pos = n - 1 if n > pos and buf[n - 1] == 0xFF else n
-                break
-            if n - i < 5:
-                pos = i
-                break
-            packet_id = buf[i + 2]
-            length = buf[i + 3]
-            second = buf[i + 4]
-            if (
-                packet_id > max_id
-                or length < 2
-                or length > max_length
-                or (status and second & 0x80)
-            ):
-                pos = i + 1
-                continue
-            end = i + 4 + length
-            if end > n:
-                pos = i
-                break
-            if ~sum(memoryview(buf)[i + 2 : end - 1]) & 0xFF != buf[end - 1]:
-                logger.debug("checksum error in packet for ID %d", packet_id)
-                out.append(Corrupt(REASON_CHECKSUM, packet_id, second))
-                pos = i + 1
-                continue
-            params = bytes(buf[i + 5 : end - 1])
-            if status:
-                out.append(Status(packet_id, second, params))
-            else:
-                out.append(Instruction(packet_id, second, params))
-            pos = end
-        if pos:
-            del buf[:pos]
+    def _decode(self, buf: bytearray, i: int, end: int) -> Packet:
+        params = bytes(buf[i + 5 : end - 1])
+        if self._status:
+            return Status(buf[i + 2], buf[i + 4], params)
+        return Instruction(buf[i + 2], buf[i + 4], params)
 
 
 # ------------------------------------------------------------------- parameter blocks

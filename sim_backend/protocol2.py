@@ -51,8 +51,18 @@ from __future__ import annotations
 import logging
 import sys
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
+
+from foveate.sim_backend.framing import (
+    Corrupt,
+    CorruptReason,
+    Instruction,
+    Packet,
+    PacketFormatError,
+    Status,
+    StreamParser,
+)
+from foveate.sim_backend.instructions import PROTOCOL2, Opcode, instruction_names
 
 logger = logging.getLogger(__name__)
 
@@ -75,6 +85,7 @@ __all__ = [
     "FAST_BULK_READ",
     "FAST_SYNC_READ",
     "HEADER",
+    "INSTRUCTION_NAMES",
     "MAX_ID",
     "MAX_LENGTH",
     "PING",
@@ -133,41 +144,25 @@ MAX_ID = 0xFC
 MAX_LENGTH = 1024
 """Default limit on the LEN field (dynamixel_sdk's ``RXPACKET_MAX_LEN``)."""
 
-PING = 0x01
-READ = 0x02
-WRITE = 0x03
-REG_WRITE = 0x04
-ACTION = 0x05
-FACTORY_RESET = 0x06
-REBOOT = 0x08
-CLEAR = 0x10
-CONTROL_TABLE_BACKUP = 0x20
-STATUS = 0x55
-SYNC_READ = 0x82
-SYNC_WRITE = 0x83
-FAST_SYNC_READ = 0x8A
-BULK_READ = 0x92
-BULK_WRITE = 0x93
-FAST_BULK_READ = 0x9A
+# The Protocol 2.0 instruction codes (defined in :mod:`foveate.sim_backend.instructions`).
+PING = Opcode.PING
+READ = Opcode.READ
+WRITE = Opcode.WRITE
+REG_WRITE = Opcode.REG_WRITE
+ACTION = Opcode.ACTION
+FACTORY_RESET = Opcode.FACTORY_RESET
+REBOOT = Opcode.REBOOT
+CLEAR = Opcode.CLEAR
+CONTROL_TABLE_BACKUP = Opcode.CONTROL_TABLE_BACKUP
+STATUS = Opcode.STATUS
+SYNC_READ = Opcode.SYNC_READ
+SYNC_WRITE = Opcode.SYNC_WRITE
+FAST_SYNC_READ = Opcode.FAST_SYNC_READ
+BULK_READ = Opcode.BULK_READ
+BULK_WRITE = Opcode.BULK_WRITE
+FAST_BULK_READ = Opcode.FAST_BULK_READ
 
-INSTRUCTION_NAMES: dict[int, str] = {
-    PING: "PING",
-    READ: "READ",
-    WRITE: "WRITE",
-    REG_WRITE: "REG_WRITE",
-    ACTION: "ACTION",
-    FACTORY_RESET: "FACTORY_RESET",
-    REBOOT: "REBOOT",
-    CLEAR: "CLEAR",
-    CONTROL_TABLE_BACKUP: "CONTROL_TABLE_BACKUP",
-    STATUS: "STATUS",
-    SYNC_READ: "SYNC_READ",
-    SYNC_WRITE: "SYNC_WRITE",
-    FAST_SYNC_READ: "FAST_SYNC_READ",
-    BULK_READ: "BULK_READ",
-    BULK_WRITE: "BULK_WRITE",
-    FAST_BULK_READ: "FAST_BULK_READ",
-}
+INSTRUCTION_NAMES = instruction_names(PROTOCOL2, 2)
 """Instruction code -> name, for log messages."""
 
 # Error numbers of the status packet's error byte (bits 0-6); bit 7 is the alert flag.
@@ -180,19 +175,8 @@ ERR_DATA_LIMIT = 6
 ERR_ACCESS = 7
 ALERT_BIT = 0x80
 
-# Corrupt.reason values.
-REASON_CRC = "crc"
-REASON_MALFORMED = "malformed"
-
 _HEADER3 = b"\xff\xff\xfd"
 _STUFFED = b"\xff\xff\xfd\xfd"
-
-
-class PacketFormatError(ValueError):
-    """A parameter block (or a fast-read reply) does not have the layout its instruction needs.
-
-    The bus answers such an instruction with a Data Length or Instruction error status.
-    """
 
 
 # ------------------------------------------------------------------------------- CRC-16
@@ -268,42 +252,6 @@ def unstuff(body: bytes) -> bytes:
 
 
 # -------------------------------------------------------------------------- packets
-
-
-@dataclass(frozen=True)
-class Instruction:
-    """A decoded instruction packet (parameters unstuffed)."""
-
-    id: int
-    instruction: int
-    params: bytes
-
-
-@dataclass(frozen=True)
-class Status:
-    """A decoded status packet (parameters unstuffed, except for fast-read replies)."""
-
-    id: int
-    error: int
-    params: bytes
-
-
-@dataclass(frozen=True)
-class Corrupt:
-    """A packet that was framed (header and length read) but is not usable.
-
-    ``reason`` is ``"crc"`` (CRC mismatch: the firmware answers such a packet addressed to
-    it with an :data:`ERR_CRC` status) or ``"malformed"`` (a status packet too short to hold
-    its error byte). ``id`` and ``instruction`` are the bytes found at those positions
-    (unverified when the CRC is wrong).
-    """
-
-    reason: str
-    id: int | None
-    instruction: int | None
-
-
-Packet = Instruction | Status | Corrupt
 
 
 def _check_id(packet_id: int, *, allow_broadcast: bool = True) -> None:
@@ -439,18 +387,19 @@ def decode_fast_read_status(status: Status, lengths: Sequence[int]) -> list[Fast
 # ------------------------------------------------------------------------------ parser
 
 
-class Parser:
+class Parser(StreamParser):
     """Streaming Protocol 2.0 parser: feed bus bytes in any chunking, get packets back.
 
     * Bytes before a header are skipped.
-    * A framed packet whose CRC fails is reported as :class:`Corrupt` and the parser
-      resynchronises on the next header *after the first header byte*, so valid packets
-      swallowed by a damaged length field are still found.
+    * A framed packet whose CRC fails is reported as :class:`Corrupt` (reason ``"crc"``)
+      and the parser resynchronises on the next header *after the first header byte*, so
+      valid packets swallowed by a damaged length field are still found.
     * A reserved byte other than 0x00, an ID of 0xFD/0xFF or a LEN field below 3 or above
       ``max_length`` is not a packet at all: one byte is skipped and the search goes on.
     * Instruction packets become :class:`Instruction`, status packets (instruction 0x55)
       :class:`Status`; parameters are unstuffed except for status packets from ID 0xFE
-      (fast read replies, which are not stuffed).
+      (fast read replies, which are not stuffed). A status packet too short to hold its
+      error byte is :class:`Corrupt` with reason ``"malformed"``.
 
     A packet whose tail never arrives stays buffered until more bytes come; call
     :meth:`idle` when the bus has been silent long enough (the firmware's inter-byte
@@ -460,85 +409,36 @@ class Parser:
     def __init__(self, max_length: int = MAX_LENGTH) -> None:
         if max_length < 3:
             raise ValueError(f"max_length must be at least 3, not {max_length}")
+        # FF FF FD 00 | ID | LEN_L LEN_H
+        super().__init__(HEADER, 7)
         self._max_length = max_length
-        self._buf = bytearray()
 
-    def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
-        """Append ``data`` to the buffer and return every packet completed by it."""
-        self._buf += data
-        out: list[Packet] = []
-        self._parse(out)
-        return out
+    def _frame_end(self, buf: bytearray, i: int) -> int:
+        packet_id = buf[i + 4]
+        length = buf[i + 5] | (buf[i + 6] << 8)
+        if packet_id == 0xFD or packet_id == 0xFF or length < 3 or length > self._max_length:
+            return -1
+        return i + 7 + length
 
-    def idle(self) -> list[Packet]:
-        """The bus went silent: drop any incomplete packet and parse what was behind it."""
-        out: list[Packet] = []
-        self._parse(out)
-        while self._buf:
-            # What is left is an incomplete packet or a partial header: drop its first byte
-            # and look for packets behind it.
-            logger.debug("bus idle: dropping an incomplete packet (%d bytes)", len(self._buf))
-            del self._buf[:1]
-            self._parse(out)
-        return out
+    def _intact(self, buf: bytearray, i: int, end: int) -> bool:
+        return crc16(memoryview(buf)[i : end - 2]) == buf[end - 2] | (buf[end - 1] << 8)
 
-    def pending(self) -> int:
-        """Number of bytes buffered (an incomplete packet, or a possible header start)."""
-        return len(self._buf)
+    def _corrupt(self, buf: bytearray, i: int, end: int) -> Corrupt:
+        packet_id, instruction = buf[i + 4], buf[i + 7]
+        logger.debug("CRC error in packet for ID %d, instruction 0x%02X", packet_id, instruction)
+        return Corrupt(CorruptReason.CRC, packet_id, instruction)
 
-    def reset(self) -> None:
-        """Discard all buffered bytes."""
-        self._buf.clear()
-
-    def _parse(self, out: list[Packet]) -> None:
-        buf = self._buf
-        n = len(buf)
-        max_length = self._max_length
-        pos = 0
-        while True:
-            i = buf.find(HEADER, pos)
-            if i < 0:
-                # Keep only a tail that could be the start of a header.
-                cut = max(pos, n - 3)
-                while cut < n and not HEADER.startswith(buf[cut:n]):
-                    cut += 1
-                pos = cut
-                break
-            if n - i < 7:
-                pos = i
-                break
-            packet_id = buf[i + 4]
-            length = buf[i + 5] | (buf[i + 6] << 8)
-            if packet_id == 0xFD or packet_id == 0xFF or length < 3 or length > max_length:
-                pos = i + 1
-                continue
-            end = i + 7 + length
-            if end > n:
-                pos = i
-                break
-            crc = buf[end - 2] | (buf[end - 1] << 8)
-            instruction = buf[i + 7]
-            if crc16(memoryview(buf)[i : end - 2]) != crc:
-                logger.debug(
-                    "CRC error in packet for ID %d, instruction 0x%02X", packet_id, instruction
-                )
-                out.append(Corrupt(REASON_CRC, packet_id, instruction))
-                pos = i + 1
-                continue
-            pos = end
-            raw = bytes(buf[i + 7 : end - 2])
-            if instruction == STATUS:
-                if packet_id != BROADCAST_ID:
-                    raw = raw.replace(_STUFFED, _HEADER3)
-                if len(raw) < 2:
-                    out.append(Corrupt(REASON_MALFORMED, packet_id, instruction))
-                    continue
-                out.append(Status(packet_id, raw[1], raw[2:]))
-            else:
+    def _decode(self, buf: bytearray, i: int, end: int) -> Packet:
+        packet_id, instruction = buf[i + 4], buf[i + 7]
+        raw = bytes(buf[i + 7 : end - 2])
+        if instruction == STATUS:
+            if packet_id != BROADCAST_ID:
                 raw = raw.replace(_STUFFED, _HEADER3)
-                out.append(Instruction(packet_id, instruction, raw[1:]))
-        if pos:
-            del buf[:pos]
+            if len(raw) < 2:
+                return Corrupt(CorruptReason.MALFORMED, packet_id, instruction)
+            return Status(packet_id, raw[1], raw[2:])
+        raw = raw.replace(_STUFFED, _HEADER3)
+        return Instruction(packet_id, instruction, raw[1:])
 
 
 # ------------------------------------------------------------------- parameter blocks

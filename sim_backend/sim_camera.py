@@ -9,7 +9,7 @@ camera model of :mod:`foveate.control.cameras`, mounted on one of two rigs:
   rotating about z; ``pose = (α,)`` and world → camera ``Rz(-α)``.
 
 ``pose_at(t_s)`` returns the true joint angles at ``t_s`` (build it from the emulated servos,
-e.g. with :class:`PoseHistory`). A frame exposed from ``t_k = k / fps`` for ``exposure_s`` is
+e.g. with :class:`TruePose`). A frame exposed from ``t_k = k / fps`` for ``exposure_s`` is
 rendered with the pose and target position at mid-exposure (or, with ``motion_blur``, as the
 mean of ``blur_samples`` renders spread over the exposure), stamped ``t_capture_s`` =
 mid-exposure, ``seq = k``, and becomes available at ``t_k + latency_s``. Frames are rendered
@@ -35,22 +35,22 @@ angles) for ``"pan_tilt"``, Eq. 58 for ``"omni"``.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar, cast, overload
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
 from foveate.control.cameras import Catadioptric, Perspective
+from foveate.control.errors import FoveateError
+from foveate.control.pose_history import PoseHistory
 from foveate.control.rotations import Rz, fick_rotation
 from foveate.control.types import FloatArray
-from foveate.drivers.interfaces import Clock
+from foveate.drivers.interfaces import Clock, Frame
 from foveate.sim_backend.targets import (
     aruco_dictionary,
     homography_from_corners,
@@ -66,11 +66,10 @@ __all__ = [
     "OLD_TIMESTAMP_OFFSET_S",
     "RIGS",
     "TARGETS",
-    "PoseHistory",
+    "TruePose",
     "SimCamera",
     "SimCameraConfig",
     "SimCameraError",
-    "SimFrame",
     "Truth",
 ]
 
@@ -86,7 +85,7 @@ _M64 = (1 << 64) - 1
 _STENCIL = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
-class SimCameraError(ValueError):
+class SimCameraError(FoveateError, ValueError):
     """An invalid simulated-camera configuration, argument or injection."""
 
 
@@ -188,15 +187,6 @@ class SimCameraConfig:
 
 
 @dataclass(frozen=True)
-class SimFrame:
-    """A frame (the fields of ``foveate.drivers.interfaces.Frame``)."""
-
-    image: np.ndarray
-    t_capture_s: float
-    seq: int
-
-
-@dataclass(frozen=True)
 class Truth:
     """The ground truth at one instant.
 
@@ -219,57 +209,28 @@ class Truth:
     distance_m: float
 
 
-class PoseHistory:
-    """Joint angles sampled over time, linearly interpolated: a ``pose_at`` for SimCamera.
+class TruePose:
+    """The plant's true joint angles over time: the ``pose_at`` of a :class:`SimCamera`.
 
-    Call :meth:`record` whenever the plant advances (e.g. with the emulated servos'
-    ``output_angle_rad()``); calling the history at a time returns the interpolated pose,
-    held constant beyond the first and last samples. Samples older than ``max_age_s``
-    before the newest are forgotten.
+    ``sample()`` returns the joint angles now (e.g. from the emulated servos' output
+    shafts); call :meth:`record` whenever the plant advances. :meth:`at` interpolates the
+    recorded samples and answers the present pose for times at or after the newest.
     """
 
-    def __init__(self, max_age_s: float = 5.0) -> None:
-        if not _is_number(max_age_s) or not max_age_s > 0:
-            raise _bad("max_age_s", max_age_s, "a positive number of seconds")
-        self.max_age_s = float(max_age_s)
-        self._t: list[float] = []
-        self._poses: list[FloatArray] = []
-        self._lock = threading.Lock()
+    def __init__(self, sample: Callable[[], ArrayLike], horizon_s: float = 5.0) -> None:
+        self._sample = sample
+        self._history = PoseHistory(horizon_s=horizon_s, max_extrapolation_s=0.0)
 
-    def record(self, t_s: float, pose: ArrayLike) -> None:
-        """Add the pose at ``t_s`` (times must not decrease; an equal time replaces)."""
-        p = np.asarray(pose, dtype=float).ravel().copy()
-        with self._lock:
-            if self._t and t_s < self._t[-1]:
-                raise _bad("t_s", t_s, f"a time >= the last recorded {self._t[-1]}")
-            if self._t and t_s == self._t[-1]:
-                self._poses[-1] = p
-                return
-            self._t.append(float(t_s))
-            self._poses.append(p)
-            cut = bisect.bisect_left(self._t, t_s - self.max_age_s)
-            if cut > 1:
-                del self._t[: cut - 1]
-                del self._poses[: cut - 1]
+    def record(self, t_s: float) -> None:
+        """Sample the plant at ``t_s`` (a time not after the last one is ignored)."""
+        self._history.add(t_s, self._sample())
 
-    def __call__(self, t_s: float) -> FloatArray:
-        """The pose at ``t_s``."""
-        with self._lock:
-            if not self._t:
-                raise SimCameraError("PoseHistory has no samples yet: record a pose first")
-            i = bisect.bisect_right(self._t, t_s)
-            if i == 0:
-                return self._poses[0].copy()
-            if i == len(self._t):
-                return self._poses[-1].copy()
-            t0, t1 = self._t[i - 1], self._t[i]
-            w = (t_s - t0) / (t1 - t0)
-            out: FloatArray = (1.0 - w) * self._poses[i - 1] + w * self._poses[i]
-            return out
-
-
-FrameT = TypeVar("FrameT")
-FrameFactory = Callable[[np.ndarray, float, int], FrameT]
+    def at(self, t_s: float) -> FloatArray:
+        """The true joint angles at ``t_s`` (held at the oldest sample before it)."""
+        newest_s = self._history.newest_s
+        if newest_s is None or t_s >= newest_s:
+            return np.array(self._sample(), dtype=float).ravel()
+        return self._history.held(t_s)
 
 
 @dataclass(frozen=True)
@@ -309,47 +270,18 @@ def _texture(height: int, width: int, seed: int, contrast: float) -> np.ndarray:
     return bgr
 
 
-class SimCamera(Generic[FrameT]):
-    """A :class:`FrameSource` of rendered frames (see the module docstring).
+class SimCamera:
+    r"""A :class:`FrameSource` of rendered frames (see the module docstring).
 
     ``camera_model`` is a :class:`~foveate.control.cameras.Perspective` or
     :class:`~foveate.control.cameras.Catadioptric`; ``rig`` ``"pan_tilt"`` or ``"omni"``;
     ``pose_at(t_s)`` the true joint angles at ``t_s``; ``clock`` the time base
     (:class:`~foveate.sim_backend.clock.SimClock` or ``MonotonicClock``). Frames are
-    :class:`SimFrame` unless ``frame_factory(image, t_capture_s, seq)`` makes them (pass
-    ``foveate.drivers.interfaces.Frame``). The trajectory runs on world time
+    :class:`~foveate.drivers.interfaces.Frame`\ s. The trajectory runs on world time
     ``clock time - world_t0_s`` (default: the clock time at construction, so that a scenario
     starts with the camera even on a monotonic clock); frame stamps, ``pose_at`` and
     :meth:`truth` use clock time.
     """
-
-    @overload
-    def __init__(
-        self: SimCamera[SimFrame],
-        camera_model: Perspective | Catadioptric,
-        rig: str,
-        pose_at: Callable[[float], ArrayLike],
-        trajectory: Trajectory,
-        clock: Clock,
-        config: SimCameraConfig | None = None,
-        *,
-        frame_factory: None = None,
-        world_t0_s: float | None = None,
-    ) -> None: ...
-
-    @overload
-    def __init__(
-        self: SimCamera[FrameT],
-        camera_model: Perspective | Catadioptric,
-        rig: str,
-        pose_at: Callable[[float], ArrayLike],
-        trajectory: Trajectory,
-        clock: Clock,
-        config: SimCameraConfig | None = None,
-        *,
-        frame_factory: FrameFactory[FrameT],
-        world_t0_s: float | None = None,
-    ) -> None: ...
 
     def __init__(
         self,
@@ -360,7 +292,6 @@ class SimCamera(Generic[FrameT]):
         clock: Clock,
         config: SimCameraConfig | None = None,
         *,
-        frame_factory: FrameFactory[FrameT] | None = None,
         world_t0_s: float | None = None,
     ) -> None:
         if not isinstance(camera_model, Perspective | Catadioptric):
@@ -385,9 +316,6 @@ class SimCamera(Generic[FrameT]):
         self.config = config if config is not None else SimCameraConfig()
         if not isinstance(self.config, SimCameraConfig):
             raise _bad("config", config, "a SimCameraConfig")
-        self._make_frame = cast(
-            "FrameFactory[FrameT]", frame_factory if frame_factory is not None else SimFrame
-        )
         cfg = self.config
         self._shape = (cfg.height_px, cfg.width_px)
         self._background = _texture(
@@ -402,7 +330,7 @@ class SimCamera(Generic[FrameT]):
         self._closed = False
         self._k_first = 0
         self._last_k: int | None = None
-        self._last_frame: FrameT | None = None
+        self._last_frame: Frame | None = None
         self._dropped = 0
         self._injections: list[_Injection] = []
 
@@ -622,7 +550,7 @@ class SimCamera(Generic[FrameT]):
         image[rows, cols] = patch
         return image
 
-    def render(self, t_exposure_s: float, seq: int | None = None) -> FrameT:
+    def render(self, t_exposure_s: float, seq: int | None = None) -> Frame:
         """The frame exposed from ``t_exposure_s`` (``seq`` defaults to its frame index).
 
         ``t_capture_s`` is mid-exposure; with ``"old_timestamps"`` injected at the current
@@ -635,7 +563,7 @@ class SimCamera(Generic[FrameT]):
         t_capture = float(t_exposure_s) + 0.5 * self.config.exposure_s
         if self._active("old_timestamps", self.clock.now_s()):
             t_capture -= OLD_TIMESTAMP_OFFSET_S
-        return self._make_frame(image, t_capture, k)
+        return Frame(image, t_capture, k)
 
     # --- FrameSource ------------------------------------------------------------------
 
@@ -677,7 +605,7 @@ class SimCamera(Generic[FrameT]):
         cfg = self.config
         return math.floor((now_s - cfg.latency_s) * cfg.fps + _EPS_FRAME)
 
-    def latest(self, timeout_s: float = 0.0) -> FrameT | None:
+    def latest(self, timeout_s: float = 0.0) -> Frame | None:
         """The newest available frame not returned before, else None.
 
         With ``timeout_s > 0`` and no new frame, waits (``clock.sleep_until``; with a
@@ -704,7 +632,7 @@ class SimCamera(Generic[FrameT]):
             target = min(deadline, now + 0.5 / self.config.fps)
         return None
 
-    def _poll(self) -> FrameT | None:
+    def _poll(self) -> Frame | None:
         with self._lock:
             if self._closed or not self._started:
                 return None

@@ -18,6 +18,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
+from foveate.control.errors import FoveateError
+
 logger = logging.getLogger(__name__)
 
 #: Dictionaries for :func:`render_marker` and the marker detector, by name.
@@ -26,7 +28,7 @@ DICTIONARY_NAMES: tuple[str, ...] = tuple(
 )
 
 
-class TargetRenderError(ValueError):
+class TargetRenderError(FoveateError, ValueError):
     """Invalid arguments for a target renderer."""
 
 

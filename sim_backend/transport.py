@@ -35,6 +35,7 @@ from typing import Any, Protocol
 
 import serial
 
+from foveate.control.errors import FoveateError
 from foveate.sim_backend.wire_faults import Reply
 
 logger = logging.getLogger(__name__)
@@ -66,11 +67,11 @@ class ByteBus(Protocol):
         ...
 
 
-class TransportError(OSError):
+class TransportError(FoveateError, OSError):
     """The transport could not be set up (pty, symlink) or is closed."""
 
 
-class BusRegistryError(KeyError):
+class BusRegistryError(FoveateError, KeyError):
     """No bus registered under a ``foveate-sim://`` name, or the name is taken."""
 
 

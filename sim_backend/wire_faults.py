@@ -37,6 +37,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from foveate.control.errors import FoveateError
+
 logger = logging.getLogger(__name__)
 
 __all__ = [
@@ -63,7 +65,7 @@ class Reply:
     source_id: int | None = None
 
 
-class WireFaultError(ValueError):
+class WireFaultError(FoveateError, ValueError):
     """A wire fault specification is invalid (names the offending key or value)."""
 
 

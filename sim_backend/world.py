@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from foveate.control.errors import FoveateError
 from foveate.control.types import FloatArray
 
 logger = logging.getLogger(__name__)
@@ -55,7 +56,7 @@ __all__ = [
 DIFF_STEP_S = 1e-4
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(FoveateError, ValueError):
     """An unknown trajectory kind or an invalid trajectory parameter."""
 
 

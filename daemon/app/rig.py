@@ -10,26 +10,29 @@ true pose.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
-from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from foveate.control.cameras import Catadioptric, Perspective
+from foveate.control.cameras import CameraModel, Catadioptric, Perspective
 from foveate.control.estimators import ConstantVelocityKalman
-from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics
+from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
 from foveate.control.types import FloatArray
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
-from foveate.daemon.core.controllers import Controller, make_controller
+from foveate.daemon.core.controllers import Controller, Truth, make_controller
 from foveate.daemon.core.loop import LoopSettings, TrackingLoop
 from foveate.daemon.core.perception import Perception
 from foveate.drivers.detectors import make_detector
 from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
-from foveate.drivers.interfaces import Clock, Detector, Frame, FrameSource
+from foveate.drivers.interfaces import Clock, Detector, FrameSource
+
+if TYPE_CHECKING:
+    from foveate.sim_backend.sim_camera import SimCamera
 
 log = logging.getLogger(__name__)
 
@@ -53,11 +56,11 @@ def camera_model(cfg: Config) -> Camera:
             [0.0, 0.0, 1.0],
         ]
     )
-    if c.model == "perspective":
+    if c.model is CameraModel.PERSPECTIVE:
         return Perspective(K, c.distortion)
-    if c.model == "parabolic":
+    if c.model is CameraModel.PARABOLIC:
         return Catadioptric.parabolic(c.mirror_p, K)
-    if c.model == "hyperbolic":
+    if c.model is CameraModel.HYPERBOLIC:
         return Catadioptric.hyperbolic(c.mirror_d, c.mirror_p, K)
     return Catadioptric.elliptical(c.mirror_d, c.mirror_p, K)
 
@@ -98,33 +101,6 @@ def detector(cfg: Config, cam: Camera) -> Detector:
         raise ConfigError(f"detector.{getattr(exc, 'name', 'kind')}", str(exc)) from exc
 
 
-class TruePose:
-    """Samples the emulated servos' true joint angles, to render frames at past times."""
-
-    def __init__(self, sample: Any, horizon: int = 4000) -> None:
-        self._sample = sample
-        self._t: deque[float] = deque(maxlen=horizon)
-        self._q: deque[FloatArray] = deque(maxlen=horizon)
-
-    def record(self, t_s: float) -> None:
-        if self._t and t_s <= self._t[-1]:
-            return
-        self._t.append(t_s)
-        self._q.append(self._sample())
-
-    def at(self, t_s: float) -> FloatArray:
-        if not self._t or t_s >= self._t[-1]:
-            q: FloatArray = self._sample()
-            return q
-        ts = np.fromiter(self._t, float)
-        i = int(np.searchsorted(ts, t_s))
-        if i == 0:
-            return self._q[0].copy()
-        w = (t_s - ts[i - 1]) / (ts[i] - ts[i - 1])
-        out: FloatArray = (1 - w) * self._q[i - 1] + w * self._q[i]
-        return out
-
-
 @dataclass
 class SimParts:
     """The mock plant of a simulated rig."""
@@ -133,7 +109,7 @@ class SimParts:
     pty: Any
     camera: Any
     trajectory: Any
-    true_pose: TruePose
+    true_pose: Any
 
 
 @dataclass
@@ -154,6 +130,29 @@ class Rig:
     sim: SimParts | None = None
     events: list[Event] = field(default_factory=list)
 
+    truth: Truth | None = None
+
+    def make_controller(self, name: str, cfg: Config | None = None) -> Controller:
+        """A controller of kind ``name`` with the gains of ``cfg`` (default: the current)."""
+        cfg = cfg or self.config
+        return controller_for(name, cfg, self.kinematics, derive(cfg, self.camera), self.truth)
+
+    def apply(self, cfg: Config) -> None:
+        """Apply the live keys of ``cfg`` (tracking, estimator) to the running parts.
+
+        The values derived from them come from :func:`derive`, as at start-up.
+        """
+        d = derive(cfg, self.camera)
+        controller = controller_for(cfg.tracking.controller, cfg, self.kinematics, d, self.truth)
+        self.config = cfg
+        self.controller = self.loop.controller = controller
+        self.behaviour.cfg = behaviour_config(cfg, controller.saccades)
+        self.desired_px = d.desired_px
+        self.loop.x_d = d.x_d
+        self.loop.kf.q = cfg.estimator.accel_psd
+        self.loop.kf.r = d.meas_sigma_rad
+        self.loop.s = dataclasses.replace(self.loop.s, meas_sigma_rad=d.meas_sigma_rad)
+
     def close(self, torque_off: bool = False) -> None:
         try:
             self.head.close(torque_off=torque_off)
@@ -170,7 +169,7 @@ def sim_plant(
 ) -> SimParts:
     """The mock plant of a simulated config: emulated bus on a pty, and the camera."""
     from foveate.sim_backend.bus import Bus, WireTiming
-    from foveate.sim_backend.sim_camera import SimCamera, SimCameraConfig
+    from foveate.sim_backend.sim_camera import SimCamera, SimCameraConfig, TruePose
     from foveate.sim_backend.transport import PtyBus
     from foveate.sim_backend.world import make_trajectory
 
@@ -206,9 +205,7 @@ def sim_plant(
         dictionary=cfg.detector.dictionary,
         background_seed=cfg.sim.seed,
     )
-    camera = SimCamera(
-        cam, cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg, frame_factory=Frame
-    )
+    camera = SimCamera(cam, cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg)
     pty = PtyBus(bus, link=link)
     return SimParts(bus, pty, camera, trajectory, true_pose)
 
@@ -227,6 +224,69 @@ def behaviour_config(cfg: Config, saccades: bool) -> BehaviourConfig:
         lost_action=t.lost_action,
         saccades=saccades,
     )
+
+
+@dataclass(frozen=True)
+class Derived:
+    """The values computed from the config's live keys: here only, for start-up and reload.
+
+    ``px_per_rad`` is the image scale near the axis: ``K[0,0]`` for a perspective camera,
+    ``K[0,0]·(m−l)`` for a catadioptric one (Eq. 54), which turns the pixel keys
+    (``deadband_px``, ``meas_sigma_px``) into angles.
+    """
+
+    px_per_rad: float
+    deadband_rad: float
+    meas_sigma_rad: float
+    desired_px: FloatArray
+    x_d: FloatArray
+
+
+def derive(cfg: Config, cam: Camera) -> Derived:
+    """The derived values of ``cfg`` for the camera model ``cam``."""
+    scale = cam.m - cam.l if isinstance(cam, Catadioptric) else 1.0
+    px_per_rad = float(cam.K[0, 0] * scale)
+    t = cfg.tracking
+    desired_px = (
+        np.array(t.desired_px, dtype=float)
+        if t.desired_px
+        else np.array([cam.K[0, 2], cam.K[1, 2]], dtype=float)
+    )
+    return Derived(
+        px_per_rad=px_per_rad,
+        deadband_rad=t.deadband_px / px_per_rad,
+        meas_sigma_rad=cfg.estimator.meas_sigma_px / px_per_rad,
+        desired_px=desired_px,
+        x_d=np.asarray(cam.to_normalized(desired_px), dtype=float),
+    )
+
+
+def controller_for(
+    name: str, cfg: Config, kin: Kinematics, d: Derived, truth: Truth | None
+) -> Controller:
+    """The controller ``name`` with the gains of ``cfg``; the oracle needs ``truth``."""
+    t = cfg.tracking
+    return make_controller(
+        name,
+        kin,
+        position_gain=t.pursuit_position_gain,
+        deadband_rad=d.deadband_rad,
+        pid=(t.pid_kp, t.pid_ki, t.pid_kd),
+        truth=truth,
+        decoupled_gain=t.decoupled_position_gain,
+    )
+
+
+def sim_truth(camera: SimCamera) -> Truth:
+    """The oracle's view of a simulated camera: the target's true world angles and rates."""
+
+    def truth(t_s: float) -> tuple[FloatArray, FloatArray] | None:
+        tr = camera.truth(t_s)
+        if not tr.visible:
+            return None
+        return np.asarray(tr.omega, dtype=float), np.asarray(tr.omega_dot, dtype=float)
+
+    return truth
 
 
 def build(cfg: Config, clock: Clock | None = None) -> Rig:
@@ -267,52 +327,28 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         clock=clock,
     )
     kin: Kinematics
-    if cfg.rig.kind == "pan_tilt":
+    if cfg.rig.kind is RigKind.PAN_TILT:
         kin = PanTiltKinematics()
     else:
         if not isinstance(cam, Catadioptric):
             raise ConfigError("camera.model", "the omni rig needs a catadioptric camera")
         kin = OmniKinematics(cam)
-    t = cfg.tracking
-    truth = None
-    if sim is not None:
-        sim_camera = sim.camera
-
-        def truth(t_s: float) -> tuple[FloatArray, FloatArray] | None:
-            tr = sim_camera.truth(t_s)
-            if not tr.visible:
-                return None
-            return np.asarray(tr.omega, dtype=float), np.asarray(tr.omega_dot, dtype=float)
-
-    controller = make_controller(
-        t.controller,
-        kin,
-        position_gain=t.pursuit_position_gain,
-        deadband_rad=t.deadband_px / _focal(cam),
-        pid=(t.pid_kp, t.pid_ki, t.pid_kd),
-        truth=truth,
-        decoupled_gain=t.decoupled_position_gain,
-    )
+    truth = sim_truth(sim.camera) if sim is not None else None
+    d = derive(cfg, cam)
+    controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
     events: list[Event] = []
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
-    desired_px = (
-        np.array(t.desired_px, dtype=float)
-        if t.desired_px
-        else np.array([cam.K[0, 2], cam.K[1, 2]])
-    )
-    x_d = cam.to_normalized(desired_px)
-    f = _focal(cam)
     estimator = ConstantVelocityKalman(
-        accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=cfg.estimator.meas_sigma_px / f
+        accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad
     )
     perception = Perception(source, det, threaded=not clock.simulated)
     settings = LoopSettings(
         rate_hz=cfg.loop.rate_hz,
         stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
         command_lead_s=cfg.loop.command_lead_s,
-        x_d=x_d,
+        x_d=d.x_d,
         home_rad=np.array([math.radians(a.home_deg) for a in cfg.axes]),
-        meas_sigma_rad=cfg.estimator.meas_sigma_px / f,
+        meas_sigma_rad=d.meas_sigma_rad,
         sched_fifo_priority=cfg.loop.sched_fifo_priority,
         rearm_after_late_s=max(0.005, cfg.bus.watchdog_ms / 2000.0),
     )
@@ -338,9 +374,10 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         controller,
         behaviour,
         loop,
-        desired_px,
+        d.desired_px,
         sim,
         events,
+        truth,
     )
     try:
         head.connect()
@@ -349,10 +386,6 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         rig.close()
         raise
     return rig
-
-
-def _focal(cam: Camera) -> float:
-    return float(cam.K[0, 0] * (cam.m - cam.l if isinstance(cam, Catadioptric) else 1.0))
 
 
 def _real_source(cfg: Config) -> FrameSource:

@@ -23,13 +23,14 @@ from typing import Any
 import numpy as np
 import zmq
 
+from foveate.control.errors import FoveateError
 from foveate.daemon.config.schema import Config, ConfigError, load
-from foveate.daemon.core.controllers import make_controller
+from foveate.daemon.core.behaviour import State
 
 log = logging.getLogger(__name__)
 
 
-class CommandError(ValueError):
+class CommandError(FoveateError, ValueError):
     """A command was refused; the message says why."""
 
 
@@ -194,30 +195,13 @@ class Daemon:
 
     def set_controller(self, name: str) -> dict[str, Any]:
         rig = self.rig
-        t = self.cfg.tracking
-        truth = getattr(rig.loop.controller, "truth", None)
-        if name == "oracle" and truth is None:
-            if rig.sim is None:
-                raise CommandError("'oracle' needs the true target: simulated rigs only")
-            cam = rig.sim.camera
-
-            def truth(t_s: float) -> Any:
-                tr = cam.truth(t_s)
-                return None if not tr.visible else (tr.omega, tr.omega_dot)
-
+        if name == "oracle" and rig.truth is None:
+            raise CommandError("'oracle' needs the true target: simulated rigs only")
         try:
-            ctrl = make_controller(
-                name,
-                rig.kinematics,
-                position_gain=t.pursuit_position_gain,
-                deadband_rad=rig.loop.controller.deadband_rad,
-                pid=(t.pid_kp, t.pid_ki, t.pid_kd),
-                truth=truth,
-                decoupled_gain=t.decoupled_position_gain,
-            )
+            ctrl = rig.make_controller(name)
         except ValueError as exc:
             raise CommandError(str(exc)) from exc
-        rig.loop.controller = ctrl
+        rig.controller = rig.loop.controller = ctrl
         rig.behaviour.cfg = dataclasses.replace(rig.behaviour.cfg, saccades=ctrl.saccades)
         self.reporter.controller = name
         self._event("controller", controller=name)
@@ -251,7 +235,7 @@ class Daemon:
         return {"desired_px": px.tolist(), "desired_norm": norm.tolist()}
 
     def home(self) -> dict[str, Any]:
-        if self.rig.behaviour.state.value == "FAULT":
+        if self.rig.behaviour.state is State.FAULT:
             raise CommandError("the head is in FAULT: clear it first (reboot_servo)")
         rep = self.rig.head.command_position(self.rig.loop.s.home_rad)
         self.rig.loop.paused = True
@@ -348,24 +332,17 @@ class Daemon:
 
     def _apply_live(self, cfg: Config) -> None:
         """Apply the keys that may change while running: tracking, estimator, status rate."""
-        from foveate.daemon.app.rig import behaviour_config
-
         rig = self.rig
-        f = float(rig.camera.K[0, 0])
-        self.set_controller(cfg.tracking.controller)
-        rig.loop.controller.deadband_rad = cfg.tracking.deadband_px / f
-        rig.behaviour.cfg = behaviour_config(cfg, rig.loop.controller.saccades)
-        if cfg.tracking.desired_px:
-            u, v = cfg.tracking.desired_px
-            self.set_desired(u_px=u, v_px=v)
-        else:
-            self.set_desired(u_px=float(rig.camera.K[0, 2]), v_px=float(rig.camera.K[1, 2]))
-        sigma = cfg.estimator.meas_sigma_px / f
-        rig.loop.kf.q = cfg.estimator.accel_psd
-        rig.loop.kf.r = sigma
-        rig.loop.s = dataclasses.replace(rig.loop.s, meas_sigma_rad=sigma)
+        try:
+            rig.apply(cfg)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from exc
+        self.reporter.controller = cfg.tracking.controller
+        self.reporter.desired_px = rig.desired_px
         self.reporter.period_s = 1.0 / cfg.status.rate_hz
         self.reporter.snapshot_s = cfg.status.snapshot_s
+        self._event("controller", controller=cfg.tracking.controller)
+        self._event("desired", desired_px=rig.desired_px.tolist())
 
     def _event(self, kind: str, **fields: Any) -> None:
         if self.reporter is not None:

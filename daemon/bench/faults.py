@@ -18,13 +18,14 @@ import json
 import math
 import random
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
 
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config, ConfigError
+from foveate.daemon.core.behaviour import State
 from foveate.daemon.io.reporter import image_error_px
 
 PURSUIT = {
@@ -109,7 +110,7 @@ def bus_noise(duration_s: float = 60.0) -> dict[str, Any]:
 
 
 def servo_overload() -> dict[str, Any]:
-    from foveate.sim_backend.servo import HardwareFault
+    from foveate.drivers.control_tables import HardwareFault
 
     r = _Run(_cfg())
     try:
@@ -120,11 +121,11 @@ def servo_overload() -> dict[str, Any]:
         t_inject = r.rig.clock.now_s()
         r.sim.bus.servo(2).inject_hardware_fault(HardwareFault.OVERLOAD)
         r.run(0.3)
-        fault_events = [e for e in r.rig.events if e.new.value == "FAULT"]
+        fault_events = [e for e in r.rig.events if e.new is State.FAULT]
         detect_ms = 1000.0 * (fault_events[0].t_s - t_inject) if fault_events else None
         stopped = abs(r.sim.bus.servo(1).output_velocity_rad_s()) < 0.01
         r.run(1.0)
-        still_fault = r.rig.behaviour.state.value == "FAULT"
+        still_fault = r.rig.behaviour.state is State.FAULT
         r.rig.head.reboot(2, wait_s=3.0)  # recovery only on request
         r.rig.loop.clear_fault()
         r.run(1.0)
@@ -152,7 +153,7 @@ def camera_fault(kind: str) -> dict[str, Any]:
         r.run(1.5)
         late = [x for x in r.records if x.t_s > t0 + 0.5]
         moved = max((float(np.max(np.abs(x.q_dot))) for x in late), default=0.0)
-        lost = any(e.new.value == "LOST" and e.t_s > t0 for e in r.rig.events)
+        lost = any(e.new is State.LOST and e.t_s > t0 for e in r.rig.events)
         stale = r.rig.loop.stats.stale_frames
         repeated = r.rig.perception.repeated + r.rig.perception.out_of_order
     finally:
@@ -226,9 +227,8 @@ def command_fuzz(n: int = 10_000, seed: int = 1) -> dict[str, Any]:
     }
 
 
-def config_fuzz() -> dict[str, Any]:
-    cases = 0
-    named = 0
+def bad_documents() -> Iterator[tuple[str, Any, dict[str, Any]]]:
+    """``(key, value, document)`` for every invalid value of every key (tables aside)."""
     for section, cls in [*config_mod.SECTIONS.items(), ("axes", config_mod.AxisSection)]:
         hints = typing.get_type_hints(cls)
         for f in dataclasses.fields(cls):
@@ -240,15 +240,20 @@ def config_fuzz() -> dict[str, Any]:
                     doc: dict[str, Any] = {
                         "axes": [{"name": "pan", f.name: value}, {"name": "tilt", "id": 2}]
                     }
-                    key = f"axes[0].{f.name}"
+                    yield f"axes[0].{f.name}", value, doc
                 else:
-                    doc = {section: {f.name: value}}
-                    key = f"{section}.{f.name}"
-                cases += 1
-                try:
-                    config_mod.from_dict(doc)
-                except ConfigError as exc:
-                    named += exc.key == key and key in str(exc)
+                    yield f"{section}.{f.name}", value, {section: {f.name: value}}
+
+
+def config_fuzz() -> dict[str, Any]:
+    cases = 0
+    named = 0
+    for key, _value, doc in bad_documents():
+        cases += 1
+        try:
+            config_mod.from_dict(doc)
+        except ConfigError as exc:
+            named += exc.key == key and key in str(exc)
     return {
         "name": "config-fuzz",
         "passed": cases > 0 and named == cases,

@@ -27,6 +27,24 @@ from foveate.daemon.config import schema as config_mod
 CONFIGS = ((200.0, 1_000_000), (200.0, 4_000_000), (500.0, 1_000_000), (500.0, 4_000_000))
 
 
+#: The columns of the real-time table in ``docs/benchmarks.md`` (keys of each row).
+TABLE_COLUMNS = (
+    "loop_hz_target",
+    "loop_hz",
+    "baud",
+    "lateness_p50_us",
+    "lateness_p99_us",
+    "lateness_max_us",
+    "compute_p50_us",
+    "compute_p99_us",
+    "latency_p50_ms",
+    "latency_p99_ms",
+    "cpu_pct",
+    "bus_cycle_us",
+    "wire_limit_us",
+)
+
+
 def cycle_limit_s(baud: int, n_servos: int = 2) -> float:
     """Wire time of one head cycle: fast sync read of 8 bytes per servo + sync write."""
     from foveate.sim_backend import protocol2 as p2

@@ -24,6 +24,7 @@ import numpy as np
 
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config
+from foveate.daemon.core.behaviour import State
 from foveate.daemon.io.reporter import image_error_px
 
 log = logging.getLogger(__name__)
@@ -242,11 +243,11 @@ def run_once(cfg: Config, duration_s: float) -> RunResult:
             out.settle_ms = 1000.0 * (state["after_saccade"] - state["saccade_start"])
 
     def on_event(ev: Any) -> None:
-        if ev.new.value == "SACCADE" and state["saccade_start"] is None:
+        if ev.new is State.SACCADE and state["saccade_start"] is None:
             state["saccade_start"] = ev.t_s
-        if ev.old.value == "SACCADE" and state["after_saccade"] is None:
+        if ev.old is State.SACCADE and state["after_saccade"] is None:
             state["after_saccade"] = ev.t_s
-        if ev.new.value == "LOST":
+        if ev.new is State.LOST:
             out.lost_events += 1
 
     rig.loop.on_tick = on_tick
@@ -286,22 +287,26 @@ def _r(v: Any) -> float:
     return round(float(v), 3)
 
 
-def table(runs: Sequence[dict[str, Any]]) -> str:
-    cols = (
-        "scenario",
-        "controller",
-        "rms_px",
-        "p95_px",
-        "max_px",
-        "on_target_pct",
-        "saccade_residual_px",
-        "settle_ms",
-        "lost_events",
-        "bus_errors",
-    )
+#: The columns of the scoreboard's table (a subset of each run's JSON keys).
+TABLE_COLUMNS = (
+    "scenario",
+    "controller",
+    "rms_px",
+    "p95_px",
+    "max_px",
+    "on_target_pct",
+    "saccade_residual_px",
+    "settle_ms",
+    "lost_events",
+    "bus_errors",
+)
+
+
+def table(runs: Sequence[dict[str, Any]], cols: Sequence[str] = TABLE_COLUMNS) -> str:
+    """A Markdown table of ``runs`` (dicts) in the columns ``cols``; ``—`` for None."""
     lines = [" | ".join(cols), " | ".join("---" for _ in cols)]
     for r in runs:
-        lines.append(" | ".join("—" if r[c] is None else str(r[c]) for c in cols))
+        lines.append(" | ".join("—" if r.get(c) is None else str(r.get(c)) for c in cols))
     return "\n".join("| " + line + " |" for line in lines)
 
 

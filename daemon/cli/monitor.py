@@ -30,6 +30,7 @@ from typing import Any, TextIO
 
 import zmq
 
+from foveate.control.errors import FoveateError
 from foveate.daemon.io.reporter import one_line
 from foveate.daemon.io.status import SCHEMA_ID
 
@@ -81,7 +82,7 @@ _HIDE_CURSOR = "\x1b[?25l"
 _SHOW_CURSOR = "\x1b[?25h"
 
 
-class MalformedMessageError(ValueError):
+class MalformedMessageError(FoveateError, ValueError):
     """A status-stream message that cannot be shown (bad framing, JSON or fields)."""
 
 

@@ -16,7 +16,14 @@ import sys
 import threading
 from typing import Any
 
-from foveate.daemon.config.schema import EX_CONFIG, Config, ConfigError, load, load_default
+from foveate.daemon.config.schema import (
+    EX_CONFIG,
+    Config,
+    ConfigError,
+    StopAction,
+    load,
+    load_default,
+)
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +162,7 @@ def run(
             notifier.stopping()
             if live:
                 sys.stdout.write("\n")
-            torque_off = cfg.service.on_stop == "torque_off"
+            torque_off = cfg.service.on_stop is StopAction.TORQUE_OFF
             try:
                 daemon.stop_head(torque_off)  # the head first
             finally:

@@ -39,15 +39,15 @@ import argparse
 import json
 import logging
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler
 
+from foveate.drivers import control_tables as ct
 from foveate.drivers.dynamixel_port import PortError, PortHandler, ftdi_latency_ms
 from foveate.drivers.dynamixel_registers import HW_ERROR_BITS, P1_ERROR_BITS
-from foveate.sim_backend import control_tables as ct
 
 log = logging.getLogger(__name__)
 
@@ -191,7 +191,7 @@ def register_baud_bps(protocol: int, value: int) -> int | None:
     return P1_BAUD_REGISTER_HIGH.get(value)
 
 
-def _decode_bits(bits: int, names: dict[int, str]) -> list[str]:
+def _decode_bits(bits: int, names: Mapping[int, str]) -> list[str]:
     return [names.get(b, f"bit{b}") for b in range(8) if bits & (1 << b)]
 
 

@@ -13,6 +13,7 @@ to radians by the code that uses them.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -21,11 +22,24 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
+from foveate.control.cameras import CameraModel
+from foveate.control.errors import FoveateError
+from foveate.control.kinematics import RigKind
+from foveate.daemon.core.behaviour import LostAction
+from foveate.daemon.core.controllers import ControllerKind
+
 #: Exit status for a configuration error (EX_CONFIG from sysexits.h).
 EX_CONFIG = 78
 
 
-class ConfigError(ValueError):
+class StopAction(enum.StrEnum):
+    """What the daemon does to the head when it is stopped (``service.on_stop``)."""
+
+    HOLD = "hold"  # stopped, torque on: the head holds its pose
+    TORQUE_OFF = "torque_off"  # stopped, then torque off
+
+
+class ConfigError(FoveateError, ValueError):
     """A configuration value is missing, unknown or out of range; names the key."""
 
     def __init__(self, key: str, message: str) -> None:
@@ -42,7 +56,12 @@ def key(
     choices: Sequence[Any] | None = None,
     length: int | None = None,
 ) -> Any:
-    """Declare a config key: default, one-line doc and constraints."""
+    """Declare a config key: default, one-line doc and constraints.
+
+    An enum default makes the key take the enum's values (its choices).
+    """
+    if isinstance(default, enum.Enum) and choices is None:
+        choices = tuple(m.value for m in type(default))
     meta = {"doc": doc, "min": min, "max": max, "choices": choices, "length": length}
     if isinstance(default, list | dict):
         factory: Callable[[], Any] = lambda: type(default)(default)  # noqa: E731
@@ -55,7 +74,7 @@ def key(
 
 @dataclass(frozen=True)
 class RigConfig:
-    kind: str = key("pan_tilt", "rig kinematics", choices=("pan_tilt", "omni"))
+    kind: RigKind = key(RigKind.PAN_TILT, "rig kinematics")
     simulated: bool = key(
         True, "run against the emulated bus and the simulated camera instead of hardware"
     )
@@ -134,11 +153,7 @@ class CameraSection:
     distortion: list[float] = key(
         [0.0, 0.0, 0.0, 0.0, 0.0], "k1 k2 p1 p2 k3 when no calibration file is given", length=5
     )
-    model: str = key(
-        "perspective",
-        "camera model",
-        choices=("perspective", "parabolic", "hyperbolic", "elliptical"),
-    )
+    model: CameraModel = key(CameraModel.PERSPECTIVE, "camera model")
     mirror_p: float = key(0.5, "catadioptric mirror latus-rectum parameter p", min=1e-6, max=100)
     mirror_d: float = key(1.0, "catadioptric mirror foci distance d", min=1e-6, max=100)
     exposure_s: float = key(0.004, "exposure time (simulated camera)", min=0, max=1)
@@ -186,9 +201,7 @@ class LoopSection:
 
 @dataclass(frozen=True)
 class TrackingSection:
-    controller: str = key(
-        "exact", "control law", choices=("exact", "decoupled", "pixel-pid", "oracle")
-    )
+    controller: ControllerKind = key(ControllerKind.EXACT, "control law")
     desired_px: list[float] = key(
         [], "desired image point (u, v); empty = the principal point", length=None
     )
@@ -211,13 +224,13 @@ class TrackingSection:
     deadband_px: float = key(0.3, "errors below this are not corrected", min=0, max=50)
     lost_after_s: float = key(0.15, "no detection for this long: LOST", min=0.01, max=10)
     coast_s: float = key(0.3, "LOST: keep following the estimate for this long", min=0, max=10)
-    lost_action: str = key("home", "LOST after the timeout", choices=("hold", "home", "search"))
+    lost_action: LostAction = key(LostAction.HOME, "LOST after the timeout")
     lost_timeout_s: float = key(2.0, "LOST: hold this long before lost_action", min=0, max=600)
     pid_kp: float = key(
         48.0, "pixel-pid: proportional gain, (rad/s) per normalized unit", min=0, max=1000
     )
-    pid_ki: float = key(16.0, "pixel-pid: integral gain", min=0, max=1000)
-    pid_kd: float = key(0.05, "pixel-pid: derivative gain", min=0, max=1000)
+    pid_ki: float = key(4.8, "pixel-pid: integral gain, per second", min=0, max=1000)
+    pid_kd: float = key(0.167, "pixel-pid: derivative gain, seconds", min=0, max=1000)
 
 
 @dataclass(frozen=True)
@@ -262,9 +275,7 @@ class SecuritySection:
 
 @dataclass(frozen=True)
 class ServiceSection:
-    on_stop: str = key(
-        "hold", "what SIGTERM does to the head before exiting", choices=("hold", "torque_off")
-    )
+    on_stop: StopAction = key(StopAction.HOLD, "what SIGTERM does to the head before exiting")
     notify: bool = key(True, "speak the systemd notify protocol when NOTIFY_SOCKET is set")
 
 
@@ -346,6 +357,10 @@ def _allowed(meta: Mapping[str, Any], typ: Any) -> str:
     return f"{_article(name)} {name}"
 
 
+def _is_enum(typ: Any) -> bool:
+    return isinstance(typ, type) and issubclass(typ, enum.Enum)
+
+
 def _check_scalar(path: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any:
     if typ is bool:
         if not isinstance(value, bool):
@@ -360,11 +375,13 @@ def _check_scalar(path: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> A
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(path, f"{value!r} is not allowed; expected a finite number")
-    elif typ is str and not isinstance(value, str):
-        raise ConfigError(path, f"{value!r} is not allowed; expected a string")
+    elif (typ is str or _is_enum(typ)) and not isinstance(value, str):
+        raise ConfigError(path, f"{value!r} is not allowed; expected {_allowed(meta, str)}")
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         raise ConfigError(path, f"{value!r} is not allowed; expected {_allowed(meta, typ)}")
+    if _is_enum(typ):
+        return typ(value)
     lo, hi = meta.get("min"), meta.get("max")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise ConfigError(path, f"{value!r} is out of range; expected {_allowed(meta, typ)}")
@@ -468,9 +485,9 @@ def _cross_check(cfg: Config) -> None:
                 f"{cam.latency_s} is shorter than the exposure ({cam.exposure_s}); latency "
                 "runs from the start of exposure",
             )
-    if cfg.rig.kind == "omni" and cfg.camera.model == "perspective":
+    if cfg.rig.kind is RigKind.OMNI and cfg.camera.model is CameraModel.PERSPECTIVE:
         raise ConfigError("camera.model", "the omni rig needs a catadioptric camera model")
-    if cfg.tracking.controller == "oracle" and not cfg.rig.simulated:
+    if cfg.tracking.controller is ControllerKind.ORACLE and not cfg.rig.simulated:
         raise ConfigError(
             "tracking.controller", "'oracle' needs the true target: simulated rigs only"
         )
@@ -507,7 +524,7 @@ def reference() -> list[tuple[str, str, Any, str]]:
         hints = get_type_hints(cls)
         for f in dataclasses.fields(cls):
             if f.default is not dataclasses.MISSING:
-                default: Any = f.default
+                default: Any = f.default.value if isinstance(f.default, enum.Enum) else f.default
             else:
                 default = f.default_factory()  # type: ignore[operator]
             rows.append(
@@ -534,7 +551,7 @@ def reference_markdown() -> str:
         "the key, the value and what is allowed; `foveate check-config FILE` runs the same",
         "validation alone. Shipped examples: `config/*.toml`.",
         "",
-        "This file is generated from the declarations in `daemon/config.py`",
+        "This file is generated from the declarations in `daemon/config/schema.py`",
         "(`python -m foveate.daemon.config > docs/config.md`).",
         "",
     ]

@@ -30,6 +30,14 @@ class State(enum.Enum):
     STOPPED = "STOPPED"
 
 
+class LostAction(enum.StrEnum):
+    """What LOST does once the target has been gone for ``lost_timeout_s``."""
+
+    HOLD = "hold"  # stay where the head is
+    HOME = "home"  # go to the home pose, then IDLE
+    SEARCH = "search"  # sweep around where the target was lost
+
+
 class Action(enum.Enum):
     """What the loop must do with the head this tick."""
 
@@ -51,7 +59,7 @@ class BehaviourConfig:
     lost_after_s: float
     coast_s: float
     lost_timeout_s: float
-    lost_action: str  # hold | home | search
+    lost_action: LostAction
     saccades: bool = True
 
 
@@ -162,9 +170,9 @@ class Behaviour:
         lost_for = t_s - self.since_s
         if lost_for < c.coast_s:
             return Action.COAST
-        if lost_for < c.coast_s + c.lost_timeout_s or c.lost_action == "hold":
+        if lost_for < c.coast_s + c.lost_timeout_s or c.lost_action is LostAction.HOLD:
             return Action.HOLD
-        if c.lost_action == "home":
+        if c.lost_action is LostAction.HOME:
             self._go(State.IDLE, t_s, "lost: going home")
             return Action.HOME
         return Action.SEARCH

@@ -16,11 +16,13 @@ command (pursuit); the loop clamps and sends it.
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from foveate.control.errors import FoveateError
 from foveate.control.estimators import Estimate
 from foveate.control.kinematics import Kinematics
 from foveate.control.types import FloatArray
@@ -174,6 +176,7 @@ class PixelPidController(Controller):
     def reset(self) -> None:
         self.integral: FloatArray | None = None
         self.prev: FloatArray | None = None
+        self.prev_t_s: float | None = None
         self.out: FloatArray | None = None
 
     def _error(self, inp: TickInput) -> FloatArray | None:
@@ -200,35 +203,58 @@ class PixelPidController(Controller):
             return self.out  # hold the last output between frames
         if self.integral is None:
             self.integral = np.zeros_like(e)
-        dt = inp.dt_s if self.prev is None else max(inp.dt_s, 1e-3)
+        # The output is held between measurements: I and D act on the time between them.
+        dt = inp.dt_s if self.prev_t_s is None else max(inp.t_s - self.prev_t_s, 1e-3)
         self.integral = np.clip(self.integral + e * dt, -0.5, 0.5)
         de = np.zeros_like(e) if self.prev is None else (e - self.prev) / dt
-        self.prev = e
+        self.prev, self.prev_t_s = e, inp.t_s
         self.out = self.kp * e + self.ki * self.integral + self.kd * de
         return self.out
 
 
+class UnknownControllerError(FoveateError, ValueError):
+    """No controller of that name."""
+
+
+class OracleUnavailableError(FoveateError, ValueError):
+    """The oracle was asked for where the true target is not known (hardware)."""
+
+
+class ControllerKind(enum.StrEnum):
+    """The control laws (``tracking.controller``)."""
+
+    EXACT = "exact"  # the paper's laws on the Kalman estimate
+    DECOUPLED = "decoupled"  # the classical approximation (Eq. 56)
+    PIXEL_PID = "pixel-pid"  # PID on the pixel error
+    ORACLE = "oracle"  # the exact laws on the true target (simulation only)
+
+
 def make_controller(
-    name: str,
+    name: ControllerKind | str,
     kin: Kinematics,
     *,
     position_gain: float,
     deadband_rad: float = 0.0,
-    pid: tuple[float, float, float] = (48.0, 16.0, 0.05),
+    pid: tuple[float, float, float] = (48.0, 4.8, 0.167),
     truth: Truth | None = None,
     decoupled_gain: float | None = None,
 ) -> Controller:
-    """Build a controller by its config name."""
-    if name == "exact":
+    """Build a controller by its kind (or its config name)."""
+    try:
+        kind = ControllerKind(name)
+    except ValueError:
+        known = ", ".join(k.value for k in ControllerKind)
+        raise UnknownControllerError(f"unknown controller {name!r}; known: {known}") from None
+    if kind is ControllerKind.EXACT:
         return ExactController(kin, position_gain, deadband_rad)
-    if name == "decoupled":
+    if kind is ControllerKind.DECOUPLED:
         return DecoupledController(
             kin, position_gain if decoupled_gain is None else decoupled_gain, deadband_rad
         )
-    if name == "pixel-pid":
+    if kind is ControllerKind.PIXEL_PID:
         return PixelPidController(kin, *pid)
-    if name == "oracle":
-        if truth is None:
-            raise ValueError("the oracle controller needs the true target (simulation only)")
-        return OracleController(kin, position_gain, truth, deadband_rad)
-    raise ValueError(f"unknown controller {name!r}; known: exact, decoupled, pixel-pid, oracle")
+    if truth is None:
+        raise OracleUnavailableError(
+            "the oracle controller needs the true target (simulation only)"
+        )
+    return OracleController(kin, position_gain, truth, deadband_rad)

@@ -15,6 +15,7 @@ slack time.
 
 from __future__ import annotations
 
+import enum
 import gc
 import logging
 import math
@@ -29,14 +30,23 @@ import numpy as np
 
 from foveate.control.estimators import ConstantVelocityKalman, Estimate
 from foveate.control.kinematics import Kinematics
+from foveate.control.pose_history import PoseHistory
 from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
-from foveate.daemon.core.pose_history import PoseHistory
 from foveate.drivers.interfaces import Clock, Head, HeadState
 
 log = logging.getLogger(__name__)
+
+
+class CommandMode(enum.StrEnum):
+    """The kind of the last command written to the head (the status's ``command.mode``)."""
+
+    NONE = "none"  # nothing sent yet
+    POSITION = "position"  # a saccade or home goal
+    VELOCITY = "velocity"  # pursuit, coast, hold or search
+    STOP = "stop"  # stopped by a fault
 
 
 @dataclass(frozen=True)
@@ -136,7 +146,7 @@ class TrackingLoop:
         self._px: FloatArray | None = None
         self._saccade_goal: FloatArray | None = None
         self._search_t0: float | None = None
-        self._last_command: dict[str, Any] = {"mode": "none"}
+        self._last_command: dict[str, Any] = {"mode": CommandMode.NONE}
         self._failures = 0
         self.fault_reason: str | None = None
         self.last_record: TickRecord | None = None
@@ -151,7 +161,7 @@ class TrackingLoop:
         state = self.head.read_state()
         self._last_state = state
         if state.fresh:
-            self.history.add(state)
+            self.history.add(state.t_s, state.positions_rad, state.velocities_rad_s)
             if self._failures >= self.s.fault_after_failures // 2 + 1:
                 self._rearm()  # long enough silent for the servos' watchdog to expire
             self._failures = 0
@@ -265,7 +275,7 @@ class TrackingLoop:
                 rep = self.head.command_position(goal)
                 self._saccade_goal = rep.sent
                 self._last_command = {
-                    "mode": "position",
+                    "mode": CommandMode.POSITION,
                     "q_rad": rep.sent.tolist(),
                     "clamped": list(rep.clamped),
                 }
@@ -282,7 +292,7 @@ class TrackingLoop:
                 self.kf.t_s = None  # forget the target
                 self._x = self._q_at_x = self._x_dot = self._q_dot_at_x = None
                 self._last_command = {
-                    "mode": "position",
+                    "mode": CommandMode.POSITION,
                     "q_rad": rep.sent.tolist(),
                     "clamped": list(rep.clamped),
                 }
@@ -312,9 +322,12 @@ class TrackingLoop:
             log.warning("could not re-arm the head after bus failures: %s", exc)
 
     def _velocity(self, v: FloatArray) -> None:
+        if not np.all(np.isfinite(v)):  # never drive the head with a non-finite command
+            self.stats.singular += 1
+            v = np.zeros(self.kin.n_axes)
         rep = self.head.command_velocity(v)
         self._last_command = {
-            "mode": "velocity",
+            "mode": CommandMode.VELOCITY,
             "q_dot_rad_s": rep.sent.tolist(),
             "clamped": list(rep.clamped),
         }
@@ -332,7 +345,7 @@ class TrackingLoop:
             except Exception as exc2:  # noqa: BLE001
                 log.error("torque off failed too: %s", exc2)
         self._saccade_goal = None
-        self._last_command = {"mode": "stop"}
+        self._last_command = {"mode": CommandMode.STOP}
         self.fault_reason = reason
         self.behaviour.fault(t, reason)
         log.error("FAULT: %s", reason)

@@ -139,8 +139,9 @@ from typing import Any, Protocol
 import numpy as np
 import zmq
 
+from foveate.control.errors import FoveateError
 from foveate.daemon.config.schema import Config, ConfigError
-from foveate.daemon.io.status import is_loopback
+from foveate.daemon.io.security import check_bind, is_loopback
 
 log = logging.getLogger(__name__)
 
@@ -162,14 +163,13 @@ class Curve(Protocol):
         """Set the CURVE options (and ZAP) on ``socket`` before it is bound."""
 
 
-class RequestError(ValueError):
+class RequestError(FoveateError, ValueError):
     """A request was refused before it reached the daemon; the message says why."""
 
 
 def check_command_endpoint(endpoint: str, *, authenticated: bool = False) -> None:
     """Raise :class:`ConfigError` for ``commands.endpoint`` unless it may be bound:
     tcp/ipc/inproc, and loopback unless ``authenticated`` (CURVE)."""
-    from foveate.daemon.io.security import check_bind
 
     check_bind("commands.endpoint", endpoint, authenticated)
 

@@ -16,6 +16,7 @@ systemd's ``LoadCredential=``).
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import os
 import stat
@@ -104,10 +105,19 @@ def load_allowed_clients(
 
 
 def is_loopback(endpoint: str) -> bool:
-    """True for ``ipc://``/``inproc://`` and loopback TCP endpoints (see ``status``)."""
-    from foveate.daemon.io.status import is_loopback as _is_loopback
-
-    return _is_loopback(endpoint)
+    """True for ``ipc://``/``inproc://`` endpoints and TCP endpoints on a loopback address."""
+    parts = urlsplit(endpoint)
+    if parts.scheme in ("ipc", "inproc"):
+        return True
+    if parts.scheme != "tcp":
+        return False
+    host = (parts.hostname or "").strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def check_bind(key: str, endpoint: str, curve: object = None) -> None:

@@ -9,21 +9,17 @@ Sending never blocks the loop: the socket has a small high-water mark and sends 
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import logging
 import math
 from importlib import resources
-from typing import TYPE_CHECKING, Any
-from urllib.parse import urlsplit
+from typing import Any
 
 import numpy as np
 import zmq
 
 from foveate.daemon.config.schema import ConfigError
-
-if TYPE_CHECKING:
-    from foveate.daemon.io.security import CurveServer
+from foveate.daemon.io.security import CurveServer, check_bind, is_loopback
 
 log = logging.getLogger(__name__)
 
@@ -35,22 +31,6 @@ def schema() -> dict[str, Any]:
     text = resources.files("foveate.daemon.io").joinpath("status.schema.json").read_text("utf-8")
     data: dict[str, Any] = json.loads(text)
     return data
-
-
-def is_loopback(endpoint: str) -> bool:
-    """True for ``ipc://``/``inproc://`` endpoints and TCP endpoints on a loopback address."""
-    parts = urlsplit(endpoint)
-    if parts.scheme in ("ipc", "inproc"):
-        return True
-    if parts.scheme != "tcp":
-        return False
-    host = (parts.hostname or "").strip("[]")
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def _jsonable(v: Any) -> Any:
@@ -78,7 +58,6 @@ class StatusPublisher:
         context: zmq.Context[Any] | None = None,
         curve: CurveServer | None = None,
     ):
-        from foveate.daemon.io.security import check_bind
 
         check_bind("status.endpoint", endpoint, curve)
         if context is None and curve is not None:

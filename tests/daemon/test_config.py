@@ -7,33 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from foveate.daemon.bench.faults import bad_values
+from foveate.daemon.bench.faults import bad_documents
 from foveate.daemon.config import schema as C
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _cases():
-    import typing
-
-    for section, cls in [*C.SECTIONS.items(), ("axes", C.AxisSection)]:
-        hints = typing.get_type_hints(cls)
-        for f in dataclasses.fields(cls):
-            typ = hints[f.name]
-            if typing.get_origin(typ) is dict:
-                continue
-            for v in bad_values(f, typ):
-                yield section, f.name, v
-
-
-@pytest.mark.parametrize("section, name, value", list(_cases()))
-def test_every_bad_value_names_its_key(section: str, name: str, value: object) -> None:
-    if section == "axes":
-        doc = {"axes": [{"name": "pan", name: value}, {"name": "tilt", "id": 2}]}
-        key = f"axes[0].{name}"
-    else:
-        doc = {section: {name: value}}
-        key = f"{section}.{name}"
+@pytest.mark.parametrize("key, value, doc", list(bad_documents()))
+def test_every_bad_value_names_its_key(key: str, value: object, doc: dict) -> None:
     with pytest.raises(C.ConfigError) as info:
         C.from_dict(doc)
     assert info.value.key == key

@@ -144,6 +144,40 @@ def test_reload_applies_the_tracking_keys(tmp_path) -> None:
         daemon.shutdown()
 
 
+def test_reload_of_a_catadioptric_rig_keeps_the_derived_angles(tmp_path) -> None:
+    """Deadband and measurement sigma are pixels over the angular scale K[0,0]·(m−l) of
+    the mirror (Eq. 54), at start-up and after a reload alike."""
+    from pathlib import Path
+
+    from foveate.daemon.app.service import Daemon
+    from foveate.daemon.config import schema as config_mod
+
+    text = (Path(__file__).resolve().parents[2] / "config" / "sim-omni.toml").read_text()
+    text = text.replace("mirror_p = 0.5", "mirror_p = 1.5")  # m - l = 2p: a scale of 3
+    text += (
+        "\n[status]\nendpoint = 'tcp://127.0.0.1:*'\n\n[commands]\nendpoint = 'tcp://127.0.0.1:*'\n"
+    )
+    path = tmp_path / "omni.toml"
+    path.write_text(text)
+    cfg = config_mod.load(path)
+    daemon = Daemon(cfg, config_path=str(path))
+    daemon.start()
+    try:
+        rig = daemon.rig
+        cam = rig.camera
+        px_per_rad = cam.K[0, 0] * (cam.m - cam.l)
+        assert abs(cam.m - cam.l - 3.0) < 1e-12  # the scale matters on this rig
+        deadband = cfg.tracking.deadband_px / px_per_rad
+        sigma = cfg.estimator.meas_sigma_px / px_per_rad
+        before = (rig.loop.controller.deadband_rad, rig.loop.kf.r, rig.loop.s.meas_sigma_rad)
+        assert np.allclose(before, [deadband, sigma, sigma], rtol=1e-12)
+        daemon.reload()
+        after = (rig.loop.controller.deadband_rad, rig.loop.kf.r, rig.loop.s.meas_sigma_rad)
+        assert after == before
+    finally:
+        daemon.shutdown()
+
+
 def test_search_sweeps_both_sides_of_where_it_started(sim_rig) -> None:
     sim = {
         "trajectory": "occlusion",

@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 
 from foveate.daemon.cli import main as cli
 from foveate.daemon.cli import scan as scan_cli
+from foveate.drivers.control_tables import HardwareFault
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
-from foveate.sim_backend.servo import HardwareFault
 from foveate.sim_backend.transport import PtyBus
 
 P2_SERVOS = {1: "XM430-W350", 2: "XL430-W250", 7: "MX-28(2.0)"}

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from foveate.sim_backend.servo import HardwareFault
+from foveate.drivers.control_tables import HardwareFault
 
 from .conftest import sim_config
 

@@ -15,6 +15,7 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
+from foveate.drivers.control_tables import HardwareFault
 from foveate.drivers.dynamixel_head import (
     AxisConfig,
     BusConfig,
@@ -25,7 +26,6 @@ from foveate.drivers.dynamixel_head import (
 from foveate.drivers.interfaces import Fault
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
-from foveate.sim_backend.servo import HardwareFault
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
 PAN = AxisConfig("pan", 1, "XM430-W350", -2.5, 2.5, 4.0, max_acceleration_rad_s2=40.0)

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from foveate.drivers.control_tables import get_model
 from foveate.drivers.dynamixel_registers import FAMILIES, family_of
-from foveate.sim_backend.control_tables import get_model
 
 
 @pytest.mark.parametrize(

@@ -6,12 +6,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from foveate.sim_backend import control_tables as ct
+from foveate.drivers import control_tables as ct
 from foveate.sim_backend import protocol1 as p1
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import (
     Bus,
-    BusError,
+    BusSetupError,
     Reply,
     UnknownServoError,
     WireTiming,
@@ -67,11 +67,11 @@ def test_add_lookup_remove() -> None:
     clock, bus = make_bus(("XM430-W350", 3), ("XL330-M288", 1))
     assert bus.ids == [1, 3]
     assert bus.servo(3).model.name == "XM430-W350"
-    with pytest.raises(BusError, match="servo id 3 is already on the bus"):
+    with pytest.raises(BusSetupError, match="servo id 3 is already on the bus"):
         bus.add("XL430-W250", 3)
-    with pytest.raises(BusError, match="AX-12A speaks protocol 1"):
+    with pytest.raises(BusSetupError, match="AX-12A speaks protocol 1"):
         bus.add("AX-12A", 5)
-    with pytest.raises(BusError, match="not in 0..252"):
+    with pytest.raises(BusSetupError, match="not in 0..252"):
         bus.add("XM430-W350", 253)
     removed = bus.remove_servo(1)
     assert removed.model.name == "XL330-M288" and bus.ids == [3]

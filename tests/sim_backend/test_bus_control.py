@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from foveate.drivers.control_tables import HardwareFault
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.bus_cli import main as cli_main
 from foveate.sim_backend.clock import SimClock
@@ -18,7 +19,6 @@ from foveate.sim_backend.control_server import (
     control_request,
     handle_request,
 )
-from foveate.sim_backend.servo import HardwareFault
 from foveate.sim_backend.wire_faults import FaultKind
 
 

@@ -1,4 +1,4 @@
-"""Structure and behaviour of the control tables in ``foveate.sim_backend.control_tables``."""
+"""Structure and behaviour of the control tables in ``foveate.drivers.control_tables``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from foveate.sim_backend.control_tables import (
+from foveate.drivers.control_tables import (
     MODELS,
     Field,
     ModelSpec,

@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterator
 import dynamixel_sdk as sdk
 import pytest
 
-from foveate.sim_backend import control_tables as ct
+from foveate.drivers import control_tables as ct
 from foveate.sim_backend import protocol1 as p1
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock

@@ -15,8 +15,8 @@ from collections.abc import Callable, Iterator
 import dynamixel_sdk as sdk
 import pytest
 
+from foveate.drivers import control_tables as ct
 from foveate.drivers.interfaces import MonotonicClock
-from foveate.sim_backend import control_tables as ct
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
 from foveate.sim_backend.clock import SimClock

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from foveate.drivers.control_tables import ModelSpec, get_model
 from foveate.sim_backend.clock import SimClock
-from foveate.sim_backend.control_tables import ModelSpec, get_model
 from foveate.sim_backend.servo import (
     COAST_DECELERATION_RAD_S2,
     OVERLOAD_DETECT_S,

@@ -21,11 +21,10 @@ from foveate.drivers.marker_detector import MarkerDetector
 from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.sim_camera import (
     OLD_TIMESTAMP_OFFSET_S,
-    PoseHistory,
     SimCamera,
     SimCameraConfig,
     SimCameraError,
-    SimFrame,
+    TruePose,
 )
 from foveate.sim_backend.world import FastCrossing, Still, Trajectory, make_trajectory
 
@@ -61,7 +60,6 @@ def perspective_camera(
         trajectory,
         SimClock(),
         SimCameraConfig(**cfg),  # type: ignore[arg-type]
-        frame_factory=Frame,
     )
 
 
@@ -74,7 +72,6 @@ def omni_camera(trajectory: Trajectory, alpha: float, **cfg: object) -> SimCamer
         trajectory,
         SimClock(),
         SimCameraConfig(**cfg),  # type: ignore[arg-type]
-        frame_factory=Frame,
     )
 
 
@@ -360,7 +357,7 @@ def test_rendering_is_cheap() -> None:
 # --- frame timing -------------------------------------------------------------------------
 
 
-def timed_camera(clock: SimClock, **cfg: object) -> SimCamera[SimFrame]:
+def timed_camera(clock: SimClock, **cfg: object) -> SimCamera:
     return SimCamera(
         Perspective.from_focal(500, 320, 240),
         "pan_tilt",
@@ -382,7 +379,7 @@ def test_latency_newest_only_dropped_and_seq() -> None:
     clock.set(0.03)
     f0 = sc.latest()
     assert f0 is not None and f0.seq == 0 and f0.t_capture_s == pytest.approx(0.002)
-    assert isinstance(f0, SimFrame)
+    assert isinstance(f0, Frame)
     assert sc.latest() is None  # not returned twice
     clock.set(0.03 + 3 / 50 + 0.001)  # frames 1, 2, 3 are out: only 3 is returned
     f3 = sc.latest()
@@ -439,21 +436,23 @@ def test_latest_on_the_real_clock() -> None:
     assert len(seqs) == 3 and seqs == sorted(set(seqs))
 
 
-def test_pose_history_interpolates_recorded_poses() -> None:
-    h = PoseHistory(max_age_s=1.0)
-    with pytest.raises(SimCameraError, match="no samples"):
-        h(0.0)
-    h.record(0.0, [0.0, 0.0])
-    h.record(0.1, [0.1, -0.2])
-    np.testing.assert_allclose(h(0.05), [0.05, -0.1])
-    np.testing.assert_allclose(h(-1.0), [0.0, 0.0])
-    np.testing.assert_allclose(h(5.0), [0.1, -0.2])
-    with pytest.raises(SimCameraError, match="t_s"):
-        h.record(0.05, [0.0, 0.0])
+def test_true_pose_interpolates_the_past_and_samples_the_present() -> None:
+    now = [np.array([0.0, 0.0])]
+    pose = TruePose(lambda: now[0], horizon_s=1.0)
+    np.testing.assert_allclose(pose.at(0.0), [0.0, 0.0])  # nothing recorded: the present
+    pose.record(0.0)
+    now[0] = np.array([0.1, -0.2])
+    pose.record(0.1)
+    np.testing.assert_allclose(pose.at(0.05), [0.05, -0.1])
+    np.testing.assert_allclose(pose.at(-1.0), [0.0, 0.0])  # held at the oldest
+    now[0] = np.array([0.3, 0.0])
+    np.testing.assert_allclose(pose.at(5.0), [0.3, 0.0])  # at/after the newest: now
     for k in range(2, 40):
-        h.record(k * 0.1, [k * 0.1, 0.0])
-    np.testing.assert_allclose(h(3.85), [3.85, 0.0])
-    np.testing.assert_allclose(h(0.0), [2.8, 0.0])  # older samples forgotten
+        now[0] = np.array([k * 0.1, 0.0])
+        pose.record(k * 0.1)
+    np.testing.assert_allclose(pose.at(3.85), [3.85, 0.0])
+    oldest = pose.at(0.0)  # samples more than horizon_s before the newest are forgotten
+    assert 3.9 - 1.0 - 0.05 < oldest[0] < 3.9 - 1.0 + 0.05 and oldest[1] == 0.0
 
 
 # --- injected faults ----------------------------------------------------------------------

@@ -1,4 +1,9 @@
-"""Dynamixel control tables as data, transcribed from the ROBOTIS e-manual.
+"""Dynamixel control tables as data, transcribed from the ROBOTIS e-manual: the one table.
+
+Register addresses, sizes, access, areas, factory defaults and ranges are hardware facts;
+this module is their only home. The head driver (:mod:`foveate.drivers.dynamixel_registers`
+derives its small register map from it), ``foveate scan`` and the emulator
+(``foveate.sim_backend``) all read it.
 
 Each supported model is a :class:`ModelSpec`: the ordered tuple of :class:`Field` entries of
 its control table (address, size, access, EEPROM/RAM area, factory default, documented
@@ -17,15 +22,22 @@ listed in ``docs/control_tables.md``. Conventions used throughout:
 * ``signed`` is ``True`` for registers that hold a two's complement value. The Protocol 1.0
   speed/load registers use a direction bit (bit 10), not two's complement, so they are
   unsigned here.
+
+The status error bits are hardware facts too: :class:`HardwareFault` (the Protocol 2.0
+Hardware Error Status register) and :class:`Protocol1ErrorBit` (the Protocol 1.0 status
+packet's error byte).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import logging
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+
+from foveate.control.errors import FoveateError
 
 logger = logging.getLogger(__name__)
 
@@ -33,29 +45,71 @@ __all__ = [
     "EEPROM",
     "MODELS",
     "RAM",
+    "Access",
+    "Area",
     "Field",
+    "HardwareFault",
     "ModelSpec",
+    "Protocol1ErrorBit",
     "UnknownFieldError",
     "UnknownModelError",
     "get_model",
     "model_by_number",
 ]
 
-EEPROM = "EEPROM"
-RAM = "RAM"
-_ACCESS_VALUES = ("R", "RW")
-_AREA_VALUES = (EEPROM, RAM)
+
+class Access(enum.StrEnum):
+    """Who may write a field: read only, or read and write."""
+
+    R = "R"
+    RW = "RW"
+
+
+class Area(enum.StrEnum):
+    """Where a field lives: non-volatile EEPROM or RAM (reset at power-on / REBOOT)."""
+
+    EEPROM = "EEPROM"
+    RAM = "RAM"
+
+
+EEPROM = Area.EEPROM
+RAM = Area.RAM
+_R, _RW = Access.R, Access.RW
+_ACCESS_VALUES = tuple(Access)
+_AREA_VALUES = tuple(Area)
 _SIZES = (1, 2, 4)
 
 
-class UnknownModelError(KeyError):
+class HardwareFault(enum.Enum):
+    """Hardware errors; values are the Hardware Error Status bits (Protocol 2.0)."""
+
+    INPUT_VOLTAGE = 0x01
+    OVERHEATING = 0x04
+    MOTOR_ENCODER = 0x08
+    ELECTRICAL_SHOCK = 0x10
+    OVERLOAD = 0x20
+
+
+class Protocol1ErrorBit(enum.IntFlag):
+    """Bits of the Protocol 1.0 status packet's error byte (bit 7 is always 0)."""
+
+    INPUT_VOLTAGE = 0x01
+    ANGLE_LIMIT = 0x02
+    OVERHEATING = 0x04
+    RANGE = 0x08
+    CHECKSUM = 0x10
+    OVERLOAD = 0x20
+    INSTRUCTION = 0x40
+
+
+class UnknownModelError(FoveateError, KeyError):
     """No control table is known for the requested model name or model number."""
 
     def __str__(self) -> str:
         return str(self.args[0]) if self.args else ""
 
 
-class UnknownFieldError(KeyError):
+class UnknownFieldError(FoveateError, KeyError):
     """The model's control table has no field with the requested name."""
 
     def __str__(self) -> str:
@@ -70,8 +124,8 @@ class Field:
         name: canonical snake_case name, e.g. ``"goal_position"``.
         address: first byte of the field in the control table.
         size: width in bytes (1, 2 or 4); multi-byte values are little endian.
-        access: ``"R"`` (read only) or ``"RW"``.
-        area: ``"EEPROM"`` (non-volatile) or ``"RAM"``.
+        access: :class:`Access` (``"R"`` read only or ``"RW"``).
+        area: :class:`Area` (``"EEPROM"`` non-volatile or ``"RAM"``).
         default: factory default / power-on value, ``None`` where the e-manual gives "-".
         minimum: documented lower bound, ``None`` where no range is documented.
         maximum: documented upper bound, ``None`` where no range is documented.
@@ -82,8 +136,8 @@ class Field:
     name: str
     address: int
     size: int
-    access: str
-    area: str
+    access: Access
+    area: Area
     default: int | None
     minimum: int | None
     maximum: int | None
@@ -197,8 +251,8 @@ def _f(
     name: str,
     address: int,
     size: int,
-    access: str,
-    area: str,
+    access: Access,
+    area: Area,
     default: int | None = None,
     minimum: int | None = None,
     maximum: int | None = None,
@@ -262,96 +316,96 @@ def _protocol2_fields(v: _P2Values) -> tuple[Field, ...]:
     acc_unit = "214.577 rev/min^2 (velocity-based profile) or 1 ms (time-based profile)"
     pos_unit = f"{_PULSE} (position mode bound: min/max_position_limit)"
     out: list[Field] = [
-        _f("model_number", 0, 2, "R", e, v.model_number),
-        _f("model_information", 2, 4, "R", e),
-        _f("firmware_version", 6, 1, "R", e),
-        _f("id", 7, 1, "RW", e, 1, 0, 252),
-        _f("baud_rate", 8, 1, "RW", e, 1, 0, v.baud_rate_max),
-        _f("return_delay_time", 9, 1, "RW", e, 250, 0, 254, "2 us"),
-        _f("drive_mode", 10, 1, "RW", e, 0, 0, v.drive_mode_max),
-        _f("operating_mode", 11, 1, "RW", e, 3, 0, 16),
+        _f("model_number", 0, 2, _R, e, v.model_number),
+        _f("model_information", 2, 4, _R, e),
+        _f("firmware_version", 6, 1, _R, e),
+        _f("id", 7, 1, _RW, e, 1, 0, 252),
+        _f("baud_rate", 8, 1, _RW, e, 1, 0, v.baud_rate_max),
+        _f("return_delay_time", 9, 1, _RW, e, 250, 0, 254, "2 us"),
+        _f("drive_mode", 10, 1, _RW, e, 0, 0, v.drive_mode_max),
+        _f("operating_mode", 11, 1, _RW, e, 3, 0, 16),
         # Range column says 0 ~ 252 with default 255; the description documents 253 ~ 255
         # as "secondary ID disabled", so the full 0 ~ 255 is stored.
-        _f("secondary_id", 12, 1, "RW", e, 255, 0, 255),
-        _f("protocol_type", 13, 1, "RW", e, 2, v.protocol_type_min, v.protocol_type_max),
-        _f("homing_offset", 20, 4, "RW", e, 0, -1_044_479, 1_044_479, _PULSE, signed=True),
-        _f("moving_threshold", 24, 4, "RW", e, 10, 0, 1023, _RPM),
-        _f("temperature_limit", 31, 1, "RW", e, v.temperature_limit, 0, 100, "1 degC"),
-        _f("max_voltage_limit", 32, 2, "RW", e, v.max_voltage_limit, vmin, vmax, "0.1 V"),
-        _f("min_voltage_limit", 34, 2, "RW", e, v.min_voltage_limit, vmin, vmax, "0.1 V"),
-        _f("pwm_limit", 36, 2, "RW", e, 885, 0, 885, "0.113 %"),
+        _f("secondary_id", 12, 1, _RW, e, 255, 0, 255),
+        _f("protocol_type", 13, 1, _RW, e, 2, v.protocol_type_min, v.protocol_type_max),
+        _f("homing_offset", 20, 4, _RW, e, 0, -1_044_479, 1_044_479, _PULSE, signed=True),
+        _f("moving_threshold", 24, 4, _RW, e, 10, 0, 1023, _RPM),
+        _f("temperature_limit", 31, 1, _RW, e, v.temperature_limit, 0, 100, "1 degC"),
+        _f("max_voltage_limit", 32, 2, _RW, e, v.max_voltage_limit, vmin, vmax, "0.1 V"),
+        _f("min_voltage_limit", 34, 2, _RW, e, v.min_voltage_limit, vmin, vmax, "0.1 V"),
+        _f("pwm_limit", 36, 2, _RW, e, 885, 0, 885, "0.113 %"),
     ]
     if v.current_limit is not None:
         out.append(
-            _f("current_limit", 38, 2, "RW", e, v.current_limit, 0, v.current_limit, v.current_unit)
+            _f("current_limit", 38, 2, _RW, e, v.current_limit, 0, v.current_limit, v.current_unit)
         )
     if v.acceleration_limit:
-        out.append(_f("acceleration_limit", 40, 4, "RW", e, 32767, 0, 32767, "214.577 rev/min^2"))
+        out.append(_f("acceleration_limit", 40, 4, _RW, e, 32767, 0, 32767, "214.577 rev/min^2"))
     out += [
-        _f("velocity_limit", 44, 4, "RW", e, v.velocity_limit, 0, v.velocity_limit_max, _RPM),
-        _f("max_position_limit", 48, 4, "RW", e, 4095, 0, 4095, _PULSE),
-        _f("min_position_limit", 52, 4, "RW", e, 0, 0, 4095, _PULSE),
+        _f("velocity_limit", 44, 4, _RW, e, v.velocity_limit, 0, v.velocity_limit_max, _RPM),
+        _f("max_position_limit", 48, 4, _RW, e, 4095, 0, 4095, _PULSE),
+        _f("min_position_limit", 52, 4, _RW, e, 0, 0, 4095, _PULSE),
     ]
     if v.external_ports:
-        out += [_f(f"external_port_mode_{i + 1}", 56 + i, 1, "RW", e, 3, 0, 3) for i in range(3)]
+        out += [_f(f"external_port_mode_{i + 1}", 56 + i, 1, _RW, e, 3, 0, 3) for i in range(3)]
     if v.startup_configuration:
-        out.append(_f("startup_configuration", 60, 1, "RW", e, 0, 0, 3))
+        out.append(_f("startup_configuration", 60, 1, _RW, e, 0, 0, 3))
     if v.pwm_slope:
-        out.append(_f("pwm_slope", 62, 1, "RW", e, 140, 1, 255, "1.977 mV/ms"))
+        out.append(_f("pwm_slope", 62, 1, _RW, e, 140, 1, 255, "1.977 mV/ms"))
     out += [
-        _f("shutdown", 63, 1, "RW", e, v.shutdown),
-        _f("torque_enable", 64, 1, "RW", r, 0, 0, 1),
-        _f("led", 65, 1, "RW", r, 0, 0, 1),
-        _f("status_return_level", 68, 1, "RW", r, 2, 0, 2),
-        _f("registered_instruction", 69, 1, "R", r, 0, 0, 1),
-        _f("hardware_error_status", 70, 1, "R", r, 0),
-        _f("velocity_i_gain", 76, 2, "RW", r, v.velocity_i_gain, 0, 16383),
-        _f("velocity_p_gain", 78, 2, "RW", r, v.velocity_p_gain, 0, 16383),
-        _f("position_d_gain", 80, 2, "RW", r, v.position_d_gain, 0, 16383),
-        _f("position_i_gain", 82, 2, "RW", r, v.position_i_gain, 0, 16383),
-        _f("position_p_gain", 84, 2, "RW", r, v.position_p_gain, 0, 16383),
-        _f("feedforward_2nd_gain", 88, 2, "RW", r, 0, 0, 16383),
-        _f("feedforward_1st_gain", 90, 2, "RW", r, 0, 0, 16383),
+        _f("shutdown", 63, 1, _RW, e, v.shutdown),
+        _f("torque_enable", 64, 1, _RW, r, 0, 0, 1),
+        _f("led", 65, 1, _RW, r, 0, 0, 1),
+        _f("status_return_level", 68, 1, _RW, r, 2, 0, 2),
+        _f("registered_instruction", 69, 1, _R, r, 0, 0, 1),
+        _f("hardware_error_status", 70, 1, _R, r, 0),
+        _f("velocity_i_gain", 76, 2, _RW, r, v.velocity_i_gain, 0, 16383),
+        _f("velocity_p_gain", 78, 2, _RW, r, v.velocity_p_gain, 0, 16383),
+        _f("position_d_gain", 80, 2, _RW, r, v.position_d_gain, 0, 16383),
+        _f("position_i_gain", 82, 2, _RW, r, v.position_i_gain, 0, 16383),
+        _f("position_p_gain", 84, 2, _RW, r, v.position_p_gain, 0, 16383),
+        _f("feedforward_2nd_gain", 88, 2, _RW, r, 0, 0, 16383),
+        _f("feedforward_1st_gain", 90, 2, _RW, r, 0, 0, 16383),
         # Range column: 1 ~ 127 (20 ms). 0 (documented as "disable, clear error") is stored
         # as the minimum so the default lies in range; the firmware itself writes -1 when
         # the watchdog expires.
-        _f("bus_watchdog", 98, 1, "RW", r, 0, 0, 127, "20 ms (-1 = expired)", signed=True),
-        _f("goal_pwm", 100, 2, "RW", r, None, -885, 885, "0.113 % (bound: pwm_limit)", signed=True),
+        _f("bus_watchdog", 98, 1, _RW, r, 0, 0, 127, "20 ms (-1 = expired)", signed=True),
+        _f("goal_pwm", 100, 2, _RW, r, None, -885, 885, "0.113 % (bound: pwm_limit)", signed=True),
     ]
     if v.current_limit is not None:
-        out.append(_f("goal_current", 102, 2, "RW", r, None, -cur, cur, cur_unit, signed=True))
+        out.append(_f("goal_current", 102, 2, _RW, r, None, -cur, cur, cur_unit, signed=True))
     out += [
-        _f("goal_velocity", 104, 4, "RW", r, None, -vel, vel, vel_unit, signed=True),
-        _f("profile_acceleration", 108, 4, "RW", r, 0, 0, 32767, acc_unit),
-        _f("profile_velocity", 112, 4, "RW", r, 0, 0, 32767, f"{_RPM} or 1 ms (time-based)"),
+        _f("goal_velocity", 104, 4, _RW, r, None, -vel, vel, vel_unit, signed=True),
+        _f("profile_acceleration", 108, 4, _RW, r, 0, 0, 32767, acc_unit),
+        _f("profile_velocity", 112, 4, _RW, r, 0, 0, 32767, f"{_RPM} or 1 ms (time-based)"),
         # Position mode: min_position_limit ~ max_position_limit (0 ~ 4,095).
         # Extended position mode: -1,048,575 ~ 1,048,575, the static bound stored here.
-        _f("goal_position", 116, 4, "RW", r, None, -1_048_575, 1_048_575, pos_unit, signed=True),
-        _f("realtime_tick", 120, 2, "R", r, None, 0, 32767, "1 ms"),
-        _f("moving", 122, 1, "R", r, 0, 0, 1),
-        _f("moving_status", 123, 1, "R", r, 0),
-        _f("present_pwm", 124, 2, "R", r, None, None, None, "0.113 %", signed=True),
+        _f("goal_position", 116, 4, _RW, r, None, -1_048_575, 1_048_575, pos_unit, signed=True),
+        _f("realtime_tick", 120, 2, _R, r, None, 0, 32767, "1 ms"),
+        _f("moving", 122, 1, _R, r, 0, 0, 1),
+        _f("moving_status", 123, 1, _R, r, 0),
+        _f("present_pwm", 124, 2, _R, r, None, None, None, "0.113 %", signed=True),
     ]
     if v.current_limit is not None:
         out.append(
-            _f("present_current", 126, 2, "R", r, None, None, None, v.current_unit, signed=True)
+            _f("present_current", 126, 2, _R, r, None, None, None, v.current_unit, signed=True)
         )
     else:
         lim = v.present_load_range
         lo = None if lim is None else -lim
-        out.append(_f("present_load", 126, 2, "R", r, None, lo, lim, "0.1 %", signed=True))
+        out.append(_f("present_load", 126, 2, _R, r, None, lo, lim, "0.1 %", signed=True))
     out += [
-        _f("present_velocity", 128, 4, "R", r, None, None, None, _RPM, signed=True),
-        _f("present_position", 132, 4, "R", r, None, None, None, _PULSE, signed=True),
-        _f("velocity_trajectory", 136, 4, "R", r, None, None, None, _RPM, signed=True),
-        _f("position_trajectory", 140, 4, "R", r, None, None, None, _PULSE, signed=True),
-        _f("present_input_voltage", 144, 2, "R", r, None, None, None, "0.1 V"),
-        _f("present_temperature", 146, 1, "R", r, None, None, None, "1 degC"),
+        _f("present_velocity", 128, 4, _R, r, None, None, None, _RPM, signed=True),
+        _f("present_position", 132, 4, _R, r, None, None, None, _PULSE, signed=True),
+        _f("velocity_trajectory", 136, 4, _R, r, None, None, None, _RPM, signed=True),
+        _f("position_trajectory", 140, 4, _R, r, None, None, None, _PULSE, signed=True),
+        _f("present_input_voltage", 144, 2, _R, r, None, None, None, "0.1 V"),
+        _f("present_temperature", 146, 1, _R, r, None, None, None, "1 degC"),
     ]
     if v.backup_ready:
-        out.append(_f("backup_ready", 147, 1, "R", r, None, 0, 1))
+        out.append(_f("backup_ready", 147, 1, _R, r, None, 0, 1))
     if v.external_ports:
-        out += [_f(f"external_port_data_{i + 1}", 152 + 2 * i, 2, "RW", r) for i in range(3)]
+        out += [_f(f"external_port_data_{i + 1}", 152 + 2 * i, 2, _RW, r) for i in range(3)]
     out += _indirect(1, 28, 168, 224, v.indirect_address_max)
     if v.indirect_count == 56:
         out += _indirect(29, 56, 578, 634, v.indirect_address_max)
@@ -364,10 +418,10 @@ def _indirect(first: int, last: int, addr0: int, data0: int, addr_max: int) -> l
     """Indirect Address first..last (2 bytes each) then Indirect Data first..last (1 byte)."""
     n = last - first + 1
     addresses = [
-        _f(f"indirect_address_{first + i}", addr0 + 2 * i, 2, "RW", RAM, data0 + i, 64, addr_max)
+        _f(f"indirect_address_{first + i}", addr0 + 2 * i, 2, _RW, RAM, data0 + i, 64, addr_max)
         for i in range(n)
     ]
-    data = [_f(f"indirect_data_{first + i}", data0 + i, 1, "RW", RAM, 0, 0, 255) for i in range(n)]
+    data = [_f(f"indirect_data_{first + i}", data0 + i, 1, _RW, RAM, 0, 0, 255) for i in range(n)]
     return addresses + data
 
 
@@ -475,40 +529,40 @@ def _ax12a_fields() -> tuple[Field, ...]:
     deg = "0.29 deg"
     speed_unit = "0.111 rpm (joint mode 0~1023; wheel mode 0.1 %, bit 10 = CW)"
     return (
-        _f("model_number", 0, 2, "R", e, 12),
-        _f("firmware_version", 2, 1, "R", e),
-        _f("id", 3, 1, "RW", e, 1, 0, 253),
-        _f("baud_rate", 4, 1, "RW", e, 1, 0, 254),
-        _f("return_delay_time", 5, 1, "RW", e, 250, 0, 254, "2 us"),
-        _f("cw_angle_limit", 6, 2, "RW", e, 0, 0, 1023, deg),
-        _f("ccw_angle_limit", 8, 2, "RW", e, 1023, 0, 1023, deg),
-        _f("temperature_limit", 11, 1, "RW", e, 70, None, None, "1 degC"),
-        _f("min_voltage_limit", 12, 1, "RW", e, 60, 50, 160, "0.1 V"),
-        _f("max_voltage_limit", 13, 1, "RW", e, 140, 50, 160, "0.1 V"),
-        _f("max_torque", 14, 2, "RW", e, 1023, 0, 1023, "0.1 %"),
-        _f("status_return_level", 16, 1, "RW", e, 2, 0, 2),
-        _f("alarm_led", 17, 1, "RW", e, 36),
-        _f("shutdown", 18, 1, "RW", e, 36),
-        _f("torque_enable", 24, 1, "RW", r, 0, 0, 1),
-        _f("led", 25, 1, "RW", r, 0, 0, 1),
-        _f("cw_compliance_margin", 26, 1, "RW", r, 1, 0, 255, deg),
-        _f("ccw_compliance_margin", 27, 1, "RW", r, 1, 0, 255, deg),
-        _f("cw_compliance_slope", 28, 1, "RW", r, 32, 0, 254),
-        _f("ccw_compliance_slope", 29, 1, "RW", r, 32, 0, 254),
-        _f("goal_position", 30, 2, "RW", r, None, 0, 1023, f"{deg} (bound: cw/ccw_angle_limit)"),
-        _f("moving_speed", 32, 2, "RW", r, None, 0, 2047, speed_unit),
+        _f("model_number", 0, 2, _R, e, 12),
+        _f("firmware_version", 2, 1, _R, e),
+        _f("id", 3, 1, _RW, e, 1, 0, 253),
+        _f("baud_rate", 4, 1, _RW, e, 1, 0, 254),
+        _f("return_delay_time", 5, 1, _RW, e, 250, 0, 254, "2 us"),
+        _f("cw_angle_limit", 6, 2, _RW, e, 0, 0, 1023, deg),
+        _f("ccw_angle_limit", 8, 2, _RW, e, 1023, 0, 1023, deg),
+        _f("temperature_limit", 11, 1, _RW, e, 70, None, None, "1 degC"),
+        _f("min_voltage_limit", 12, 1, _RW, e, 60, 50, 160, "0.1 V"),
+        _f("max_voltage_limit", 13, 1, _RW, e, 140, 50, 160, "0.1 V"),
+        _f("max_torque", 14, 2, _RW, e, 1023, 0, 1023, "0.1 %"),
+        _f("status_return_level", 16, 1, _RW, e, 2, 0, 2),
+        _f("alarm_led", 17, 1, _RW, e, 36),
+        _f("shutdown", 18, 1, _RW, e, 36),
+        _f("torque_enable", 24, 1, _RW, r, 0, 0, 1),
+        _f("led", 25, 1, _RW, r, 0, 0, 1),
+        _f("cw_compliance_margin", 26, 1, _RW, r, 1, 0, 255, deg),
+        _f("ccw_compliance_margin", 27, 1, _RW, r, 1, 0, 255, deg),
+        _f("cw_compliance_slope", 28, 1, _RW, r, 32, 0, 254),
+        _f("ccw_compliance_slope", 29, 1, _RW, r, 32, 0, 254),
+        _f("goal_position", 30, 2, _RW, r, None, 0, 1023, f"{deg} (bound: cw/ccw_angle_limit)"),
+        _f("moving_speed", 32, 2, _RW, r, None, 0, 2047, speed_unit),
         # Initial value "ADD 14&15": copied from max_torque at power-on.
-        _f("torque_limit", 34, 2, "RW", r, 1023, 0, 1023, "0.1 % (initialised from max_torque)"),
-        _f("present_position", 36, 2, "R", r, None, None, None, deg),
-        _f("present_speed", 38, 2, "R", r, None, None, None, "0.111 rpm, bit 10 = CW"),
-        _f("present_load", 40, 2, "R", r, None, None, None, "0.1 %, bit 10 = CW"),
-        _f("present_voltage", 42, 1, "R", r, None, None, None, "0.1 V"),
-        _f("present_temperature", 43, 1, "R", r, None, None, None, "1 degC"),
-        _f("registered", 44, 1, "R", r, 0, 0, 1),
-        _f("moving", 46, 1, "R", r, 0, 0, 1),
-        _f("lock", 47, 1, "RW", r, 0, 0, 1),
+        _f("torque_limit", 34, 2, _RW, r, 1023, 0, 1023, "0.1 % (initialised from max_torque)"),
+        _f("present_position", 36, 2, _R, r, None, None, None, deg),
+        _f("present_speed", 38, 2, _R, r, None, None, None, "0.111 rpm, bit 10 = CW"),
+        _f("present_load", 40, 2, _R, r, None, None, None, "0.1 %, bit 10 = CW"),
+        _f("present_voltage", 42, 1, _R, r, None, None, None, "0.1 V"),
+        _f("present_temperature", 43, 1, _R, r, None, None, None, "1 degC"),
+        _f("registered", 44, 1, _R, r, 0, 0, 1),
+        _f("moving", 46, 1, _R, r, 0, 0, 1),
+        _f("lock", 47, 1, _RW, r, 0, 0, 1),
         # "Can choose values from 0x20 to 0x3FF."
-        _f("punch", 48, 2, "RW", r, 32, 32, 1023),
+        _f("punch", 48, 2, _RW, r, 32, 32, 1023),
     )
 
 
@@ -518,42 +572,42 @@ def _mx28_fields() -> tuple[Field, ...]:
     pos_unit = f"{deg} (joint mode bound: cw/ccw_angle_limit)"
     speed_unit = "0.114 rpm (joint mode 0~1023; wheel mode bit 10 = CW)"
     return (
-        _f("model_number", 0, 2, "R", e, 29),
-        _f("firmware_version", 2, 1, "R", e),
-        _f("id", 3, 1, "RW", e, 1, 0, 253),
-        _f("baud_rate", 4, 1, "RW", e, 34, 0, 254),
-        _f("return_delay_time", 5, 1, "RW", e, 250, 0, 254, "2 us"),
-        _f("cw_angle_limit", 6, 2, "RW", e, 0, 0, 4095, deg),
-        _f("ccw_angle_limit", 8, 2, "RW", e, 4095, 0, 4095, deg),
-        _f("temperature_limit", 11, 1, "RW", e, 80, None, None, "1 degC"),
-        _f("min_voltage_limit", 12, 1, "RW", e, 60, 50, 160, "0.1 V"),
-        _f("max_voltage_limit", 13, 1, "RW", e, 160, 50, 160, "0.1 V"),
-        _f("max_torque", 14, 2, "RW", e, 1023, 0, 1023, "0.1 %"),
-        _f("status_return_level", 16, 1, "RW", e, 2, 0, 2),
-        _f("alarm_led", 17, 1, "RW", e, 36),
-        _f("shutdown", 18, 1, "RW", e, 36),
-        _f("multi_turn_offset", 20, 2, "RW", e, 0, -24576, 24576, deg, signed=True),
-        _f("resolution_divider", 22, 1, "RW", e, 1, 1, 4),
-        _f("torque_enable", 24, 1, "RW", r, 0, 0, 1),
-        _f("led", 25, 1, "RW", r, 0, 0, 1),
-        _f("d_gain", 26, 1, "RW", r, 0, 0, 254),
-        _f("i_gain", 27, 1, "RW", r, 0, 0, 254),
-        _f("p_gain", 28, 1, "RW", r, 32, 0, 254),
+        _f("model_number", 0, 2, _R, e, 29),
+        _f("firmware_version", 2, 1, _R, e),
+        _f("id", 3, 1, _RW, e, 1, 0, 253),
+        _f("baud_rate", 4, 1, _RW, e, 34, 0, 254),
+        _f("return_delay_time", 5, 1, _RW, e, 250, 0, 254, "2 us"),
+        _f("cw_angle_limit", 6, 2, _RW, e, 0, 0, 4095, deg),
+        _f("ccw_angle_limit", 8, 2, _RW, e, 4095, 0, 4095, deg),
+        _f("temperature_limit", 11, 1, _RW, e, 80, None, None, "1 degC"),
+        _f("min_voltage_limit", 12, 1, _RW, e, 60, 50, 160, "0.1 V"),
+        _f("max_voltage_limit", 13, 1, _RW, e, 160, 50, 160, "0.1 V"),
+        _f("max_torque", 14, 2, _RW, e, 1023, 0, 1023, "0.1 %"),
+        _f("status_return_level", 16, 1, _RW, e, 2, 0, 2),
+        _f("alarm_led", 17, 1, _RW, e, 36),
+        _f("shutdown", 18, 1, _RW, e, 36),
+        _f("multi_turn_offset", 20, 2, _RW, e, 0, -24576, 24576, deg, signed=True),
+        _f("resolution_divider", 22, 1, _RW, e, 1, 1, 4),
+        _f("torque_enable", 24, 1, _RW, r, 0, 0, 1),
+        _f("led", 25, 1, _RW, r, 0, 0, 1),
+        _f("d_gain", 26, 1, _RW, r, 0, 0, 254),
+        _f("i_gain", 27, 1, _RW, r, 0, 0, 254),
+        _f("p_gain", 28, 1, _RW, r, 32, 0, 254),
         # Joint mode 0 ~ 4,095 within cw/ccw_angle_limit; multi-turn mode -28,672 ~ 28,672
         # (the static bound stored here).
-        _f("goal_position", 30, 2, "RW", r, None, -28672, 28672, pos_unit, signed=True),
-        _f("moving_speed", 32, 2, "RW", r, None, 0, 2047, speed_unit),
-        _f("torque_limit", 34, 2, "RW", r, 1023, 0, 1023, "0.1 % (initialised from max_torque)"),
-        _f("present_position", 36, 2, "R", r, None, None, None, deg, signed=True),
-        _f("present_speed", 38, 2, "R", r, None, None, None, "0.114 rpm, bit 10 = CW"),
-        _f("present_load", 40, 2, "R", r, None, None, None, "0.1 %, bit 10 = CW"),
-        _f("present_voltage", 42, 1, "R", r, None, None, None, "0.1 V"),
-        _f("present_temperature", 43, 1, "R", r, None, None, None, "1 degC"),
-        _f("registered", 44, 1, "R", r, 0, 0, 1),
-        _f("moving", 46, 1, "R", r, 0, 0, 1),
-        _f("lock", 47, 1, "RW", r, 0, 0, 1),
-        _f("punch", 48, 2, "RW", r, 0, 0, 1023),
-        _f("goal_acceleration", 73, 1, "RW", r, 0, 0, 254, "8.583 deg/s^2"),
+        _f("goal_position", 30, 2, _RW, r, None, -28672, 28672, pos_unit, signed=True),
+        _f("moving_speed", 32, 2, _RW, r, None, 0, 2047, speed_unit),
+        _f("torque_limit", 34, 2, _RW, r, 1023, 0, 1023, "0.1 % (initialised from max_torque)"),
+        _f("present_position", 36, 2, _R, r, None, None, None, deg, signed=True),
+        _f("present_speed", 38, 2, _R, r, None, None, None, "0.114 rpm, bit 10 = CW"),
+        _f("present_load", 40, 2, _R, r, None, None, None, "0.1 %, bit 10 = CW"),
+        _f("present_voltage", 42, 1, _R, r, None, None, None, "0.1 V"),
+        _f("present_temperature", 43, 1, _R, r, None, None, None, "1 degC"),
+        _f("registered", 44, 1, _R, r, 0, 0, 1),
+        _f("moving", 46, 1, _R, r, 0, 0, 1),
+        _f("lock", 47, 1, _RW, r, 0, 0, 1),
+        _f("punch", 48, 2, _RW, r, 0, 0, 1023),
+        _f("goal_acceleration", 73, 1, _RW, r, 0, 0, 254, "8.583 deg/s^2"),
     )
 
 
