@@ -8,7 +8,7 @@ good as this plant allows — found on scenarios it is **not** judged on. The pr
 2. Grid search over ``kp`` × ``ki`` × ``kd`` on the simulated rig (full production path,
    simulated time), scoring each set by the mean over the tuning scenarios of the rms
    image error after the first second; a run that loses the target scores infinity.
-3. The best set becomes the defaults of ``tracking.pid_kp/ki/kd`` (``daemon/config.py``);
+3. The best set becomes the defaults of ``tracking.pid_kp/ki/kd`` (``daemon/config/schema.py``);
    the table printed here is copied to ``docs/controllers.md``.
 
 Run: ``python benchmarks/tune_pixel_pid.py [--duration S]``. Last line: one JSON object
@@ -26,6 +26,7 @@ import sys
 
 import numpy as np
 
+from foveate.control.kinematics import RigKind
 from foveate.daemon.app.rig import build
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.io.reporter import image_error_px
@@ -39,8 +40,10 @@ TUNING_SCENARIOS = (
     },
 )
 KP = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 48.0, 64.0)
-KI = (0.0, 4.0, 16.0)
-KD = (0.0, 0.05, 0.2)
+# I and D act on the time between measurements (1/60 s at the default camera rate): these
+# are the earlier grid's (0, 4, 16) and (0, 0.05, 0.2) per tick, expressed per second.
+KI = (0.0, 1.2, 4.8)
+KD = (0.0, 0.167, 0.667)
 
 
 def score(kp: float, ki: float, kd: float, duration_s: float) -> float:
@@ -66,7 +69,7 @@ def score(kp: float, ki: float, kd: float, duration_s: float) -> float:
             if rec.state.value == "LOST":
                 lost[0] += 1
             if rec.t_s > 1.0 and tr.visible and tr.target_px is not None:
-                errs.append(image_error_px("pan_tilt", tr.target_px, rig.desired_px))
+                errs.append(image_error_px(RigKind.PAN_TILT, tr.target_px, rig.desired_px))
 
         rig.loop.on_tick = on_tick
         try:

@@ -105,21 +105,24 @@ class OmniKinematics:
         return np.array([float(q[0]) + math.remainder(float(omega[0]) - float(q[0]), 2 * math.pi)])
 
     def pursuit(self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray) -> FloatArray:
-        """The rate that holds ``x_i`` still: ``α̇ = (∂x_i/∂Ω · Ω̇) / y_i``.
+        """The rate that holds ``x_i`` still at pose ``q``.
 
-        ``ẋ_i = ∂x_i/∂Ω · Ω̇ + ∂x_i/∂α · α̇`` with ``∂x_i/∂α = −y_i`` (Eq. 61); the first
-        term is the derivative of the image point (Table 7 F) along ``Ω̇``. At the goal
-        (``x_i = 0``) it is ``y_i φ̇`` and ``α̇ = φ̇``. One joint cannot hold ``y_i`` too.
+        With Table 7's ``x_i = k sin δ``, ``y_i = k cos δ``, ``k = (m−l) tan ψ / cos φ`` and
+        ``δ = φ − α``: ``∂x_i/∂α = −y_i`` (Eq. 61), so ``ẋ_i = 0`` gives
+        ``α̇ = φ̇ (1 + tan φ tan δ) + ψ̇ tan δ / (sin ψ cos ψ)``. At the goal (``δ = 0``,
+        where the controllers evaluate it) that is ``α̇ = φ̇``. One joint cannot hold
+        ``y_i`` too.
         """
-        y_i = float(self.image_point(omega, q)[1])
-        phi_dot = float(omega_dot[0])
-        if abs(y_i) < 1e-12 or not math.isfinite(y_i):
+        phi, psi = float(omega[0]), float(omega[1])
+        phi_dot, psi_dot = float(omega_dot[0]), float(omega_dot[1])
+        delta = phi - float(q[0])
+        if delta == 0.0:
             return np.array([phi_dot])
-        h = 1e-6
-        om = np.asarray(omega, dtype=float)
-        step = h * np.asarray(omega_dot, dtype=float)
-        dx_i = float(self.image_point(om + step, q)[0] - self.image_point(om - step, q)[0])
-        return np.array([dx_i / (2.0 * h) / y_i])
+        cos_d, sc = math.cos(delta), math.sin(psi) * math.cos(psi)
+        if abs(cos_d) < 1e-12 or abs(sc) < 1e-12:
+            return np.array([phi_dot])  # the target is on the image's x axis or centre
+        tan_d = math.sin(delta) / cos_d
+        return np.array([phi_dot * (1.0 + math.tan(phi) * tan_d) + psi_dot * tan_d / sc])
 
     def decoupled_error(self, x: FloatArray, x_d: FloatArray, q: FloatArray) -> FloatArray:
         return np.array([float(omni.angular_error(x))])

@@ -15,7 +15,12 @@ from collections import deque
 import numpy as np
 from numpy.typing import ArrayLike
 
+from foveate.control.errors import FoveateError
 from foveate.control.types import FloatArray
+
+
+class EmptyHistoryError(FoveateError, LookupError):
+    """A pose was asked of a history that has no samples yet."""
 
 
 class PoseHistory:
@@ -109,11 +114,11 @@ class PoseHistory:
     def held(self, t_s: float) -> FloatArray:
         """Pose at ``t_s``, interpolated inside the span and held constant beyond it.
 
-        Raises :class:`LookupError` when nothing has been recorded yet.
+        Raises :class:`EmptyHistoryError` when nothing has been recorded yet.
         """
         with self._lock:
             if not self._t:
-                raise LookupError("PoseHistory has no samples yet: record a pose first")
+                raise EmptyHistoryError("PoseHistory has no samples yet: record a pose first")
             if t_s >= self._t[-1]:
                 return self._q[-1].copy()
             if t_s <= self._t[0]:

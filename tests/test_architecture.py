@@ -110,6 +110,32 @@ def test_imports_point_inward(package: str) -> None:
     assert not bad, "\n".join(sorted(bad))
 
 
+#: Inside ``daemon/``: what each subpackage may import of the others.
+DAEMON_ALLOWED = {
+    "core": (),
+    "config": ("core",),
+    "io": ("config", "core"),
+    "app": ("config", "core", "io"),
+    "bench": ("app", "config", "core", "io"),
+    "cli": ("app", "bench", "config", "core", "io"),
+}
+
+
+def test_daemon_subpackages_import_inward() -> None:
+    bad = []
+    for name, deps in GRAPH.items():
+        parts = name.split(".")
+        if parts[:2] != ["foveate", "daemon"] or len(parts) < 4:
+            continue
+        sub = parts[2]
+        for dep in deps:
+            d = dep.split(".")
+            inner = d[:2] == ["foveate", "daemon"] and len(d) > 2 and d[2] != sub
+            if inner and d[2] not in DAEMON_ALLOWED[sub]:
+                bad.append(f"{name} imports {dep}")
+    assert not bad, "\n".join(sorted(bad))
+
+
 def test_no_import_cycles() -> None:
     state: dict[str, int] = {}  # 1 = on the stack, 2 = done
     stack: list[str] = []

@@ -79,13 +79,10 @@ def test_wheel_installs_and_runs(tmp_path: Path) -> None:
         [str(py), "-S", "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env
     )
     assert run.returncode == 0 and "ok" in run.stdout, run.stdout + run.stderr
+    scripts = tmp_path / "site" / "bin"
     cli = subprocess.run(
-        [str(py), "-S", "-c", "import sys; from foveate.daemon.cli.main import main; "
-         "sys.argv = ['foveate', '--help']; main()"],
-        capture_output=True, text=True, cwd=tmp_path, env=env,
-    )  # fmt: skip
+        [str(scripts / "foveate"), "--help"], capture_output=True, text=True, cwd=tmp_path, env=env
+    )
     assert cli.returncode == 0, cli.stdout + cli.stderr
     for command in ("run", "sim", "cmd", "bench", "monitor", "scan", "figures", "sim-bus"):
         assert command in cli.stdout
-    scripts = tmp_path / "site" / "bin"
-    assert (scripts / "foveate").exists(), "the console script is installed"

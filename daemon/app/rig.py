@@ -240,10 +240,17 @@ class Derived:
     meas_sigma_rad: float
     desired_px: FloatArray
     x_d: FloatArray
+    home_rad: FloatArray
+    stale_s: float
+    rearm_after_late_s: float
 
 
 def derive(cfg: Config, cam: Camera) -> Derived:
-    """The derived values of ``cfg`` for the camera model ``cam``."""
+    """The derived values of ``cfg`` for the camera model ``cam``.
+
+    Raises :class:`ConfigError` for a desired point outside the image or one the camera
+    model cannot see, at start-up and on reload alike.
+    """
     scale = cam.m - cam.l if isinstance(cam, Catadioptric) else 1.0
     px_per_rad = float(cam.K[0, 0] * scale)
     t = cfg.tracking
@@ -252,12 +259,27 @@ def derive(cfg: Config, cam: Camera) -> Derived:
         if t.desired_px
         else np.array([cam.K[0, 2], cam.K[1, 2]], dtype=float)
     )
+    w, h = cfg.camera.width_px, cfg.camera.height_px
+    if not (0 <= desired_px[0] < w and 0 <= desired_px[1] < h):
+        raise ConfigError(
+            "tracking.desired_px",
+            f"{desired_px.tolist()} is outside the {w}x{h} image; expected 0 <= u < {w}, "
+            f"0 <= v < {h}",
+        )
+    x_d = np.asarray(cam.to_normalized(desired_px), dtype=float)
+    if not np.all(np.isfinite(x_d)):
+        raise ConfigError(
+            "tracking.desired_px", f"{desired_px.tolist()} is not a point the camera images"
+        )
     return Derived(
         px_per_rad=px_per_rad,
         deadband_rad=t.deadband_px / px_per_rad,
         meas_sigma_rad=cfg.estimator.meas_sigma_px / px_per_rad,
         desired_px=desired_px,
-        x_d=np.asarray(cam.to_normalized(desired_px), dtype=float),
+        x_d=x_d,
+        home_rad=np.array([math.radians(a.home_deg) for a in cfg.axes]),
+        stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
+        rearm_after_late_s=max(0.005, cfg.bus.watchdog_ms / 2000.0),
     )
 
 
@@ -344,13 +366,13 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     perception = Perception(source, det, threaded=not clock.simulated)
     settings = LoopSettings(
         rate_hz=cfg.loop.rate_hz,
-        stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
+        stale_s=d.stale_s,
         command_lead_s=cfg.loop.command_lead_s,
         x_d=d.x_d,
-        home_rad=np.array([math.radians(a.home_deg) for a in cfg.axes]),
+        home_rad=d.home_rad,
         meas_sigma_rad=d.meas_sigma_rad,
         sched_fifo_priority=cfg.loop.sched_fifo_priority,
-        rearm_after_late_s=max(0.005, cfg.bus.watchdog_ms / 2000.0),
+        rearm_after_late_s=d.rearm_after_late_s,
     )
     loop = TrackingLoop(
         head=head,

@@ -82,7 +82,6 @@ class Daemon:
             controller=cfg.tracking.controller,
             rig=cfg.rig.kind,
             desired_px=self.rig.desired_px,
-            focal_px=float(self.rig.camera.K[0, 0]),
             rate_hz=cfg.status.rate_hz,
             snapshot_s=cfg.status.snapshot_s,
         )
@@ -323,10 +322,12 @@ class Daemon:
         self.cfg = new
         try:
             self._apply_live(new)
-        except CommandError:
+        except BaseException as exc:
             self.cfg = old
             self._apply_live(old)
-            raise
+            if isinstance(exc, CommandError):
+                raise
+            raise CommandError(f"config rejected, the old one keeps running: {exc}") from exc
         self._event("reload", path=str(source))
         return {"reloaded": str(source)}
 
@@ -336,7 +337,7 @@ class Daemon:
         try:
             rig.apply(cfg)
         except ValueError as exc:
-            raise CommandError(str(exc)) from exc
+            raise CommandError(f"config rejected, the old one keeps running: {exc}") from exc
         self.reporter.controller = cfg.tracking.controller
         self.reporter.desired_px = rig.desired_px
         self.reporter.period_s = 1.0 / cfg.status.rate_hz

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from foveate.control.kinematics import RigKind
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import State
@@ -66,7 +67,7 @@ class _Run:
         tr = self.sim.camera.truth(rec.t_s)
         if tr.visible and tr.target_px is not None:
             self.errors.append(
-                (rec.t_s, image_error_px("pan_tilt", tr.target_px, self.rig.desired_px))
+                (rec.t_s, image_error_px(RigKind.PAN_TILT, tr.target_px, self.rig.desired_px))
             )
 
     def run(self, seconds: float) -> None:

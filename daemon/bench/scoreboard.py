@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,14 +21,16 @@ from typing import Any
 
 import numpy as np
 
+from foveate.control.kinematics import RigKind
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config
 from foveate.daemon.core.behaviour import State
+from foveate.daemon.core.controllers import ControllerKind
 from foveate.daemon.io.reporter import image_error_px
 
 log = logging.getLogger(__name__)
 
-CONTROLLERS = ("exact", "decoupled", "pixel-pid", "oracle")
+CONTROLLERS = tuple(k.value for k in ControllerKind)
 ON_TARGET_PX = 5.0
 
 
@@ -40,7 +41,7 @@ class Scenario:
     name: str
     duration_s: float
     sections: dict[str, dict[str, Any]]
-    rig: str = "pan_tilt"
+    rig: RigKind = RigKind.PAN_TILT
     base: str | None = None  # a config file under config/ instead of the default
     variants: tuple[dict[str, dict[str, Any]], ...] = ({},)
 
@@ -160,7 +161,7 @@ SCENARIOS: dict[str, Scenario] = {
                 "sim": {"trajectory": "figure_eight", "trajectory_params": {}},
             },
         ),
-        Scenario("omni-rotation", 5.0, {}, rig="omni", base="sim-omni.toml"),
+        Scenario("omni-rotation", 5.0, {}, rig=RigKind.OMNI, base="sim-omni.toml"),
     )
 }
 
@@ -215,7 +216,7 @@ def run_once(cfg: Config, duration_s: float) -> RunResult:
     out = RunResult()
     kind = cfg.rig.kind
     state = {"saccade_start": None, "after_saccade": None}
-    home = np.array([math.radians(a.home_deg) for a in cfg.axes])
+    home = rig.loop.s.home_rad
     if np.any(home):
         rig.head.command_position(home)
         t_end = rig.clock.now_s() + 0.6

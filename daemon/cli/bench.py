@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from foveate.control.kinematics import RigKind
 from foveate.daemon.bench.scoreboard import (
     CONTROLLERS,
     SCENARIOS,
@@ -21,6 +22,7 @@ from foveate.daemon.bench.scoreboard import (
     table,
     write_report,
 )
+from foveate.daemon.core.controllers import ControllerKind
 
 
 def add_parser(sub: Any) -> None:
@@ -54,7 +56,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     t_start = time.monotonic()
     for i, (name, ctrl) in enumerate((s, c) for s in scenarios for c in controllers):
         scen = SCENARIOS[name]
-        if ctrl == "decoupled" and scen.rig == "omni":
+        if ctrl == ControllerKind.DECOUPLED and scen.rig is RigKind.OMNI:
             continue  # the decoupled approximation is the pan-tilt one (Eq. 56)
         sys.stderr.write(f"\r[{i + 1}/{total}] {name} × {ctrl} ...\033[K")
         sys.stderr.flush()

@@ -53,7 +53,6 @@ __all__ = [
 DEFAULT_ENDPOINT = "tcp://127.0.0.1:7710"
 EX_UNAVAILABLE = 69
 TOPICS = ("status", "snapshot", "event")
-EVENT_SCHEMA_ID = "foveate.event/1"
 #: Events kept for the panel.
 EVENTS_SHOWN = 5
 #: How long each receive waits before the loop looks at the clock again, s.

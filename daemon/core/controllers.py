@@ -36,7 +36,7 @@ class TickInput:
     to ``t_cmd_s`` (None without a target); ``x`` the newest fresh measurement (normalized)
     and ``q_at_x`` the pose when it was exposed; ``x_dot`` its image velocity;
     ``x_d`` the desired image point; ``dt_s`` the tick period; ``q_dot_at_x`` the joint
-    velocity when the measurement was exposed.
+    velocity when the measurement was exposed; ``x_t_s`` its exposure time.
     """
 
     t_s: float
@@ -51,6 +51,7 @@ class TickInput:
     dt_s: float
     new_measurement: bool
     q_dot_at_x: FloatArray | None = None
+    x_t_s: float | None = None
 
 
 #: (t_s) -> (omega, omega_dot) of the true target, or None when it is not visible.
@@ -168,6 +169,9 @@ class PixelPidController(Controller):
     name = "pixel-pid"
     saccades = False
 
+    #: Anti-windup bound of the integral term's output, rad/s.
+    I_MAX_RAD_S = 8.0
+
     def __init__(self, kin: Kinematics, kp: float, ki: float, kd: float) -> None:
         super().__init__(kin, 0.0)
         self.kp, self.ki, self.kd = kp, ki, kd
@@ -201,13 +205,20 @@ class PixelPidController(Controller):
             return np.zeros_like(inp.q)
         if not inp.new_measurement and self.out is not None:
             return self.out  # hold the last output between frames
-        if self.integral is None:
+        # The output is held between measurements: I and D act on the time between them
+        # (the exposure times when known); the first measurement starts the integral.
+        t_meas = inp.t_s if inp.x_t_s is None else inp.x_t_s
+        if self.integral is None or self.prev is None or self.prev_t_s is None:
             self.integral = np.zeros_like(e)
-        # The output is held between measurements: I and D act on the time between them.
-        dt = inp.dt_s if self.prev_t_s is None else max(inp.t_s - self.prev_t_s, 1e-3)
-        self.integral = np.clip(self.integral + e * dt, -0.5, 0.5)
-        de = np.zeros_like(e) if self.prev is None else (e - self.prev) / dt
-        self.prev, self.prev_t_s = e, inp.t_s
+            de = np.zeros_like(e)
+        else:
+            dt = max(t_meas - self.prev_t_s, 1e-3)
+            self.integral = self.integral + e * dt
+            if self.ki > 0:  # anti-windup: the integral term stays within ±I_MAX_RAD_S
+                lim = self.I_MAX_RAD_S / self.ki
+                self.integral = np.clip(self.integral, -lim, lim)
+            de = (e - self.prev) / dt
+        self.prev, self.prev_t_s = e, t_meas
         self.out = self.kp * e + self.ki * self.integral + self.kd * de
         return self.out
 

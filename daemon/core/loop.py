@@ -194,6 +194,7 @@ class TrackingLoop:
             dt_s=self.period_s,
             new_measurement=seen,
             q_dot_at_x=self._q_dot_at_x,
+            x_t_s=self._x_t,
         )
         try:
             error = self.controller.angular_error(inp)

@@ -128,6 +128,7 @@ operation itself runs on the loop thread, between two ticks, through
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import logging
 import math
@@ -136,11 +137,11 @@ from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any, Protocol
 
-import numpy as np
 import zmq
 
 from foveate.control.errors import FoveateError
 from foveate.daemon.config.schema import Config, ConfigError
+from foveate.daemon.io.json_values import plain
 from foveate.daemon.io.security import check_bind, is_loopback
 
 log = logging.getLogger(__name__)
@@ -317,20 +318,6 @@ def validate(cmd: str, request: dict[str, Any]) -> dict[str, Any]:
 # --- JSON -------------------------------------------------------------------------------
 
 
-def _plain(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return [_plain(x) for x in v.tolist()]
-    if isinstance(v, np.generic):
-        return _plain(v.item())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_plain(x) for x in v]
-    return v
-
-
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not valid JSON")
 
@@ -338,7 +325,7 @@ def _reject_constant(name: str) -> Any:
 def encode_reply(reply: dict[str, Any]) -> bytes:
     """One reply as compact UTF-8 JSON (numpy values converted, NaN as null)."""
     try:
-        text = json.dumps(_plain(reply), separators=(",", ":"), allow_nan=False)
+        text = json.dumps(plain(reply), separators=(",", ":"), allow_nan=False)
     except (TypeError, ValueError) as exc:
         log.error("reply to %r is not JSON-serializable: %s", reply.get("id"), exc)
         text = json.dumps(
@@ -354,26 +341,32 @@ def _error(rid: Any, message: str) -> dict[str, Any]:
 # --- the server -------------------------------------------------------------------------
 
 
+class _GuardState(enum.Enum):
+    PENDING = "pending"  # queued for the loop thread
+    RUNNING = "running"  # started: it will finish
+    ABANDONED = "abandoned"  # the caller gave up before it started: it never runs
+
+
 class _Guard:
     """Wraps an operation so that, once its caller gave up waiting, it no longer runs."""
 
     def __init__(self, fn: Callable[[], Any]) -> None:
         self.fn = fn
         self.lock = threading.Lock()
-        self.state = "pending"  # -> "running" | "abandoned"
+        self.state = _GuardState.PENDING
 
     def __call__(self) -> Any:
         with self.lock:
-            if self.state == "abandoned":
+            if self.state is _GuardState.ABANDONED:
                 raise RequestError("abandoned: the caller timed out")
-            self.state = "running"
+            self.state = _GuardState.RUNNING
         return self.fn()
 
     def abandon(self) -> bool:
         """True if the operation had not started (and now never will)."""
         with self.lock:
-            if self.state == "pending":
-                self.state = "abandoned"
+            if self.state is _GuardState.PENDING:
+                self.state = _GuardState.ABANDONED
                 return True
             return False
 
@@ -557,36 +550,26 @@ class CommandServer:
             envelope = [ident, b""] if frames[1] == b"" else [ident]
             self.stats["bad_frames"] += 1
             n = len(frames) - len(envelope)
-            self._send(
+            self._refuse(
                 sock,
                 envelope,
-                encode_reply(
-                    _error(
-                        None,
-                        f"a request is one JSON frame (after the REQ delimiter), got {n} frames",
-                    )
-                ),
+                f"a request is one JSON frame (after the REQ delimiter), got {n} frames",
             )
             return
         if len(payload) > self.max_request_bytes:
             self.stats["oversized"] += 1
-            self._send(
+            self._refuse(
                 sock,
                 envelope,
-                encode_reply(
-                    _error(
-                        None,
-                        f"request of {len(payload)} bytes exceeds commands.max_request_bytes "
-                        f"= {self.max_request_bytes}",
-                    )
-                ),
+                f"request of {len(payload)} bytes exceeds commands.max_request_bytes "
+                f"= {self.max_request_bytes}",
             )
             return
         try:
             request = self._parse(payload)
         except RequestError as exc:
             self.stats["invalid"] += 1
-            self._send(sock, envelope, encode_reply(_error(None, str(exc))))
+            self._refuse(sock, envelope, str(exc))
             return
         rid = request["id"]
         key = json.dumps(rid)
@@ -602,6 +585,10 @@ class CommandServer:
         if cache:
             self._remember(ident, key, data)
         self._send(sock, envelope, data)
+
+    def _refuse(self, sock: zmq.Socket[Any], envelope: list[bytes], message: str) -> None:
+        """Answer a request that could not be read (``"id": null``)."""
+        self._send(sock, envelope, encode_reply(_error(None, message)))
 
     def _parse(self, payload: bytes) -> dict[str, Any]:
         if not payload:

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from foveate.control.kinematics import RigKind
 from foveate.daemon.core.behaviour import Event
 from foveate.daemon.core.loop import TickRecord, TrackingLoop, event_dict
 from foveate.daemon.io.status import SCHEMA_ID, StatusPublisher
@@ -27,9 +28,8 @@ class StatusReporter:
         publisher: StatusPublisher | None,
         *,
         controller: str,
-        rig: str,
+        rig: RigKind,
         desired_px: Any,
-        focal_px: float,
         rate_hz: float,
         snapshot_s: float,
     ) -> None:
@@ -38,7 +38,6 @@ class StatusReporter:
         self.controller = controller
         self.rig = rig
         self.desired_px = np.asarray(desired_px, dtype=float)
-        self.focal_px = focal_px
         self.period_s = 1.0 / rate_hz
         self.snapshot_s = snapshot_s
         self.seq = 0
@@ -125,12 +124,12 @@ class StatusReporter:
             self.publisher.publish("event", {"schema": "foveate.event/1", "kind": kind, **fields})
 
 
-def image_error_px(rig: str, target_px: Any, desired_px: Any) -> float:
+def image_error_px(rig: RigKind, target_px: Any, desired_px: Any) -> float:
     """Distance of the target from where the rig wants it, in pixels: from the desired
     point on the pan-tilt rig; from the image's vertical axis through it on the omni rig,
     whose one joint can only bring the target onto that axis (Sec. 3.6)."""
     d = np.asarray(target_px, dtype=float) - np.asarray(desired_px, dtype=float)
-    return float(abs(d[0]) if rig == "omni" else np.hypot(d[0], d[1]))
+    return float(abs(d[0]) if rig is RigKind.OMNI else np.hypot(d[0], d[1]))
 
 
 def one_line(msg: dict[str, Any]) -> str:

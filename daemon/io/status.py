@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from importlib import resources
 from typing import Any
 
-import numpy as np
 import zmq
 
 from foveate.daemon.config.schema import ConfigError
+from foveate.daemon.io.json_values import plain
 from foveate.daemon.io.security import CurveServer, check_bind, is_loopback
 
 log = logging.getLogger(__name__)
@@ -31,20 +30,6 @@ def schema() -> dict[str, Any]:
     text = resources.files("foveate.daemon.io").joinpath("status.schema.json").read_text("utf-8")
     data: dict[str, Any] = json.loads(text)
     return data
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return [_jsonable(x) for x in v.tolist()]
-    if isinstance(v, np.generic):
-        return _jsonable(v.item())
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
-    return v
 
 
 class StatusPublisher:
@@ -82,7 +67,7 @@ class StatusPublisher:
 
     def publish(self, topic: str, payload: dict[str, Any]) -> bool:
         """Send one message; False (and counted) if it had to be dropped."""
-        data = json.dumps(_jsonable(payload), separators=(",", ":"), allow_nan=False)
+        data = json.dumps(plain(payload), separators=(",", ":"), allow_nan=False)
         try:
             self.socket.send_multipart([topic.encode(), data.encode()], flags=zmq.NOBLOCK)
         except zmq.Again:

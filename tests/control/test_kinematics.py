@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from first_principles import fick, rot_x, rot_y, rot_z
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
@@ -29,25 +30,6 @@ H = 1e-5  # central-difference step
 PT = PanTiltKinematics()
 
 # --- first principles: pan-tilt -------------------------------------------------------
-
-
-def rot_x(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def fick(theta: Arr) -> Arr:
-    return rot_x(-float(theta[1])) @ rot_y(-float(theta[0]))
 
 
 def direction(omega: Arr) -> Arr:

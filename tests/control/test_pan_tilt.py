@@ -14,6 +14,8 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
+from first_principles import direction, rot_x
+from first_principles import fick as head
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
@@ -28,25 +30,6 @@ DEG = math.pi / 180
 
 
 # --- first principles -----------------------------------------------------------------
-
-
-def rot_x(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def head(theta: Arr) -> Arr:
-    """World → camera rotation of the Fick head."""
-    return rot_x(-theta[1]) @ rot_y(-theta[0])
-
-
-def direction(omega: Arr) -> Arr:
-    return rot_y(omega[0]) @ rot_x(omega[1]) @ np.array([0.0, 0.0, 1.0])
 
 
 def world_angles(X: Arr) -> Arr:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from foveate.drivers.dynamixel_port import PortError
 
@@ -140,6 +141,39 @@ def test_reload_applies_the_tracking_keys(tmp_path) -> None:
         assert np.isclose(rig.behaviour.cfg.saccade_threshold_rad, np.radians(9.0))
         assert np.allclose(rig.desired_px, [400.0, 260.0])
         assert rig.loop.kf.q == 3.0
+    finally:
+        daemon.shutdown()
+
+
+def test_a_desired_point_outside_the_image_is_refused_at_start_and_on_reload(tmp_path) -> None:
+    from pathlib import Path
+
+    from foveate.daemon.app.service import CommandError, Daemon
+    from foveate.daemon.config import schema as config_mod
+
+    base = (Path(__file__).resolve().parents[2] / "config" / "default.toml").read_text()
+    base = (
+        base.replace("realtime = true", "realtime = false").replace(
+            'endpoint = "tcp://127.0.0.1:7710"', 'endpoint = "tcp://127.0.0.1:*"'
+        )
+        + "\n[commands]\nendpoint = 'tcp://127.0.0.1:*'\n"
+    )
+    bad = base.replace('controller = "exact"', 'controller = "exact"\ndesired_px = [9999.0, -50.0]')
+    path = tmp_path / "rig.toml"
+    path.write_text(bad)
+    with pytest.raises(config_mod.ConfigError, match=r"tracking\.desired_px.*outside"):
+        Daemon(config_mod.load(path), config_path=str(path)).start()
+    path.write_text(base)
+    daemon = Daemon(config_mod.load(path), config_path=str(path))
+    daemon.start()
+    try:
+        before = daemon.rig.desired_px.copy(), daemon.rig.loop.x_d.copy()
+        path.write_text(bad)
+        with pytest.raises(CommandError, match="old one keeps running.*desired_px"):
+            daemon.reload()
+        assert np.array_equal(daemon.rig.desired_px, before[0])
+        assert np.array_equal(daemon.rig.loop.x_d, before[1])
+        assert daemon.cfg.tracking.desired_px == []
     finally:
         daemon.shutdown()
 

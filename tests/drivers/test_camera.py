@@ -7,12 +7,13 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from polling import wait_until
 
 from foveate.drivers import camera as camera_module
 from foveate.drivers.camera import CameraError, OpenCVCamera, SourceKind
@@ -51,16 +52,6 @@ def _write_video(path: Path, n_frames: int, fps: float) -> Path:
         writer.write(_encode(i))
     writer.release()
     return path
-
-
-def _wait_until(predicate: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> bool:
-    """Poll a state predicate (for states the API exposes without a wait)."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
 
 
 def _drain(cam: OpenCVCamera) -> list[Frame]:
@@ -186,7 +177,7 @@ def test_slow_consumer_sees_gaps_and_dropped_grows(
     cam.start()
     first = cam.latest(TIMEOUT_S)
     assert first is not None and first.seq < 59
-    assert _wait_until(lambda: cam.ended)  # the rest of the file was read meanwhile
+    assert wait_until(lambda: cam.ended, TIMEOUT_S)  # the rest of the file was read meanwhile
     last = cam.latest()
     assert last is not None and last.seq == 59 and _decode(last.image) == 59
     assert cam.latest() is None
@@ -286,7 +277,7 @@ def test_source_removed_during_playback_reconnects(
     assert before is not None
     target.rename(tmp_path / "gone.avi")  # the source goes away
     # frames already read keep coming until the file's end; then nothing while it is gone
-    assert _wait_until(lambda: cam.latest(0.3) is None)
+    assert wait_until(lambda: cam.latest(0.3) is None, TIMEOUT_S)
     assert not cam.is_open
     seq_gone = cam.produced
     (tmp_path / "gone.avi").rename(target)  # and comes back
@@ -294,7 +285,7 @@ def test_source_removed_during_playback_reconnects(
     assert after is not None
     assert after.seq >= seq_gone > before.seq
     assert _decode(after.image) == (after.seq - seq_gone) % 10  # played from its start again
-    assert _wait_until(lambda: cam.reconnects == 1)
+    assert wait_until(lambda: cam.reconnects == 1, TIMEOUT_S)
     warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1 and "live.avi" in warnings[0]  # once per outage
     assert any("is back" in r.getMessage() for r in caplog.records)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zmq
+from polling import wait_until
 
 from foveate.drivers.interfaces import Frame, FrameSource
 from foveate.drivers.zmq_frames import (
@@ -32,15 +33,6 @@ def _image(seq: int, shape: tuple[int, ...] = (24, 32, 3), dtype: str = "uint8")
 
 def _frame(seq: int, **kw: object) -> Frame:
     return Frame(image=_image(seq, **kw), t_capture_s=1000.0 + 0.01 * seq, seq=seq)  # type: ignore[arg-type]
-
-
-def _wait_until(predicate: Callable[[], bool], timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.005)
-    return True
 
 
 def _sync(send: Callable[[int], object], source: ZmqFrameSource, start_seq: int = 0) -> int:
@@ -157,7 +149,7 @@ def test_newest_only_for_a_slow_consumer(
     received0, dropped0 = src.received, src.dropped
     accepted = [s for s in range(first, first + 60) if pub.send(_frame(s))]
     assert len(accepted) >= 10
-    assert _wait_until(lambda: src.received - received0 == len(accepted))
+    assert wait_until(lambda: src.received - received0 == len(accepted), TIMEOUT_S)
     taken: list[Frame] = []
     while not taken or taken[-1].seq != accepted[-1]:
         frame = src.latest(TIMEOUT_S)

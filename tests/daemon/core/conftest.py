@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from first_principles import direction
+from first_principles import fick as head_rotation
 from numpy.typing import ArrayLike, NDArray
 
 from foveate.control.estimators import ConstantVelocityKalman
@@ -35,28 +37,6 @@ FOCAL_PX = 400.0
 CENTRE_PX = np.array([319.5, 239.5])
 
 # --- first principles -----------------------------------------------------------------
-
-
-def rot_x(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> Arr:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def head_rotation(theta: ArrayLike) -> Arr:
-    """World → camera rotation of the Fick head: pan about the vertical, then tilt."""
-    th = np.asarray(theta, dtype=float)
-    return rot_x(-float(th[1])) @ rot_y(-float(th[0]))
-
-
-def direction(omega: ArrayLike) -> Arr:
-    """Unit world direction of world angles (φ right positive, ψ up positive; y down)."""
-    om = np.asarray(omega, dtype=float)
-    return rot_y(float(om[0])) @ rot_x(float(om[1])) @ np.array([0.0, 0.0, 1.0])
 
 
 def world_angles(X: ArrayLike) -> Arr:

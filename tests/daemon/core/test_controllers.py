@@ -311,13 +311,14 @@ def test_pixel_pid_terms_against_a_hand_computation() -> None:
     for k, e_img in enumerate(errors):
         out = pid.pursuit(tick(q, x=x_d + e_img, x_d=x_d, dt_s=dt, t_s=1.0 + k * dt))
         e = np.array([e_img[0], -e_img[1]])
-        integral = integral + e * dt
+        # the first measurement starts the integral; then each adds e over the time since
+        integral = integral + (0.0 if prev is None else e * dt)
         d = np.zeros(2) if prev is None else (e - prev) / dt
         prev = e
         np.testing.assert_allclose(out, kp * e + ki * integral + kd * d, atol=1e-12)
     # Explicit numbers for the last step, in case the loop above shares a mistake:
-    # e = (-0.02, -0.07), ∫ = (0.0014, -0.0019), ė = (-8, 0).
-    np.testing.assert_allclose(out, [-0.04 + 0.0042 - 4.0, -0.14 - 0.0057], atol=1e-12)
+    # e = (-0.02, -0.07), ∫ = (0.0004, -0.0014), ė = (-8, 0).
+    np.testing.assert_allclose(out, [-0.04 + 0.0012 - 4.0, -0.14 - 0.0042], atol=1e-12)
 
 
 def test_pixel_pid_holds_its_output_between_frames_and_resets_without_a_target() -> None:
@@ -330,15 +331,20 @@ def test_pixel_pid_holds_its_output_between_frames_and_resets_without_a_target()
     assert pid.integral is None and pid.prev is None
     # After the reset there is no derivative kick from the old error.
     again = pid.pursuit(tick(q, x=np.array([-0.1, 0.0]), t_s=1.03))
-    np.testing.assert_allclose(again, [2.0 * -0.1 + 3.0 * -0.1 * 0.01, 0.0], atol=1e-12)
+    np.testing.assert_allclose(again, [2.0 * -0.1, 0.0], atol=1e-12)
 
 
-def test_pixel_pid_integral_is_clamped() -> None:
-    pid = PixelPidController(KIN, 0.0, 1.0, 0.0)
-    q = np.zeros(2)
-    for k in range(2000):
-        out = pid.pursuit(tick(q, x=np.array([1.0, 1.0]), t_s=1.0 + k * 0.01))
-    np.testing.assert_allclose(out, [0.5, -0.5])
+def test_pixel_pid_integral_term_is_bounded() -> None:
+    for ki in (1.0, 4.8):
+        pid = PixelPidController(KIN, 0.0, ki, 0.0)
+        q = np.zeros(2)
+        for k in range(2000):
+            out = pid.pursuit(tick(q, x=np.array([1.0, 1.0]), t_s=1.0 + k * 0.01))
+        bound = PixelPidController.I_MAX_RAD_S
+        np.testing.assert_allclose(out, [bound, -bound])
+        # and it unwinds at once when the error changes sign (no stored excess)
+        out = pid.pursuit(tick(q, x=np.array([-1.0, -1.0]), t_s=1.0 + 2000 * 0.01))
+        np.testing.assert_allclose(out, [bound - ki * 0.01, -bound + ki * 0.01])
 
 
 def test_pixel_pid_angular_error_and_no_goal() -> None:
@@ -370,7 +376,8 @@ def test_pixel_pid_uses_the_time_between_measurements() -> None:
     out = pid.pursuit(tick(q, x=e2, t_s=1.015, dt_s=tick_s))  # the next frame, 15 ms on
     frame_s = 0.015
     derivative = (e2[0] - e1[0]) / frame_s  # 2 /s
-    assert out[0] == pytest.approx(derivative + ki * (e1[0] * tick_s + e2[0] * frame_s), rel=0.2)
+    # the first measurement starts the integral; the second adds e2 over the 15 ms between
+    assert out[0] == pytest.approx(derivative + ki * e2[0] * frame_s, rel=1e-9)
 
 
 # --- oracle and make_controller ---------------------------------------------------------
