@@ -68,11 +68,12 @@ class Controller:
         self.kin = kin
         self.k = position_gain
         self.deadband_rad = deadband_rad
+        self._goal_for: tuple[TickInput, FloatArray | None] | None = None
 
     def correction(self, goal: FloatArray, q: FloatArray) -> FloatArray:
         """Position correction toward ``goal``, zero inside the deadband."""
         err = goal - q
-        if float(np.max(np.abs(err))) < self.deadband_rad:
+        if max(abs(float(e)) for e in err) < self.deadband_rad:
             return np.zeros_like(q)
         out: FloatArray = self.k * err
         return out
@@ -85,12 +86,23 @@ class Controller:
         goal = self.goal(inp)
         if goal is None:
             return None
-        return float(np.max(np.abs(goal - inp.q)))
+        return max(abs(float(g) - float(q)) for g, q in zip(goal, inp.q, strict=True))
 
     def goal(self, inp: TickInput) -> FloatArray | None:
-        """The pose that would put the target at the desired point."""
-        if inp.estimate is None:
-            return None
+        """The pose that would put the target at the desired point.
+
+        Computed once per tick: the error, the saccade and the pursuit of one tick share
+        it (the same ``inp``).
+        """
+        cached = self._goal_for
+        if cached is not None and cached[0] is inp:
+            return cached[1]
+        goal = None if inp.estimate is None else self._compute_goal(inp)
+        self._goal_for = (inp, goal)
+        return goal
+
+    def _compute_goal(self, inp: TickInput) -> FloatArray | None:
+        assert inp.estimate is not None
         return self.kin.pose_for(inp.estimate.omega, inp.q, inp.x_d)
 
     def saccade(self, inp: TickInput) -> FloatArray | None:
@@ -109,9 +121,9 @@ class ExactController(Controller):
 
     def pursuit(self, inp: TickInput) -> FloatArray:
         est = inp.estimate
-        if est is None:
+        goal = self.goal(inp)
+        if est is None or goal is None:
             return np.zeros_like(inp.q)
-        goal = self.kin.pose_for(est.omega, inp.q, inp.x_d)
         ff = self.kin.pursuit(est.omega, est.omega_dot, goal)
         return ff + self.correction(goal, inp.q)
 

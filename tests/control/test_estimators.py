@@ -76,3 +76,60 @@ def test_covariance_stays_symmetric_positive_definite(rp, rt, sigma, seed) -> No
     P = kf.P
     assert np.allclose(P, P.T, atol=1e-15)
     assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def _textbook_kalman(zs, ts, q, r, p_rate, gate):
+    """The 4-state filter in matrix form, as written in any textbook (F, Q, H, R, Joseph)."""
+    x = P = t_prev = None
+    out = []
+    H = np.hstack([np.eye(2), np.zeros((2, 2))])
+    R = np.eye(2) * r * r
+    for z, t in zip(zs, ts, strict=True):
+        z = np.asarray(z, float)
+        if x is None:
+            x = np.array([z[0], z[1], 0.0, 0.0])
+            P = np.diag([r * r, r * r, p_rate**2, p_rate**2])
+            t_prev = t
+            out.append((True, x.copy(), P.copy()))
+            continue
+        dt = t - t_prev
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        G = np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]]) * q
+        Q = np.zeros((4, 4))
+        Q[np.ix_([0, 2], [0, 2])] = G
+        Q[np.ix_([1, 3], [1, 3])] = G
+        xp, Pp = F @ x, F @ P @ F.T + Q
+        S = H @ Pp @ H.T + R
+        nu = z - H @ xp
+        if nu @ np.linalg.solve(S, nu) > gate**2:
+            out.append((False, None, None))
+            continue
+        K = Pp @ H.T @ np.linalg.inv(S)
+        x = xp + K @ nu
+        A = np.eye(4) - K @ H
+        P = A @ Pp @ A.T + K @ R @ K.T
+        t_prev = t
+        out.append((True, x.copy(), P.copy()))
+    return out
+
+
+def test_the_per_axis_filter_is_the_textbook_four_state_filter() -> None:
+    rng = np.random.default_rng(7)
+    q, r, p_rate, gate = 20.0, 1.5e-3, 1.0, 5.0
+    ts = np.cumsum(rng.uniform(0.01, 0.03, 300))
+    truth = np.stack([0.3 * np.sin(1.3 * ts), 0.2 * np.cos(0.7 * ts)], axis=-1)
+    zs = truth + rng.normal(0, r, truth.shape)
+    zs[150] += 0.5  # one outlier, gated out by both
+    kf = ConstantVelocityKalman(
+        accel_psd=q, meas_sigma_rad=r, init_rate_sigma_rad_s=p_rate, gate=gate
+    )
+    ref = _textbook_kalman(zs, ts, q, r, p_rate, gate)
+    accepted = 0
+    for z, t, (ok, x, P) in zip(zs, ts, ref, strict=True):
+        assert kf.update(z, t) == ok
+        if ok:
+            accepted += 1
+            np.testing.assert_allclose(kf.x, x, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(kf.P, P, rtol=1e-9, atol=1e-15)
+    assert accepted == len(ts) - 1

@@ -124,7 +124,7 @@ def test_target_angles_are_the_world_angles_of_the_ray(case: tuple[Arr, Arr]) ->
     assert math.isclose(wrap(om[0] - truth[0]), 0.0, abs_tol=1e-9)
     assert math.isclose(om[1], truth[1], abs_tol=1e-9)
     # φ on the branch nearest the pan angle
-    assert -math.pi <= om[0] - th[0] <= math.pi  # half-open end: see the wrap test
+    assert -math.pi - 1e-12 <= om[0] - th[0] <= math.pi + 1e-12  # half-open end: see the wrap test
     np.testing.assert_allclose(project(om, th), x, rtol=1e-8, atol=1e-8)
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from foveate.control.kinematics import RigKind
 from foveate.drivers.control_tables import HardwareFault
 
 from .conftest import sim_config
@@ -124,9 +125,8 @@ def test_status_messages_follow_the_schema(sim_rig) -> None:
         rig.loop,
         None,
         controller="exact",
-        rig="pan_tilt",
+        rig=RigKind.PAN_TILT,
         desired_px=rig.desired_px,
-        focal_px=400.0,
         rate_hz=50.0,
         snapshot_s=1.0,
     )

@@ -1,0 +1,190 @@
+"""CPU of one loop tick, by stage, on the real clock against the emulator in its own process.
+
+``foveate sim`` runs the mock plant (2 × XM430-W350 on a pty, wire model off, frames over
+ZMQ); the daemon runs here, as on hardware (``rig.simulated = false``), at 200 Hz. Every
+stage of the tick is wrapped to measure the loop thread's CPU time
+(:func:`time.thread_time_ns`, which other threads and processes do not inflate):
+
+- ``bus_read``: ``Head.read_state`` (one fast sync read through ``dynamixel-sdk``);
+- ``perception``: taking the newest detection (detection itself runs on its own thread);
+- ``estimate``: the measurement into world angles and the Kalman update and prediction;
+- ``control``: error, state machine and control law (the tick less every other stage);
+- ``bus_write``: ``Head.command_velocity`` / ``command_position`` (one sync write);
+- ``status``: the status reporter (``on_tick``).
+
+``process_cpu_per_tick_us`` is the whole daemon process's CPU per tick (detection thread,
+status publisher, command channel included).
+
+Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ]``; last line one JSON
+object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``, ``stage_cpu_median_us``,
+``backend``, ``process_cpu_per_tick_us``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import dataclasses
+import json
+import pstats
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from foveate.daemon.app.service import Daemon
+from foveate.daemon.config import schema as config_mod
+
+GOAL_TICK_CPU_US = 250.0
+STAGES = ("bus_read", "perception", "estimate", "control", "bus_write", "status")
+#: Parts of ``control`` measured separately (diagnostics; they stay inside ``control``).
+DETAIL = ("history", "error", "behaviour", "law")
+
+
+def _cpu_ns() -> int:
+    return time.thread_time_ns()
+
+
+class _Meter:
+    """Per-tick CPU time of the stages (the loop thread's only)."""
+
+    def __init__(self) -> None:
+        self.current = dict.fromkeys(STAGES + DETAIL, 0)
+        self.ticks: list[dict[str, int]] = []
+        self.totals: list[int] = []
+
+    def wrap(self, stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*a: Any, **k: Any) -> Any:
+            t0 = _cpu_ns()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.current[stage] += _cpu_ns() - t0
+
+        return timed
+
+    def wrap_tick(self, fn: Callable[[], Any]) -> Callable[[], Any]:
+        def timed() -> Any:
+            self.current = dict.fromkeys(STAGES + DETAIL, 0)
+            t0 = _cpu_ns()
+            out = fn()
+            total = _cpu_ns() - t0
+            known = sum(v for k, v in self.current.items() if k in STAGES and k != "control")
+            self.current["control"] = max(0, total - known)
+            self.ticks.append(self.current)
+            self.totals.append(total)
+            return out
+
+        return timed
+
+
+def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        link, frames = tmp / "bus", f"ipc://{tmp}/frames"
+        sim_cfg = tmp / "sim.toml"
+        sim_cfg.write_text(
+            "[bus]\nbaudrate = 1000000\nwire_model = false\n[camera]\nfps = 60.0\n"
+            "[sim]\ntrajectory = 'figure_eight'\n"
+        )
+        cmd = [sys.executable, "-m", "foveate.daemon", "sim", "--config", str(sim_cfg)]
+        sim = subprocess.Popen(
+            [*cmd, "--link", str(link), "--frames", frames],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        try:
+            assert sim.stdout is not None
+            sim.stdout.readline()
+            base = config_mod.load_default()
+            cfg = dataclasses.replace(
+                base,
+                rig=dataclasses.replace(base.rig, simulated=False),
+                bus=dataclasses.replace(base.bus, port=str(link), latency_ms=5.0),
+                camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
+                loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
+                status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
+                commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
+            )
+            daemon = Daemon(cfg)
+            daemon.start()
+            loop, head = daemon.rig.loop, daemon.rig.head
+            meter = _Meter()
+            head.read_state = meter.wrap("bus_read", head.read_state)  # type: ignore[method-assign]
+            head.command_velocity = meter.wrap("bus_write", head.command_velocity)  # type: ignore[method-assign]
+            head.command_position = meter.wrap("bus_write", head.command_position)  # type: ignore[method-assign]
+            loop.perception.take = meter.wrap("perception", loop.perception.take)  # type: ignore[method-assign]
+            loop._ingest = meter.wrap("estimate", loop._ingest)  # type: ignore[method-assign]
+            loop._estimate = meter.wrap("estimate", loop._estimate)  # type: ignore[method-assign]
+            if loop.on_tick is not None:
+                loop.on_tick = meter.wrap("status", loop.on_tick)
+            loop.tick = meter.wrap_tick(loop.tick)  # type: ignore[method-assign]
+            loop.history.add = meter.wrap("history", loop.history.add)  # type: ignore[method-assign]
+            ctrl = loop.controller
+            ctrl.angular_error = meter.wrap("error", ctrl.angular_error)  # type: ignore[method-assign]
+            ctrl.pursuit = meter.wrap("law", ctrl.pursuit)  # type: ignore[method-assign]
+            loop.behaviour.step = meter.wrap("behaviour", loop.behaviour.step)  # type: ignore[method-assign]
+            daemon.run(duration_s=1.0)  # warm-up
+            meter.ticks.clear()
+            meter.totals.clear()
+            prof = cProfile.Profile() if profile else None
+            r0 = resource.getrusage(resource.RUSAGE_SELF)
+            if prof is not None:
+                prof.enable()
+            daemon.run(duration_s=duration_s)
+            if prof is not None:
+                prof.disable()
+            r1 = resource.getrusage(resource.RUSAGE_SELF)
+            daemon.shutdown()
+            if prof is not None:
+                pstats.Stats(prof, stream=sys.stderr).sort_stats("tottime").print_stats(30)
+        finally:
+            sim.terminate()
+            try:
+                sim.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+    n = len(meter.totals)
+    proc_s = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    totals_us = np.asarray(meter.totals) / 1e3
+    return {
+        "tick_cpu_median_us": round(float(np.median(totals_us)), 1),
+        "tick_cpu_p99_us": round(float(np.percentile(totals_us, 99)), 1),
+        "stage_cpu_median_us": {
+            s: round(float(np.median([t[s] for t in meter.ticks])) / 1e3, 1) for s in STAGES
+        },
+        "control_detail_median_us": {
+            s: round(float(np.median([t[s] for t in meter.ticks])) / 1e3, 1) for s in DETAIL
+        },
+        "backend": cfg.bus.backend if hasattr(cfg.bus, "backend") else "dynamixel-sdk",
+        "process_cpu_per_tick_us": round(proc_s / max(n, 1) * 1e6, 1),
+        "ticks": n,
+        "rate_hz": rate_hz,
+        "goal_tick_cpu_median_us": GOAL_TICK_CPU_US,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="seconds measured")
+    ap.add_argument("--rate", type=float, default=200.0, help="loop rate, Hz")
+    ap.add_argument("--profile", action="store_true", help="cProfile of the loop, on stderr")
+    args = ap.parse_args()
+    out = run(args.duration, args.rate, args.profile)
+    print(
+        f"tick CPU {out['tick_cpu_median_us']} µs median, {out['tick_cpu_p99_us']} µs p99 "
+        f"(goal ≤ {GOAL_TICK_CPU_US:.0f} µs median); stages {out['stage_cpu_median_us']}; "
+        f"process {out['process_cpu_per_tick_us']} µs per tick"
+    )
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
