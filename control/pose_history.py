@@ -72,6 +72,11 @@ class PoseHistory:
                 self._q.popleft()
                 self._v.popleft()
 
+    def samples(self) -> list[tuple[float, FloatArray, FloatArray]]:
+        """Every sample kept, oldest first, as ``(t_s, positions_rad, velocities_rad_s)``."""
+        with self._lock:
+            return list(zip(self._t, self._q, self._v, strict=True))
+
     def _bracket(self, t_s: float) -> tuple[int, int, float]:
         """Indices ``lo, hi`` of the samples around ``t_s`` (inside the span) and the weight."""
         ts = self._t

@@ -51,6 +51,7 @@ from foveate.drivers.interfaces import (
     HeadState,
     MonotonicClock,
 )
+from foveate.drivers.limits import clamp_positions, clamp_velocity
 
 log = logging.getLogger(__name__)
 
@@ -481,8 +482,7 @@ class DynamixelHead:
     def _clamp_positions(self, q: FloatArray) -> tuple[FloatArray, list[bool]]:
         lo = np.array([a.cfg.min_rad for a in self.axes])
         hi = np.array([a.cfg.max_rad for a in self.axes])
-        out = np.clip(q, lo, hi)
-        return out, [bool(c) for c in out != q]
+        return clamp_positions(q, lo, hi)
 
     def command_position(
         self, positions_rad: FloatArray, max_velocity_rad_s: float | None = None
@@ -502,18 +502,15 @@ class DynamixelHead:
 
     def command_velocity(self, velocities_rad_s: FloatArray) -> CommandReport:
         """Pursuit: move at the given joint velocities (clamped to limits)."""
-        v = np.asarray(velocities_rad_s, dtype=float)
-        bad = ~np.isfinite(v)
-        v = np.where(bad, 0.0, v)
-        vmax = np.array([a.cfg.max_velocity_rad_s for a in self.axes])
-        vc = np.clip(v, -vmax, vmax)
-        clamped = [bool(c) for c in vc != v]
-        q_now = self._last[0]
-        goal = q_now + vc * self.bus.pursuit_lead_s
-        goal_c, at_limit = self._clamp_positions(goal)
-        clamped = [c or lim for c, lim in zip(clamped, at_limit, strict=True)]
-        vc = np.where(at_limit, 0.0, vc)
-        report = self._send(goal_c, np.abs(vc), clamped, ok=not np.any(bad))
+        vc, goal_c, clamped, bad = clamp_velocity(
+            velocities_rad_s,
+            self._last[0],
+            np.array([a.cfg.max_velocity_rad_s for a in self.axes]),
+            np.array([a.cfg.min_rad for a in self.axes]),
+            np.array([a.cfg.max_rad for a in self.axes]),
+            self.bus.pursuit_lead_s,
+        )
+        report = self._send(goal_c, np.abs(vc), clamped, ok=not bad)
         return CommandReport(vc, report.clamped, report.ok)
 
     def _send(

@@ -19,6 +19,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -78,6 +79,13 @@ class Controller:
 
     def reset(self) -> None:
         """Forget internal state (integrators, filters)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """The internal state (JSON-ready), for a recording's ``/foveate/state``."""
+        return {}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned."""
 
     def angular_error(self, inp: TickInput) -> float | None:
         """Size of the tracking error (rad) that the behaviour compares with thresholds."""
@@ -178,6 +186,26 @@ class PixelPidController(Controller):
         self.prev: FloatArray | None = None
         self.prev_t_s: float | None = None
         self.out: FloatArray | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        def arr(v: FloatArray | None) -> list[float] | None:
+            return None if v is None else [float(x) for x in v]
+
+        return {
+            "integral": arr(self.integral),
+            "prev": arr(self.prev),
+            "prev_t_s": self.prev_t_s,
+            "out": arr(self.out),
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        def arr(v: Any) -> FloatArray | None:
+            return None if v is None else np.asarray(v, dtype=float)
+
+        self.integral = arr(state.get("integral"))
+        self.prev = arr(state.get("prev"))
+        self.prev_t_s = state.get("prev_t_s")
+        self.out = arr(state.get("out"))
 
     def _error(self, inp: TickInput) -> FloatArray | None:
         if inp.x is None:

@@ -103,6 +103,10 @@ class TickRecord:
     x_norm: FloatArray | None
     frame_t_s: float | None
     estimate: Estimate | None
+    head: HeadState | None = None  # the state as read this tick
+    frame: FrameResult | None = None  # what perception handed out this tick
+    paused: bool = False
+    lateness_s: float = 0.0  # how late this tick started after its deadline
 
 
 class TrackingLoop:
@@ -150,6 +154,7 @@ class TrackingLoop:
         self._failures = 0
         self.fault_reason: str | None = None
         self.last_record: TickRecord | None = None
+        self._lateness_s = 0.0
 
     # -- one tick ----------------------------------------------------------------------
 
@@ -215,6 +220,10 @@ class TrackingLoop:
             self._x,
             res.t_capture_s if res is not None else None,
             estimate,
+            state,
+            res,
+            self.paused,
+            self._lateness_s,
         )
         self.stats.ticks += 1
         self.stats.compute_s.append(time.perf_counter() - t_wall0)
@@ -397,7 +406,8 @@ class TrackingLoop:
                 if end is not None and now >= end:
                     break
                 late = now - deadline
-                self.stats.lateness_s.append(max(0.0, late))
+                self._lateness_s = max(0.0, late)
+                self.stats.lateness_s.append(self._lateness_s)
                 if late > period:
                     self.stats.overruns += 1
                     k = int(math.floor((now - t0) / period))

@@ -12,9 +12,10 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from foveate.drivers.interfaces import Detector, FrameSource, Observation
+from foveate.drivers.interfaces import Detector, Frame, FrameSource, Observation
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +47,9 @@ class Perception:
         self.detector_errors = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        #: Called with every frame that was detected (on the thread that detected it; a
+        #: recorder only enqueues it). Must not block.
+        self.on_frame: Callable[[Frame], None] | None = None
 
     def start(self) -> None:
         self.source.start()
@@ -81,7 +85,13 @@ class Perception:
             self.detector_errors += 1
             log.warning("detector failed on frame %d: %s", frame.seq, exc)
             obs = None
-        return FrameResult(frame.t_capture_s, frame.seq, obs, time.perf_counter() - t0)
+        res = FrameResult(frame.t_capture_s, frame.seq, obs, time.perf_counter() - t0)
+        if self.on_frame is not None:
+            try:
+                self.on_frame(frame)
+            except Exception as exc:  # noqa: BLE001 - recording must never stop perception
+                log.warning("frame hook failed: %s", exc)
+        return res
 
     def _run(self) -> None:
         while not self._stop.is_set():
