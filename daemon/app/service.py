@@ -18,6 +18,7 @@ import queue
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,8 +38,12 @@ class CommandError(FoveateError, ValueError):
 class Daemon:
     """See the module docstring. ``config_path`` is what ``reload`` re-reads."""
 
-    def __init__(self, cfg: Config, *, config_path: str | None = None) -> None:
+    def __init__(
+        self, cfg: Config, *, config_path: str | None = None, record_path: str | None = None
+    ) -> None:
         self.cfg = cfg
+        self.record_path = record_path
+        self.recorder: Any = None
         self.config_path = config_path
         self.rig: Any = None
         self.publisher: Any = None
@@ -86,8 +91,132 @@ class Daemon:
             rate_hz=cfg.status.rate_hz,
             snapshot_s=cfg.status.snapshot_s,
         )
-        self.rig.loop.on_tick = self.reporter.on_tick
+        self.rig.loop.on_tick = self._on_tick
         self.rig.behaviour.on_event = self.reporter.on_event
+        self.reporter.tap = self._record_status_message
+        self.reporter.record_status = self._record_status
+        self.rig.perception.on_frame = self._record_frame
+        if self.record_path is not None or cfg.record.enabled:
+            try:
+                if self.record_path is not None:
+                    self._start_recording(Path(self.record_path))
+                else:
+                    self.record_start(None)
+            except (CommandError, OSError) as exc:
+                log.error("recording not started: %s", exc)
+                self._event("record_error", error=str(exc))
+
+    # -- recording -----------------------------------------------------------------------
+
+    def _on_tick(self, rec: Any) -> None:
+        self.reporter.on_tick(rec)
+        recorder = self.recorder
+        if recorder is not None and recorder.active:
+            pose = None
+            if rec.frame is not None:
+                pose = self.rig.loop.history.at(rec.frame.t_capture_s)
+            recorder.tick(rec, pose)
+
+    def _record_frame(self, frame: Any) -> None:
+        recorder = self.recorder
+        if recorder is not None:
+            recorder.frame(frame)
+
+    def _record_status_message(self, topic: str, msg: dict[str, Any]) -> None:
+        from foveate.daemon.io.recorder import Topic
+
+        recorder = self.recorder
+        if recorder is not None and recorder.active:
+            t = self.rig.clock.now_s()
+            recorder.message(Topic.STATUS if topic == "status" else Topic.EVENT, t, msg)
+
+    def record_command(self, request: dict[str, Any], reply: dict[str, Any]) -> None:
+        """The command channel's tap: every request and its reply (any thread)."""
+        from foveate.daemon.io.recorder import Topic
+
+        recorder = self.recorder
+        if recorder is not None and recorder.active and self.rig is not None:
+            recorder.message(
+                Topic.COMMAND, self.rig.clock.now_s(), {"request": request, "reply": reply}
+            )
+
+    def _record_status(self) -> dict[str, Any]:
+        r = self.recorder
+        if r is None:
+            return {"active": False, "dropped": 0, "written": 0, "file": None}
+        return {
+            "active": bool(r.active),
+            "dropped": int(r.dropped),
+            "written": int(r.written),
+            "file": str(r.files[-1]) if r.files else None,
+        }
+
+    def record_dir(self) -> Path:
+        from foveate.daemon.io.recorder import default_dir
+
+        return Path(self.cfg.record.dir) if self.cfg.record.dir else default_dir()
+
+    def record_start(self, name: str | None = None) -> dict[str, Any]:
+        """Start recording into ``record.dir`` (``name`` relative to it)."""
+        from foveate.daemon.io.recorder import RecordPathError, resolve_name
+
+        if self.recorder is not None and self.recorder.active:
+            raise CommandError(f"already recording to {self.recorder.files[-1]}")
+        base = self.record_dir()
+        try:
+            path = resolve_name(base, name or self.cfg.record.name)
+            if name is None:
+                base.mkdir(parents=True, exist_ok=True)
+        except (RecordPathError, OSError) as exc:
+            raise CommandError(str(exc)) from exc
+        return self._start_recording(path)
+
+    def _start_recording(self, path: Path) -> dict[str, Any]:
+        from foveate.daemon.core.loop_state import snapshot
+        from foveate.daemon.io.recorder import Recorder, RecordPathError
+
+        r = self.cfg.record
+        rig = self.rig
+        recorder = Recorder(
+            path,
+            snapshot_fn=lambda: snapshot(rig.loop),
+            config_fn=lambda: config_dict(self.cfg),
+            frames=r.frames,
+            frame_fps=r.frame_fps,
+            jpeg_quality=r.jpeg_quality,
+            rotate_mb=r.rotate_mb,
+            rotate_s=r.rotate_s,
+            min_free_mb=r.min_free_mb,
+            queue_size=r.queue_size,
+            block=rig.clock.simulated,
+        )
+        try:
+            recorder.start(rig.clock.now_s())
+        except RecordPathError as exc:
+            raise CommandError(str(exc)) from exc
+        self.recorder = recorder
+        self._event("record_start", path=str(path))
+        return {"recording": str(path)}
+
+    def record_stop(self) -> dict[str, Any]:
+        """Stop recording: what is queued is written and the file finished."""
+        recorder = self.recorder
+        if recorder is None or not recorder.files:
+            raise CommandError("not recording")
+        was_active = recorder.active
+        self._event("record_stop", path=str(recorder.files[-1]))
+        summary: dict[str, Any] = recorder.stop()
+        self.recorder = None
+        summary["was_active"] = was_active
+        return summary
+
+    def _check_recorder(self) -> None:
+        recorder = self.recorder
+        if recorder is None:
+            return
+        reason = recorder.take_stop_reason()
+        if reason is not None:
+            self._event("record_stopped", reason=reason, dropped=recorder.dropped)
 
     def run(
         self,
@@ -100,6 +229,7 @@ class Daemon:
 
         def slack(s: float) -> None:
             self._drain()
+            self._check_recorder()
             if on_slack is not None:
                 on_slack(s)
 
@@ -124,6 +254,12 @@ class Daemon:
         try:
             self.stop_head(torque_off)
         finally:
+            if self.recorder is not None:
+                try:
+                    self.recorder.stop()
+                except Exception:  # noqa: BLE001 - never keep the rig from closing
+                    log.exception("finishing the recording failed")
+                self.recorder = None
             self.rig.close(torque_off=torque_off)
             self.publisher.close()
             self._close_zmq()
@@ -328,6 +464,14 @@ class Daemon:
             self._apply_live(old)
             raise
         self._event("reload", path=str(source))
+        if self.recorder is not None and self.recorder.active:
+            from foveate.daemon.io.recorder import Topic
+
+            self.recorder.message(
+                Topic.CONFIG,
+                self.rig.clock.now_s(),
+                {"reason": "reload", "config": config_dict(new)},
+            )
         return {"reloaded": str(source)}
 
     def _apply_live(self, cfg: Config) -> None:
@@ -348,3 +492,11 @@ class Daemon:
         if self.reporter is not None:
             self.reporter.publish_event(kind, **fields)
         log.info("%s %s", kind, fields or "")
+
+
+def config_dict(cfg: Config) -> dict[str, Any]:
+    """The effective configuration as a JSON-ready dict (enums as their values)."""
+    from foveate.daemon.io.recorder import jsonable
+
+    out: dict[str, Any] = jsonable(dataclasses.asdict(cfg))
+    return out

@@ -33,6 +33,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--config", metavar="FILE", help="TOML config (default: the simulated rig)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument(
+        "--record",
+        metavar="PATH.mcap",
+        help="record the run as MCAP to this file (see `foveate replay`, `foveate report`)",
+    )
     p.set_defaults(func=cmd_run)
     c = sub.add_parser("check-config", help="validate a config file without starting anything")
     c.add_argument("file", metavar="FILE")
@@ -83,6 +88,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         live=not args.quiet and sys.stdout.isatty(),
         config_path=args.config,
+        record_path=args.record,
     )
 
 
@@ -92,15 +98,26 @@ def run(
     duration_s: float | None = None,
     live: bool = False,
     config_path: str | None = None,
+    record_path: str | None = None,
 ) -> int:
-    """Start the daemon, run the loop until a signal (or ``duration_s``), stop the head."""
+    """Start the daemon, run the loop until a signal (or ``duration_s``), stop the head.
+
+    ``record_path``: record the run there (a bad path is reported; tracking goes on)."""
     from foveate.daemon.app.service import CommandError, Daemon
     from foveate.daemon.io.commands import CommandServer
     from foveate.daemon.io.reporter import one_line
     from foveate.daemon.io.systemd import LoopWatchdog, Notifier, watchdog_interval_s
 
     notifier = Notifier.from_env(enabled=cfg.service.notify)
-    daemon = Daemon(cfg, config_path=config_path)
+    if record_path is not None:
+        from foveate.daemon.io.recorder import RecordPathError, check_new_file
+
+        try:
+            check_new_file(record_path)
+        except RecordPathError as exc:
+            print(f"foveate: --record: {exc}", file=sys.stderr)
+            return 73  # EX_CANTCREAT: nothing was started
+    daemon = Daemon(cfg, config_path=config_path, record_path=record_path)
 
     reload_requested = threading.Event()
 
@@ -121,6 +138,7 @@ def run(
             server = CommandServer.from_config(
                 daemon, cfg, curve=daemon.curve, context=daemon.context
             )
+            server.tap = daemon.record_command
             server.start()
         except ConfigError as exc:
             daemon.shutdown()

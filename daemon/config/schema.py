@@ -288,6 +288,36 @@ class SimSection:
 
 
 @dataclass(frozen=True)
+class RecordSection:
+    enabled: bool = key(False, "record from start-up (MCAP; see docs/recording.md)")
+    dir: str = key(
+        "",
+        "directory of the recordings; empty = the service's state directory "
+        "($STATE_DIRECTORY, else ~/.local/state/foveate)",
+    )
+    name: str = key(
+        "foveate-%Y%m%d-%H%M%S.mcap",
+        "file name pattern (strftime codes); relative to dir",
+    )
+    frames: bool = key(True, "record camera frames as JPEG (foxglove.CompressedImage)")
+    frame_fps: float = key(15.0, "recorded frames per second at most", min=0.1, max=240)
+    jpeg_quality: int = key(80, "JPEG quality of recorded frames", min=10, max=100)
+    rotate_mb: float = key(512.0, "start a new file after this many MB (0 = never)", min=0, max=1e6)
+    rotate_s: float = key(
+        600.0, "start a new file after this many seconds (0 = never)", min=0, max=86400 * 7
+    )
+    min_free_mb: float = key(
+        200.0, "recording stops with an event when the disk has less free space", min=0, max=1e7
+    )
+    queue_size: int = key(
+        4096,
+        "messages waiting for the writer thread; beyond it they are dropped",
+        min=16,
+        max=1_000_000,
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole daemon configuration."""
 
@@ -309,6 +339,7 @@ class Config:
     security: SecuritySection = field(default_factory=SecuritySection)
     service: ServiceSection = field(default_factory=ServiceSection)
     sim: SimSection = field(default_factory=SimSection)
+    record: RecordSection = field(default_factory=RecordSection)
 
 
 SECTIONS: dict[str, type] = {
@@ -324,6 +355,7 @@ SECTIONS: dict[str, type] = {
     "security": SecuritySection,
     "service": ServiceSection,
     "sim": SimSection,
+    "record": RecordSection,
 }
 
 T = TypeVar("T")

@@ -250,6 +250,14 @@ COMMANDS: dict[str, Command] = {
         },
         lambda d, a: lambda: d.set_limits(**a),
     ),
+    "record_start": Command(
+        "start recording (MCAP) into record.dir",
+        {"name": Arg("string", False, "file name relative to record.dir (default record.name)")},
+        lambda d, a: lambda: d.record_start(a.get("name")),
+    ),
+    "record_stop": Command(
+        "stop recording and finish the file", {}, lambda d, a: d.record_stop, extra_s=10.0
+    ),
 }
 
 
@@ -430,6 +438,9 @@ class CommandServer:
         self._replies: OrderedDict[bytes, OrderedDict[str, bytes]] = OrderedDict()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        #: Called with ``(request, reply)`` for every executed request (the recorder's
+        #: feed); must not block.
+        self.tap: Callable[[dict[str, Any], dict[str, Any]], None] | None = None
 
     @classmethod
     def from_config(
@@ -598,6 +609,11 @@ class CommandServer:
             self._send(sock, envelope, seen[key])
             return
         reply, cache = self._execute(request)
+        if self.tap is not None:
+            try:
+                self.tap(request, reply)
+            except Exception as exc:  # noqa: BLE001 - recording never blocks a reply
+                log.warning("command tap failed: %s", exc)
         data = encode_reply(reply)
         if cache:
             self._remember(ident, key, data)

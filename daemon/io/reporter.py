@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,11 @@ class StatusReporter:
         self._next_status = -math.inf
         self._next_snapshot = -math.inf
         self.last: dict[str, Any] | None = None
+        #: Called with ``(topic, message)`` for every status and event message (the
+        #: recorder's feed); must not block.
+        self.tap: Callable[[str, dict[str, Any]], None] | None = None
+        #: The recording's part of the status (``record``), when a recorder is attached.
+        self.record_status: Callable[[], dict[str, Any]] | None = None
 
     def message(self, rec: TickRecord) -> dict[str, Any]:
         loop = self.loop
@@ -96,6 +102,7 @@ class StatusReporter:
                 "repeated_frames": loop.perception.repeated + loop.perception.out_of_order,
             },
             "status_dropped": 0 if self.publisher is None else self.publisher.dropped,
+            "record": None if self.record_status is None else self.record_status(),
         }
 
     def on_tick(self, rec: TickRecord) -> None:
@@ -104,6 +111,8 @@ class StatusReporter:
         msg = self.message(rec)
         self.last = msg
         self.seq += 1
+        if self.tap is not None:
+            self.tap("status", msg)
         if self.publisher is None:
             self._next_status = rec.t_s + self.period_s
             return
@@ -115,14 +124,16 @@ class StatusReporter:
             self._next_snapshot = rec.t_s + self.snapshot_s
 
     def on_event(self, ev: Event) -> None:
-        if self.publisher is not None:
-            self.publisher.publish(
-                "event", {"schema": "foveate.event/1", "kind": "state", **event_dict(ev)}
-            )
+        self._event({"schema": "foveate.event/1", "kind": "state", **event_dict(ev)})
 
     def publish_event(self, kind: str, **fields: Any) -> None:
+        self._event({"schema": "foveate.event/1", "kind": kind, **fields})
+
+    def _event(self, msg: dict[str, Any]) -> None:
+        if self.tap is not None:
+            self.tap("event", msg)
         if self.publisher is not None:
-            self.publisher.publish("event", {"schema": "foveate.event/1", "kind": kind, **fields})
+            self.publisher.publish("event", msg)
 
 
 def image_error_px(rig: str, target_px: Any, desired_px: Any) -> float:
