@@ -261,6 +261,29 @@ def derive(cfg: Config, cam: Camera) -> Derived:
     )
 
 
+def loop_settings(cfg: Config, d: Derived) -> LoopSettings:
+    """The loop's settings from the config (and its derived values)."""
+    return LoopSettings(
+        rate_hz=cfg.loop.rate_hz,
+        stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
+        command_lead_s=cfg.loop.command_lead_s,
+        x_d=d.x_d,
+        home_rad=np.array([math.radians(a.home_deg) for a in cfg.axes]),
+        meas_sigma_rad=d.meas_sigma_rad,
+        sched_fifo_priority=cfg.loop.sched_fifo_priority,
+        rearm_after_late_s=max(0.005, cfg.bus.watchdog_ms / 2000.0),
+    )
+
+
+def kinematics_for(cfg: Config, cam: Camera) -> Kinematics:
+    """The rig adapter of ``cfg`` (the omni rig needs a catadioptric camera)."""
+    if cfg.rig.kind is RigKind.PAN_TILT:
+        return PanTiltKinematics()
+    if not isinstance(cam, Catadioptric):
+        raise ConfigError("camera.model", "the omni rig needs a catadioptric camera")
+    return OmniKinematics(cam)
+
+
 def controller_for(
     name: str, cfg: Config, kin: Kinematics, d: Derived, truth: Truth | None
 ) -> Controller:
@@ -326,13 +349,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         axes,
         clock=clock,
     )
-    kin: Kinematics
-    if cfg.rig.kind is RigKind.PAN_TILT:
-        kin = PanTiltKinematics()
-    else:
-        if not isinstance(cam, Catadioptric):
-            raise ConfigError("camera.model", "the omni rig needs a catadioptric camera")
-        kin = OmniKinematics(cam)
+    kin = kinematics_for(cfg, cam)
     truth = sim_truth(sim.camera) if sim is not None else None
     d = derive(cfg, cam)
     controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
@@ -342,16 +359,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad
     )
     perception = Perception(source, det, threaded=not clock.simulated)
-    settings = LoopSettings(
-        rate_hz=cfg.loop.rate_hz,
-        stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
-        command_lead_s=cfg.loop.command_lead_s,
-        x_d=d.x_d,
-        home_rad=np.array([math.radians(a.home_deg) for a in cfg.axes]),
-        meas_sigma_rad=d.meas_sigma_rad,
-        sched_fifo_priority=cfg.loop.sched_fifo_priority,
-        rearm_after_late_s=max(0.005, cfg.bus.watchdog_ms / 2000.0),
-    )
+    settings = loop_settings(cfg, d)
     loop = TrackingLoop(
         head=head,
         perception=perception,

@@ -472,7 +472,15 @@ class Recorder:
     def _write_frame(self, frame: Frame) -> None:
         import cv2
 
-        ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        # Full-resolution chroma (4:4:4): subsampled colour blurs a coloured target's edge,
+        # which a colour detector run on the replayed frames would see.
+        params = [
+            cv2.IMWRITE_JPEG_QUALITY,
+            self.jpeg_quality,
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+        ]
+        ok, buf = cv2.imencode(".jpg", frame.image, params)
         if not ok:
             log.warning("frame %d could not be encoded as JPEG", frame.seq)
             return
