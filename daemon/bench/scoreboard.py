@@ -205,9 +205,12 @@ class RunResult:
     bus_errors: int = 0
 
 
-def run_once(cfg: Config, duration_s: float) -> RunResult:
-    """One simulated run; metrics from the ground truth."""
+def run_once(cfg: Config, duration_s: float, record_path: Path | None = None) -> RunResult:
+    """One simulated run; metrics from the ground truth. ``record_path``: record it (MCAP)."""
     from foveate.daemon.app.rig import build
+    from foveate.daemon.app.service import config_dict
+    from foveate.daemon.core.loop_state import snapshot
+    from foveate.daemon.io.recorder import Recorder
 
     rig = build(cfg)
     sim = rig.sim
@@ -250,18 +253,54 @@ def run_once(cfg: Config, duration_s: float) -> RunResult:
         if ev.new is State.LOST:
             out.lost_events += 1
 
-    rig.loop.on_tick = on_tick
+    recorder = None
+    if record_path is not None:
+        r = cfg.record
+        recorder = Recorder(
+            record_path,
+            snapshot_fn=lambda: snapshot(rig.loop),
+            config_fn=lambda: config_dict(cfg),
+            frames=r.frames,
+            frame_fps=r.frame_fps,
+            jpeg_quality=r.jpeg_quality,
+            block=True,  # simulated time: record everything
+        )
+        rig.perception.on_frame = recorder.frame
+
+    def on_tick_recorded(rec: Any) -> None:
+        on_tick(rec)
+        if recorder is not None:
+            pose = None if rec.frame is None else rig.loop.history.at(rec.frame.t_capture_s)
+            recorder.tick(rec, pose)
+
+    rig.loop.on_tick = on_tick_recorded
     rig.behaviour.on_event = on_event
     try:
+        if recorder is not None:
+            recorder.start(rig.clock.now_s())
         rig.loop.run(lambda: False, duration_s=duration_s)
         out.bus_errors = int(sum(rig.head.errors.values()))
     finally:
+        if recorder is not None:
+            recorder.stop()
         rig.close()
     return out
 
 
-def score(scen: Scenario, controller: str, seed: int) -> tuple[dict[str, Any], list[RunResult]]:
-    results = [run_once(_config(scen, v, controller, seed), scen.duration_s) for v in scen.variants]
+def score(
+    scen: Scenario, controller: str, seed: int, record_dir: Path | None = None
+) -> tuple[dict[str, Any], list[RunResult]]:
+    """One scenario × controller; ``record_dir``: record each sub-run there as MCAP."""
+
+    def path(i: int) -> Path | None:
+        if record_dir is None:
+            return None
+        return record_dir / f"{scen.name}-{controller}-{i:02d}.mcap"
+
+    results = [
+        run_once(_config(scen, v, controller, seed), scen.duration_s, path(i))
+        for i, v in enumerate(scen.variants)
+    ]
     errs = np.array([e for r in results for e in r.errors_px])
     residuals = [r.saccade_residual_px for r in results if r.saccade_residual_px is not None]
     settles = [r.settle_ms for r in results if r.settle_ms is not None]

@@ -30,6 +30,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json", metavar="FILE", help="write the results as foveate.bench/1 JSON")
     p.add_argument("--report", metavar="DIR", help="write a Markdown report with plots")
+    p.add_argument(
+        "--record", metavar="DIR", help="record every run as MCAP into DIR (foveate replay/report)"
+    )
     p.add_argument("--faults", action="store_true", help="run the fault-injection suite too")
     p.add_argument(
         "--faults-only",
@@ -58,7 +61,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
             continue  # the decoupled approximation is the pan-tilt one (Eq. 56)
         sys.stderr.write(f"\r[{i + 1}/{total}] {name} × {ctrl} ...\033[K")
         sys.stderr.flush()
-        run, results = score(scen, ctrl, args.seed)
+        record_dir = None
+        if args.record:
+            record_dir = Path(args.record)
+            record_dir.mkdir(parents=True, exist_ok=True)
+        run, results = score(scen, ctrl, args.seed, record_dir)
         runs.append(run)
         traces[(name, ctrl)] = results
     sys.stderr.write(f"\rdone in {time.monotonic() - t_start:.0f} s\033[K\n")

@@ -24,6 +24,8 @@ SUBCOMMANDS: tuple[tuple[str, str], ...] = (
     ("monitor", "foveate.daemon.cli.monitor"),
     ("scan", "foveate.daemon.cli.scan"),
     ("figures", "foveate.daemon.cli.figures"),
+    ("replay", "foveate.daemon.cli.replay"),
+    ("report", "foveate.daemon.cli.report"),
     ("sim-bus", "foveate.sim_backend.bus_cli"),
 )
 

@@ -1,8 +1,9 @@
 """Reading a foveate MCAP recording back (for ``foveate replay`` and ``foveate report``).
 
 The file is read front to back with ``mcap``'s ``StreamReader`` (what its
-``NonSeekingReader`` is built on), which needs no footer: a recording whose writer was killed is read up to its last complete chunk (and
-:attr:`Recording.truncated` says so). A file that is not MCAP, an MCAP file that is not a
+``NonSeekingReader`` is built on), which needs no footer: a recording whose writer
+was killed is read up to its last complete chunk (and :attr:`Recording.truncated` says
+so). A file that is not MCAP, an MCAP file that is not a
 foveate recording, or one without a configuration or ticks raises
 :class:`RecordingError` naming the file.
 """
