@@ -19,6 +19,7 @@ floats round-trip exactly), which is what makes a replay with other settings tru
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -57,6 +58,34 @@ log = logging.getLogger(__name__)
 #: Sections and keys ``--set`` may change: what a replay can re-decide. The rig, its axes,
 #: camera and bus are what was recorded.
 SETTABLE = ("tracking.", "estimator.", "loop.command_lead_s", "loop.stale_frame_periods")
+
+
+#: Hue units (OpenCV's 0..179) by which ``--redetect`` widens the blob detector's hue box
+#: on each side. JPEG moves the hue of saturated pixels by a few units, enough to carry a
+#: pure red (hue 0) across the wrap to 175..179: with the configured box ``[0, 10]`` the
+#: mask of a recorded disc is full of holes and fails the circularity gate on most frames.
+REDETECT_HUE_MARGIN = 8
+
+
+def widen_hue(low: int, high: int, margin: int) -> tuple[int, int]:
+    """The hue range ``[low, high]`` (wrapping past 179 when ``low > high``) grown by
+    ``margin`` on each side; the whole circle ``(0, 179)`` when that covers it."""
+    covered = (high - low) % 180 + 1
+    if covered + 2 * margin >= 180:
+        return 0, 179
+    return (low - margin) % 180, (high + margin) % 180
+
+
+def redetect_config(cfg: Config) -> Config:
+    """The configuration whose detector ``--redetect`` runs on recorded (JPEG) frames."""
+    d = cfg.detector
+    if d.kind != "blob":
+        return cfg
+    lo, hi = widen_hue(int(d.hsv_low[0]), int(d.hsv_high[0]), REDETECT_HUE_MARGIN)
+    det = dataclasses.replace(
+        d, hsv_low=[lo, *list(d.hsv_low)[1:]], hsv_high=[hi, *list(d.hsv_high)[1:]]
+    )
+    return dataclasses.replace(cfg, detector=det)
 
 
 class ReplayError(FoveateError, ValueError):
@@ -222,6 +251,8 @@ class ReplayResult:
     command_diff_rad_s: list[float] = field(default_factory=list)  # per velocity tick, norm
     position_diff_rad: list[float] = field(default_factory=list)
     mode_mismatches: int = 0
+    frames_in: int = 0  # frames handed to the perception
+    frames_detected: int = 0  # of which the target was found
     prediction_px: list[float] = field(default_factory=list)
     wall_s: float = 0.0
 
@@ -239,6 +270,8 @@ class ReplayResult:
             "command_diff_max_rad_s": max(self.command_diff_rad_s, default=None),
             "position_diff_max_rad": max(self.position_diff_rad, default=None),
             "mode_mismatches": self.mode_mismatches,
+            "frames_in": self.frames_in,
+            "frames_detected": self.frames_detected,
             "wall_s": round(self.wall_s, 3),
         }
 
@@ -278,7 +311,7 @@ def replay(
     head = ReplayHead(axis_configs(cfg), cfg.bus.pursuit_lead_s)
     frames = ReplayFrames()
     recorded_det = RecordedDetector()
-    det = detector(cfg, cam) if redetect else recorded_det
+    det = detector(redetect_config(cfg), cam) if redetect else recorded_det
     perception = Perception(frames, det, threaded=False)
     clock = SimClock(float(rec.ticks[0]["t_s"]))
     loop = TrackingLoop(
@@ -312,14 +345,19 @@ def replay(
             if redetect:
                 i = images.get(round(float(f["t_capture_s"]) * 1e4))
                 if i is not None:
-                    frames.pending = Frame(rec.frame_image(i), float(f["t_capture_s"]), f["seq"])
+                    image = _full_size(rec.frame_image(i), cfg)
+                    frames.pending = Frame(image, float(f["t_capture_s"]), f["seq"])
             else:
                 recorded_det.observation = _observation(f["observation"])
                 frames.pending = Frame(np.empty((0, 0, 3), np.uint8), f["t_capture_s"], f["seq"])
         loop.paused = bool(tick.get("paused", False))
         used = loop.stats.frames_used
         probe.x, probe.P, probe.t_s = kf.x.copy(), kf.P.copy(), kf.t_s
+        given = frames.pending is not None
         r = loop.tick()
+        if given and r.frame is not None:
+            out.frames_in += 1
+            out.frames_detected += r.frame.observation is not None
         if loop.stats.frames_used > used and probe.t_s is not None and loop._x_t is not None:
             out.prediction_px.append(_prediction_px(probe, loop, cam))
         out.ticks += 1
@@ -329,6 +367,17 @@ def replay(
         _compare(out, r.command, tick["command"])
     out.wall_s = time.perf_counter() - t_wall
     return out
+
+
+def _full_size(image: np.ndarray, cfg: Config) -> np.ndarray:
+    """A recorded frame at the camera's resolution (``record.frame_max_width_px`` may have
+    shrunk it), so that the detector's pixels are the camera model's."""
+    import cv2
+
+    size = (int(cfg.camera.width_px), int(cfg.camera.height_px))
+    if (image.shape[1], image.shape[0]) == size:
+        return image
+    return cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
 
 
 def _prediction_px(probe: ConstantVelocityKalman, loop: TrackingLoop, cam: Any) -> float:

@@ -173,7 +173,7 @@ class Daemon:
 
     def _start_recording(self, path: Path) -> dict[str, Any]:
         from foveate.daemon.core.loop_state import snapshot
-        from foveate.daemon.io.recorder import Recorder, RecordPathError
+        from foveate.daemon.io.recorder import Recorder, RecordPathError, recorder_options
 
         r = self.cfg.record
         rig = self.rig
@@ -181,14 +181,8 @@ class Daemon:
             path,
             snapshot_fn=lambda: snapshot(rig.loop),
             config_fn=lambda: config_dict(self.cfg),
-            frames=r.frames,
-            frame_fps=r.frame_fps,
-            jpeg_quality=r.jpeg_quality,
-            rotate_mb=r.rotate_mb,
-            rotate_s=r.rotate_s,
-            min_free_mb=r.min_free_mb,
-            queue_size=r.queue_size,
             block=rig.clock.simulated,
+            **recorder_options(r),
         )
         try:
             recorder.start(rig.clock.now_s())

@@ -210,7 +210,7 @@ def run_once(cfg: Config, duration_s: float, record_path: Path | None = None) ->
     from foveate.daemon.app.rig import build
     from foveate.daemon.app.service import config_dict
     from foveate.daemon.core.loop_state import snapshot
-    from foveate.daemon.io.recorder import Recorder
+    from foveate.daemon.io.recorder import Recorder, recorder_options
 
     rig = build(cfg)
     sim = rig.sim
@@ -260,10 +260,10 @@ def run_once(cfg: Config, duration_s: float, record_path: Path | None = None) ->
             record_path,
             snapshot_fn=lambda: snapshot(rig.loop),
             config_fn=lambda: config_dict(cfg),
-            frames=r.frames,
-            frame_fps=r.frame_fps,
-            jpeg_quality=r.jpeg_quality,
             block=True,  # simulated time: record everything
+            **recorder_options(
+                dataclasses.replace(r, rotate_mb=0.0, rotate_s=0.0, min_free_mb=0.0)
+            ),
         )
         rig.perception.on_frame = recorder.frame
 

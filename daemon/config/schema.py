@@ -39,6 +39,14 @@ class StopAction(enum.StrEnum):
     TORQUE_OFF = "torque_off"  # stopped, then torque off
 
 
+class ChunkCompression(enum.StrEnum):
+    """How a recording's MCAP chunks are compressed (``record.compression``)."""
+
+    ZSTD = "zstd"  # smallest files (about half of lz4's), a little more CPU
+    LZ4 = "lz4"  # cheapest compression
+    NONE = "none"  # no compression: the largest files
+
+
 class ConfigError(FoveateError, ValueError):
     """A configuration value is missing, unknown or out of range; names the key."""
 
@@ -302,6 +310,13 @@ class RecordSection:
     frames: bool = key(True, "record camera frames as JPEG (foxglove.CompressedImage)")
     frame_fps: float = key(15.0, "recorded frames per second at most", min=0.1, max=240)
     jpeg_quality: int = key(80, "JPEG quality of recorded frames", min=10, max=100)
+    frame_max_width_px: int = key(
+        0,
+        "recorded frames wider than this are shrunk to it (aspect kept; 0 = full size)",
+        min=0,
+        max=16384,
+    )
+    compression: ChunkCompression = key(ChunkCompression.ZSTD, "compression of the MCAP chunks")
     rotate_mb: float = key(512.0, "start a new file after this many MB (0 = never)", min=0, max=1e6)
     rotate_s: float = key(
         600.0, "start a new file after this many seconds (0 = never)", min=0, max=86400 * 7

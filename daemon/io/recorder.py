@@ -37,8 +37,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 
 from foveate.control.errors import FoveateError
+from foveate.daemon.config.schema import ChunkCompression, RecordSection
 from foveate.daemon.core.loop import TickRecord
 from foveate.drivers.interfaces import Frame
 
@@ -144,8 +146,32 @@ def jsonable(v: Any) -> Any:
     return v
 
 
+_ORJSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+
+
 def _dumps(payload: Any) -> bytes:
-    return json.dumps(jsonable(payload), separators=(",", ":"), allow_nan=False).encode()
+    """Compact JSON of ``payload``: numpy arrays and scalars as lists and numbers,
+    non-finite floats as null (orjson does both; :func:`jsonable` is the fallback for what
+    it refuses, such as a non-contiguous array)."""
+    try:
+        return orjson.dumps(payload, option=_ORJSON_OPTIONS)
+    except TypeError:
+        return orjson.dumps(jsonable(payload))
+
+
+def recorder_options(section: RecordSection) -> dict[str, Any]:
+    """The :class:`Recorder` keyword arguments of a ``[record]`` section."""
+    return {
+        "frames": section.frames,
+        "frame_fps": section.frame_fps,
+        "jpeg_quality": section.jpeg_quality,
+        "frame_max_width_px": section.frame_max_width_px,
+        "compression": section.compression,
+        "rotate_mb": section.rotate_mb,
+        "rotate_s": section.rotate_s,
+        "min_free_mb": section.min_free_mb,
+        "queue_size": section.queue_size,
+    }
 
 
 def _obs(obs: Any) -> dict[str, Any] | None:
@@ -216,6 +242,8 @@ class Recorder:
         frames: bool = True,
         frame_fps: float = 15.0,
         jpeg_quality: int = 80,
+        frame_max_width_px: int = 0,
+        compression: ChunkCompression = ChunkCompression.ZSTD,
         rotate_mb: float = 0.0,
         rotate_s: float = 0.0,
         min_free_mb: float = 0.0,
@@ -228,6 +256,10 @@ class Recorder:
         self.frames = frames
         self.frame_period_s = 1.0 / frame_fps
         self.jpeg_quality = int(jpeg_quality)
+        self.frame_max_width_px = int(frame_max_width_px)
+        self.compression = ChunkCompression(compression)
+        #: CPU time of the writer thread, seconds (set when it ends).
+        self.writer_cpu_s = 0.0
         self.rotate_bytes = int(rotate_mb * 1e6)
         self.rotate_s = float(rotate_s)
         self.min_free_bytes = int(min_free_mb * 1e6)
@@ -353,7 +385,12 @@ class Recorder:
         except OSError as exc:
             raise RecordPathError(f"{path}: cannot create the recording: {exc.strerror}") from exc
         try:
-            writer = Writer(stream, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+            kind = {
+                ChunkCompression.ZSTD: CompressionType.ZSTD,
+                ChunkCompression.LZ4: CompressionType.LZ4,
+                ChunkCompression.NONE: CompressionType.NONE,
+            }[self.compression]
+            writer = Writer(stream, chunk_size=256 * 1024, compression=kind)
             writer.start(profile=PROFILE, library="foveate")
             all_schemas = schemas()
             self._channels = {}
@@ -393,6 +430,12 @@ class Recorder:
         return self.path.with_name(f"{stem}.{n:03d}{self.path.suffix}")
 
     def _run(self) -> None:
+        try:
+            self._loop()
+        finally:
+            self.writer_cpu_s = time.thread_time()
+
+    def _loop(self) -> None:
         last_flush = last_free = time.monotonic()
         try:
             while True:
@@ -472,15 +515,14 @@ class Recorder:
     def _write_frame(self, frame: Frame) -> None:
         import cv2
 
-        # Full-resolution chroma (4:4:4): subsampled colour blurs a coloured target's edge,
-        # which a colour detector run on the replayed frames would see.
-        params = [
-            cv2.IMWRITE_JPEG_QUALITY,
-            self.jpeg_quality,
-            cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
-            cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
-        ]
-        ok, buf = cv2.imencode(".jpg", frame.image, params)
+        # Default 4:2:0 chroma: a third cheaper to encode than 4:4:4. The hue shift that JPEG
+        # gives saturated colours is absorbed by replay's detector (``REDETECT_HUE_MARGIN``).
+        image = frame.image
+        w = image.shape[1]
+        if 0 < self.frame_max_width_px < w:
+            h = max(1, round(image.shape[0] * self.frame_max_width_px / w))
+            image = cv2.resize(image, (self.frame_max_width_px, h), interpolation=cv2.INTER_AREA)
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
             log.warning("frame %d could not be encoded as JPEG", frame.seq)
             return
@@ -492,4 +534,4 @@ class Recorder:
             "data": base64.b64encode(buf.tobytes()).decode("ascii"),
             "format": "jpeg",
         }
-        self._add(Topic.CAMERA, frame.t_capture_s, json.dumps(msg).encode())
+        self._add(Topic.CAMERA, frame.t_capture_s, orjson.dumps(msg))

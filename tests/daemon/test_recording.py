@@ -191,3 +191,24 @@ def test_tick_messages_carry_what_replay_needs(recording: Path) -> None:
     assert cfg["rig"]["kind"] == "pan_tilt" and cfg["tracking"]["controller"] == "exact"
     assert np.isfinite(rec.duration_s)
     assert dataclasses.is_dataclass(rec)
+
+
+def test_redetect_finds_the_target_on_most_recorded_frames(recording: Path) -> None:
+    """The recorded JPEG frames go through the configured detector again (hue box widened
+    for JPEG's hue shift): the target is found on nearly all of them, and the replayed
+    loop tracks with it (no state differs from the recorded run)."""
+    rec = read(recording, frames=True)
+    out = replay(rec, redetect=True).summary()
+    assert out["frames_in"] == len(rec.frames) >= 15
+    assert out["frames_detected"] >= 0.9 * out["frames_in"]
+    assert out["mode_mismatches"] == 0
+    assert out["prediction_rms_px"] is not None and out["prediction_rms_px"] < 20.0
+
+
+def test_hue_box_widening_wraps_and_saturates() -> None:
+    from foveate.daemon.app.replay import widen_hue
+
+    assert widen_hue(0, 10, 8) == (172, 18)  # red: across the wrap
+    assert widen_hue(170, 5, 8) == (162, 13)  # already wrapping
+    assert widen_hue(50, 60, 8) == (42, 68)
+    assert widen_hue(0, 170, 8) == (0, 179)  # the whole circle
