@@ -48,6 +48,10 @@ log = logging.getLogger(__name__)
 
 #: A chunk is closed and flushed to the OS at least this often, seconds.
 FLUSH_S = 0.5
+#: The writer thread sleeps this long between drains of the queue, seconds (0: wake for
+#: every message). Waking once per message (~300/s) cost more CPU, in thread switches and
+#: GIL hand-overs with the loop thread, than writing the messages did.
+BATCH_S = 0.05
 #: How often the writer checks the free disk space, seconds.
 FREE_CHECK_S = 1.0
 #: The MCAP profile string of our files.
@@ -249,6 +253,7 @@ class Recorder:
         min_free_mb: float = 0.0,
         queue_size: int = 4096,
         block: bool = False,
+        batch_s: float = BATCH_S,
     ) -> None:
         self.path = Path(path)
         self.snapshot_fn = snapshot_fn
@@ -264,6 +269,7 @@ class Recorder:
         self.rotate_s = float(rotate_s)
         self.min_free_bytes = int(min_free_mb * 1e6)
         self.block = block
+        self.batch_s = float(batch_s)
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
         self.dropped = 0
         self.written = 0
@@ -439,11 +445,7 @@ class Recorder:
         last_flush = last_free = time.monotonic()
         try:
             while True:
-                try:
-                    item = self._q.get(timeout=FLUSH_S / 2)
-                except queue.Empty:
-                    item = None
-                if item is not None:
+                for item in self._take():
                     if item[0] == "stop":
                         return
                     self._write(item)
@@ -466,6 +468,22 @@ class Recorder:
         except Exception as exc:  # noqa: BLE001 - the recorder must never take the daemon down
             log.exception("recorder failed")
             self._fail(f"recorder failed: {exc!r}")
+
+    def _take(self) -> list[tuple[Any, ...]]:
+        """The next items: with batching, all that arrived during a :attr:`batch_s` sleep."""
+        if self.batch_s <= 0:
+            try:
+                return [self._q.get(timeout=FLUSH_S / 2)]
+            except queue.Empty:
+                return []
+        time.sleep(self.batch_s)
+        items: list[tuple[Any, ...]] = []
+        try:
+            while True:
+                items.append(self._q.get_nowait())
+        except queue.Empty:
+            pass
+        return items
 
     def _fail(self, reason: str) -> None:
         log.error("recording stopped: %s", reason)

@@ -126,7 +126,7 @@ def test_file_size_limit_stops_recording(tmp_path: Path) -> None:
     """A real write error (RLIMIT_FSIZE, like a full disk) ends the recording cleanly."""
     script = textwrap.dedent(
         f"""
-        import resource, signal, time
+        import os, resource, signal, time
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         from foveate.daemon.io.recorder import Recorder, Topic
         resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
@@ -134,7 +134,7 @@ def test_file_size_limit_stops_recording(tmp_path: Path) -> None:
         rec.start(0.0)
         t_end = time.monotonic() + 10
         while rec.active and time.monotonic() < t_end:
-            rec.message(Topic.EVENT, 0.0, {{"kind": "x", "pad": "y" * 2000}})
+            rec.message(Topic.EVENT, 0.0, {{"kind": "x", "pad": os.urandom(1000).hex()}})
             time.sleep(0.0005)
         print("REASON", rec.take_stop_reason())
         """
