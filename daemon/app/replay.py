@@ -251,6 +251,7 @@ class ReplayResult:
     command_diff_rad_s: list[float] = field(default_factory=list)  # per velocity tick, norm
     position_diff_rad: list[float] = field(default_factory=list)
     mode_mismatches: int = 0
+    changes_applied: list[str] = field(default_factory=list)  # "cmd@t_s"
     frames_in: int = 0  # frames handed to the perception
     frames_detected: int = 0  # of which the target was found
     prediction_px: list[float] = field(default_factory=list)
@@ -270,10 +271,55 @@ class ReplayResult:
             "command_diff_max_rad_s": max(self.command_diff_rad_s, default=None),
             "position_diff_max_rad": max(self.position_diff_rad, default=None),
             "mode_mismatches": self.mode_mismatches,
+            "changes_applied": self.changes_applied,
             "frames_in": self.frames_in,
             "frames_detected": self.frames_detected,
             "wall_s": round(self.wall_s, 3),
         }
+
+
+#: Commands of the command channel that change how the loop decides; replay applies them.
+APPLIED_COMMANDS = ("set_controller", "set_desired", "set_limits")
+
+
+def _changes(rec: Recording) -> list[tuple[float, dict[str, Any], dict[str, Any]]]:
+    """The successful mid-run changes of ``rec``: ``(t_s, request, result)``, in order."""
+    out = []
+    for t, msg in rec.commands:
+        request, reply = msg.get("request") or {}, msg.get("reply") or {}
+        if request.get("cmd") in APPLIED_COMMANDS and reply.get("ok"):
+            out.append((float(t), request, reply.get("result") or {}))
+    return out
+
+
+def _apply_change(
+    request: dict[str, Any],
+    result: dict[str, Any],
+    *,
+    loop: TrackingLoop,
+    head: ReplayHead,
+    behaviour: Behaviour,
+    make_controller: Any,
+    fixed_controller: bool,
+) -> bool:
+    """Apply one recorded change to the replayed loop; False when it is not applied (a
+    controller switch when the replay was given its own controller)."""
+    cmd = request["cmd"]
+    if cmd == "set_controller":
+        if fixed_controller:
+            return False
+        ctrl = make_controller(str(result["controller"]))
+        loop.controller = ctrl
+        behaviour.cfg = dataclasses.replace(behaviour.cfg, saccades=ctrl.saccades)
+    elif cmd == "set_desired":
+        loop.x_d = np.asarray(result["desired_norm"], dtype=float)
+    elif cmd == "set_limits":
+        names = [a.name for a in head.axes]
+        i = names.index(str(result["axis"]))
+        head.lo[i] = math.radians(float(result["min_deg"]))
+        head.hi[i] = math.radians(float(result["max_deg"]))
+        head.vmax[i] = math.radians(float(result["max_velocity_deg_s"]))
+    return True
 
 
 def _command_values(cmd: dict[str, Any]) -> FloatArray | None:
@@ -335,11 +381,31 @@ def replay(
             raise ReplayError(f"{rec.path}: --redetect needs recorded frames (record.frames)")
         images = {round(t * 1e4): i for i, (t, _id, _data) in enumerate(rec.frames)}
     out = ReplayResult(name, str(recorded.tracking.controller))
+    changes = _changes(rec)
+    next_change = 0
+
+    def make_controller(c: str) -> Any:
+        return controller_for(c, cfg, kin, d, None)
+
     probe = ConstantVelocityKalman(accel_psd=kf.q, meas_sigma_rad=kf.r)
     t_wall = time.perf_counter()
     for tick in rec.ticks:
         clock.set(max(clock.now_s(), float(tick["t_s"])))
         head.set_state(_head_state(tick["head"]))
+        # a change made between two ticks takes effect from the next one
+        while next_change < len(changes) and changes[next_change][0] <= float(tick["t_s"]):
+            _t, request, result = changes[next_change]
+            next_change += 1
+            if _apply_change(
+                request,
+                result,
+                loop=loop,
+                head=head,
+                behaviour=behaviour,
+                make_controller=make_controller,
+                fixed_controller=controller is not None,
+            ):
+                out.changes_applied.append(f"{request['cmd']}@{_t:.3f}")
         f = tick.get("frame")
         if f is not None:
             if redetect:

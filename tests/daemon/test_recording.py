@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import signal
 import subprocess
@@ -212,3 +213,66 @@ def test_hue_box_widening_wraps_and_saturates() -> None:
     assert widen_hue(170, 5, 8) == (162, 13)  # already wrapping
     assert widen_hue(50, 60, 8) == (42, 68)
     assert widen_hue(0, 170, 8) == (0, 179)  # the whole circle
+
+
+def test_mid_run_changes_are_applied_at_their_tick(recording: Path) -> None:
+    """A ``set_desired`` and a ``set_limits`` recorded on ``/foveate/command`` mid-run take
+    effect in the replay from the first tick at or after them, not before; a controller
+    switch is skipped when the replay was given its own controller."""
+    rec = read(recording)
+    base = replay(rec)
+    t_mid = float(rec.ticks[len(rec.ticks) // 2]["t_s"])
+    rec.commands.append(
+        (
+            t_mid - 1e-4,
+            {
+                "request": {"cmd": "set_desired", "u_px": 400.0, "v_px": 200.0},
+                "reply": {"ok": True, "result": {"desired_norm": [0.2, -0.1]}},
+            },
+        )
+    )
+    rec.commands.append(
+        (
+            t_mid + 0.2,
+            {
+                "request": {"cmd": "set_limits", "axis": "pan"},
+                "reply": {
+                    "ok": True,
+                    "result": {
+                        "axis": "pan",
+                        "min_deg": -90.0,
+                        "max_deg": 90.0,
+                        "max_velocity_deg_s": 1.0,
+                    },
+                },
+            },
+        )
+    )
+    rec.commands.append(
+        (t_mid, {"request": {"cmd": "set_desired"}, "reply": {"ok": False, "error": "x"}})
+    )
+    changed = replay(rec)
+    assert changed.changes_applied == [
+        f"set_desired@{t_mid - 1e-4:.3f}",
+        f"set_limits@{t_mid + 0.2:.3f}",
+    ]
+    k = len(rec.ticks) // 2
+    assert changed.commands[:k] == base.commands[:k]
+    assert changed.commands[k] != base.commands[k]
+    late = [c for t, c in zip(changed.t_s, changed.commands, strict=True) if t >= t_mid + 0.2]
+    assert late and all(
+        abs(c["q_dot_rad_s"][0]) <= math.radians(1.0) + 1e-12 for c in late if "q_dot_rad_s" in c
+    )
+    rec.commands.append(
+        (
+            t_mid,
+            {
+                "request": {"cmd": "set_controller", "controller": "decoupled"},
+                "reply": {"ok": True, "result": {"controller": "decoupled"}},
+            },
+        )
+    )
+    assert not any(
+        c.startswith("set_controller") for c in replay(rec, controller="exact").changes_applied
+    )
+    assert any(c.startswith("set_controller") for c in replay(rec).changes_applied)
