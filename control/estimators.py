@@ -80,10 +80,27 @@ class ConstantVelocityKalman:
         """The state ``(φ, ψ, φ̇, ψ̇)`` at :attr:`t_s`."""
         return np.array([*self._pos, *self._vel])
 
+    @x.setter
+    def x(self, value: ArrayLike) -> None:
+        v = np.asarray(value, dtype=float).ravel()
+        self._pos, self._vel = [float(v[0]), float(v[1])], [float(v[2]), float(v[3])]
+
     @property
     def P(self) -> FloatArray:
-        """The state covariance (4×4, state order ``(φ, ψ, φ̇, ψ̇)``) at :attr:`t_s`."""
+        """The state covariance (4×4, state order ``(φ, ψ, φ̇, ψ̇)``) at :attr:`t_s`.
+
+        Set it to restore a saved filter; the model keeps the axes independent, so only
+        the per-axis blocks (angle, rate) of a given matrix are used.
+        """
         return _covariance(self._p)
+
+    @P.setter
+    def P(self, value: ArrayLike) -> None:
+        m = np.asarray(value, dtype=float).reshape(4, 4)
+        self._p = [
+            (float(m[0, 0]), float(m[0, 2]), float(m[2, 2])),
+            (float(m[1, 1]), float(m[1, 3]), float(m[3, 3])),
+        ]
 
     def reset(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> None:
         """Start from a measurement with unknown rate."""
