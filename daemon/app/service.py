@@ -15,6 +15,7 @@ import dataclasses
 import logging
 import math
 import queue
+import socket
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -50,6 +51,7 @@ class Daemon:
         self.curve: Any = None
         self._torque_off = False
         self._head_stopped = False
+        self.preview: Any = None
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -85,9 +87,52 @@ class Daemon:
             focal_px=float(self.rig.camera.K[0, 0]),
             rate_hz=cfg.status.rate_hz,
             snapshot_s=cfg.status.snapshot_s,
+            rig_name=cfg.rig.name or socket.gethostname(),
         )
         self.rig.loop.on_tick = self.reporter.on_tick
         self.rig.behaviour.on_event = self.reporter.on_event
+        from foveate.daemon.io.preview import PreviewPublisher
+
+        p = cfg.preview
+        try:
+            self.preview = PreviewPublisher(
+                p.endpoint,
+                fps=p.fps,
+                jpeg_quality=p.jpeg_quality,
+                max_width_px=p.max_width_px,
+                context=self.context,
+                curve=self.curve,
+                overlay=self._preview_overlay,
+            )
+        except BaseException:
+            self.rig.close()
+            self.rig = None
+            self.publisher.close()
+            self._close_zmq()
+            raise
+        self.rig.perception.on_frame = self.preview.offer
+
+    def _preview_overlay(self) -> dict[str, Any]:
+        """The predicted target point, the desired point and the state, for the preview
+        (called on the preview thread; reads the loop's last record, computes nothing of
+        the loop's)."""
+        rig = self.rig
+        if rig is None:
+            return {}
+        rec = rig.loop.last_record
+        predicted = None
+        if rec is not None and rec.estimate is not None:
+            try:
+                x = rig.loop.kin.image_point(rec.estimate.omega, rec.q)
+                if np.all(np.isfinite(x)):
+                    predicted = np.asarray(rig.camera.to_pixels(x), dtype=float).tolist()
+            except ValueError:
+                predicted = None
+        return {
+            "predicted_px": predicted,
+            "desired_px": np.asarray(self.reporter.desired_px, dtype=float).tolist(),
+            "state": rig.behaviour.state.value,
+        }
 
     def run(
         self,
@@ -125,6 +170,9 @@ class Daemon:
             self.stop_head(torque_off)
         finally:
             self.rig.close(torque_off=torque_off)
+            if self.preview is not None:
+                self.preview.close()
+                self.preview = None
             self.publisher.close()
             self._close_zmq()
             self.rig = None
@@ -233,6 +281,71 @@ class Daemon:
         self.reporter.desired_px = px
         self._event("desired", desired_px=px.tolist())
         return {"desired_px": px.tolist(), "desired_norm": norm.tolist()}
+
+    def look_at(self, u_px: float, v_px: float, frame_seq: int | None = None) -> dict[str, Any]:
+        """Pause tracking and make the exact saccade (Table 6) that brings the ray of pixel
+        ``(u_px, v_px)`` — of the full-resolution frame as captured, distorted — onto the
+        desired point, using the head pose at the exposure of frame ``frame_seq`` (default:
+        the newest pose). SACCADE, then IDLE until ``resume``."""
+        rig, loop = self.rig, self.rig.loop
+        state = rig.behaviour.state
+        if state is State.FAULT:
+            raise CommandError("the head is in FAULT: clear it first (reboot_servo), then look")
+        if state is State.STOPPED:
+            raise CommandError("the daemon is stopping: look_at refused")
+        w, h = self.cfg.camera.width_px, self.cfg.camera.height_px
+        px = np.array([u_px, v_px], dtype=float)
+        if not np.all(np.isfinite(px)) or not (0 <= px[0] < w and 0 <= px[1] < h):
+            raise CommandError(f"look_at point {px.tolist()} is outside the {w}x{h} image")
+        if frame_seq is None:
+            t_exp = loop.history.newest_s
+            if t_exp is None:
+                raise CommandError("no head pose read yet: look_at refused")
+        else:
+            t_frame = rig.perception.capture_time(int(frame_seq))
+            span = rig.perception.seq_span()
+            if t_frame is None:
+                if span is not None and frame_seq > span[1]:
+                    raise CommandError(
+                        f"frame_seq {frame_seq} has not been captured yet (newest {span[1]})"
+                    )
+                raise CommandError(
+                    f"frame_seq {frame_seq} is older than the pose history "
+                    f"(oldest frame remembered: {None if span is None else span[0]})"
+                )
+            t_exp = t_frame
+        pose = loop.history.at(t_exp)
+        if pose is None:
+            oldest = loop.history.oldest_s
+            age = None if oldest is None else loop.clock.now_s() - oldest
+            raise CommandError(
+                f"frame_seq {frame_seq} is older than the pose history "
+                f"({age if age is None else round(age, 3)} s kept)"
+            )
+        q_exp = pose[0]
+        q_now = loop.history.held(loop.clock.now_s())
+        try:
+            x = np.asarray(rig.camera.to_normalized(px), dtype=float)
+            omega = loop.kin.target_angles(x, q_exp)
+            goal = loop.kin.pose_for(omega, q_now, loop.x_d)
+        except ValueError as exc:
+            raise CommandError(f"no saccade for that point: {exc}") from exc
+        if not np.all(np.isfinite(goal)):
+            raise CommandError("no saccade for that point: the exact law has no solution there")
+        command = loop.look_at(goal)
+        result = {
+            "u_px": float(px[0]),
+            "v_px": float(px[1]),
+            "frame_seq": frame_seq,
+            "q_exposure_rad": np.asarray(q_exp).tolist(),
+            "omega_rad": np.asarray(omega).tolist(),
+            "goal_rad": np.asarray(goal).tolist(),
+            "q_rad": command["q_rad"],
+            "clamped": command["clamped"],
+            "paused": True,
+        }
+        self._event("look_at", **result)
+        return result
 
     def home(self) -> dict[str, Any]:
         if self.rig.behaviour.state is State.FAULT:

@@ -111,6 +111,7 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
             loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
             status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
             commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
+            preview=dataclasses.replace(base.preview, endpoint=f"ipc://{tmp}/preview"),
         )
         daemon = Daemon(cfg)
         daemon.start()

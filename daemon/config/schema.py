@@ -78,6 +78,9 @@ class RigConfig:
     simulated: bool = key(
         True, "run against the emulated bus and the simulated camera instead of hardware"
     )
+    name: str = key(
+        "", "the rig's name, shown in the status snapshot and the dashboard (empty: host name)"
+    )
 
 
 @dataclass(frozen=True)
@@ -262,6 +265,19 @@ class CommandsSection:
 
 
 @dataclass(frozen=True)
+class PreviewSection:
+    endpoint: str = key(
+        "tcp://127.0.0.1:7712",
+        "ZMQ XPUB endpoint of the preview stream (JPEG frames, encoded only while subscribed)",
+    )
+    fps: float = key(15.0, "preview frames per second at most", min=0.5, max=120)
+    jpeg_quality: int = key(70, "JPEG quality of the preview frames", min=10, max=100)
+    max_width_px: int = key(
+        640, "preview frames wider than this are scaled down", min=64, max=8192
+    )
+
+
+@dataclass(frozen=True)
 class SecuritySection:
     curve_secret_key_file: str = key(
         "",
@@ -306,6 +322,7 @@ class Config:
     estimator: EstimatorSection = field(default_factory=EstimatorSection)
     status: StatusSection = field(default_factory=StatusSection)
     commands: CommandsSection = field(default_factory=CommandsSection)
+    preview: PreviewSection = field(default_factory=PreviewSection)
     security: SecuritySection = field(default_factory=SecuritySection)
     service: ServiceSection = field(default_factory=ServiceSection)
     sim: SimSection = field(default_factory=SimSection)
@@ -321,6 +338,7 @@ SECTIONS: dict[str, type] = {
     "estimator": EstimatorSection,
     "status": StatusSection,
     "commands": CommandsSection,
+    "preview": PreviewSection,
     "security": SecuritySection,
     "service": ServiceSection,
     "sim": SimSection,

@@ -104,6 +104,16 @@ class Behaviour:
     def stop(self, t_s: float, reason: str = "shutdown") -> None:
         self._go(State.STOPPED, t_s, reason)
 
+    def look(self, t_s: float, reason: str) -> None:
+        """An operator's saccade (``look_at``) started: SACCADE, whatever the state was."""
+        self.last_saccade_s = t_s
+        self.saccade_count += 1
+        self._go(State.SACCADE, t_s, reason)
+
+    def hold_idle(self, t_s: float, reason: str) -> None:
+        """An operator's saccade ended: IDLE, holding until the operator resumes."""
+        self._go(State.IDLE, t_s, reason)
+
     def reset(self, t_s: float, reason: str) -> None:
         """Leave FAULT (or STOPPED) for IDLE, on explicit request."""
         self.last_seen_s = None

@@ -150,6 +150,7 @@ class TrackingLoop:
         self._failures = 0
         self.fault_reason: str | None = None
         self.last_record: TickRecord | None = None
+        self._look_t0: float | None = None
 
     # -- one tick ----------------------------------------------------------------------
 
@@ -201,6 +202,8 @@ class TrackingLoop:
             error = None
             self.stats.singular += 1
         at_goal = self._at_goal(state)
+        if self._look_t0 is not None:
+            self._end_look(t, at_goal)
         action = Action.NONE if self.paused else self.behaviour.step(t, seen, error, at_goal)
         if state.fresh or action in (Action.HOLD, Action.HOME):
             self._act(action, inp)
@@ -331,6 +334,35 @@ class TrackingLoop:
             "q_dot_rad_s": rep.sent.tolist(),
             "clamped": list(rep.clamped),
         }
+
+    # -- the operator's saccade (look_at) ----------------------------------------------
+
+    def look_at(self, goal_rad: FloatArray) -> dict[str, Any]:
+        """Pause tracking and send the head to ``goal_rad`` (clamped by the head): the state
+        is SACCADE until the head is there (or the settle time passed), then IDLE, paused
+        until :attr:`paused` is cleared. Returns the command as sent."""
+        rep = self.head.command_position(np.asarray(goal_rad, dtype=float))
+        t = self.clock.now_s()
+        self.paused = True
+        self._saccade_goal = rep.sent
+        self._look_t0 = t
+        self._last_command = {
+            "mode": CommandMode.POSITION,
+            "q_rad": rep.sent.tolist(),
+            "clamped": list(rep.clamped),
+        }
+        self.behaviour.look(t, "look_at")
+        return dict(self._last_command)
+
+    def _end_look(self, t: float, at_goal: bool) -> None:
+        if self.behaviour.state is not State.SACCADE or not self.paused:
+            self._look_t0 = None  # a fault, a stop or resume took over
+            return
+        assert self._look_t0 is not None
+        if at_goal or t - self._look_t0 >= self.behaviour.cfg.settle_s:
+            self._look_t0 = None
+            self._saccade_goal = None
+            self.behaviour.hold_idle(t, "look_at done: holding until resume")
 
     # -- faults and stopping -------------------------------------------------------------
 

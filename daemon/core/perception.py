@@ -12,11 +12,16 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from foveate.drivers.interfaces import Detector, FrameSource, Observation
+from foveate.drivers.interfaces import Detector, Frame, FrameSource, Observation
 
 log = logging.getLogger(__name__)
+
+#: Frames whose capture time is remembered by sequence number (for ``look_at frame_seq``).
+RECENT_FRAMES = 512
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,27 @@ class Perception:
         self.detector_errors = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._recent: deque[tuple[int, float]] = deque(maxlen=RECENT_FRAMES)
+        #: Called with each detected frame and its observation, on the camera thread (the
+        #: loop thread on a simulated clock): must return at once (the preview stream).
+        self.on_frame: Callable[[Frame, Observation | None], None] | None = None
+
+    def capture_time(self, seq: int) -> float | None:
+        """The capture time of recent frame ``seq`` (None if it is not remembered)."""
+        with self._lock:
+            for s, t in reversed(self._recent):
+                if s == seq:
+                    return t
+                if s < seq:
+                    return None
+        return None
+
+    def seq_span(self) -> tuple[int, int] | None:
+        """The oldest and newest sequence numbers remembered (None before any frame)."""
+        with self._lock:
+            if not self._recent:
+                return None
+            return self._recent[0][0], self._recent[-1][0]
 
     def start(self) -> None:
         self.source.start()
@@ -81,6 +107,13 @@ class Perception:
             self.detector_errors += 1
             log.warning("detector failed on frame %d: %s", frame.seq, exc)
             obs = None
+        with self._lock:
+            self._recent.append((frame.seq, frame.t_capture_s))
+        if self.on_frame is not None:
+            try:
+                self.on_frame(frame, obs)
+            except Exception as exc:  # noqa: BLE001 - the preview must not stop tracking
+                log.warning("frame hook failed on frame %d: %s", frame.seq, exc)
         return FrameResult(frame.t_capture_s, frame.seq, obs, time.perf_counter() - t0)
 
     def _run(self) -> None:

@@ -68,6 +68,15 @@ running; ``resume`` restarts tracking)::
     <- {"id": "8", "ok": true, "result": {"desired_px": [319.5, 239.5],
         "desired_norm": [0.0, 0.0]}}
 
+``look_at`` — pause tracking and make the exact saccade (Table 6) that brings the ray of
+pixel ``u_px, v_px`` (of the full-resolution frame as captured, distorted) onto the desired
+point; ``frame_seq`` (optional) names the frame the pixel refers to, whose exposure-time
+pose is used. SACCADE, then IDLE until ``resume``; refused in FAULT::
+
+    -> {"id": "9a", "cmd": "look_at", "u_px": 500, "v_px": 120, "frame_seq": 812}
+    <- {"id": "9a", "ok": true, "result": {"goal_rad": [0.61, 0.43], "q_rad": [0.61, 0.43],
+        "clamped": [false, false], "paused": true, ...}}
+
 ``home`` — move to the home position and pause::
 
     -> {"id": "9", "cmd": "home"}
@@ -226,6 +235,20 @@ COMMANDS: dict[str, Command] = {
             "y": _num("desired point, normalized image y"),
         },
         lambda d, a: lambda: d.set_desired(**a),
+    ),
+    "look_at": Command(
+        "pause tracking and make the exact saccade that brings pixel (u_px, v_px) of the "
+        "captured frame onto the desired point; holds in IDLE until resume",
+        {
+            "u_px": _num("column in the full-resolution captured (distorted) frame", True),
+            "v_px": _num("row in the full-resolution captured (distorted) frame", True),
+            "frame_seq": Arg(
+                "integer",
+                False,
+                "the frame the pixel refers to: the head pose at its exposure is used",
+            ),
+        },
+        lambda d, a: lambda: d.look_at(**a),
     ),
     "home": Command("move to the home position and pause", {}, lambda d, a: d.home),
     "torque_off": Command("pause and switch the servos' torque off", {}, lambda d, a: d.torque_off),

@@ -32,11 +32,13 @@ class StatusReporter:
         focal_px: float,
         rate_hz: float,
         snapshot_s: float,
+        rig_name: str = "",
     ) -> None:
         self.loop = loop
         self.publisher = publisher
         self.controller = controller
         self.rig = rig
+        self.rig_name = rig_name
         self.desired_px = np.asarray(desired_px, dtype=float)
         self.focal_px = focal_px
         self.period_s = 1.0 / rate_hz
@@ -74,6 +76,8 @@ class StatusReporter:
             "state": rec.state.value,
             "controller": self.controller,
             "rig": self.rig,
+            "rig_name": self.rig_name,
+            "paused": bool(loop.paused),
             "theta_rad": rec.q.tolist(),
             "theta_dot_rad_s": rec.q_dot.tolist(),
             "target_px": target_px,

@@ -297,6 +297,7 @@ def check_security(cfg: Any) -> None:
     for key, endpoint in (
         ("status.endpoint", cfg.status.endpoint),
         ("commands.endpoint", cfg.commands.endpoint),
+        ("preview.endpoint", cfg.preview.endpoint),
     ):
         check_bind(key, endpoint, curve)
     if curve:

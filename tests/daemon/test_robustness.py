@@ -120,6 +120,7 @@ def test_reload_applies_the_tracking_keys(tmp_path) -> None:
             'endpoint = "tcp://127.0.0.1:7710"', 'endpoint = "tcp://127.0.0.1:*"'
         )
         + "\n[commands]\nendpoint = 'tcp://127.0.0.1:*'\n"
+        + "\n[preview]\nendpoint = 'tcp://127.0.0.1:*'\n"
     )
     path = tmp_path / "rig.toml"
     path.write_text(base)
@@ -156,6 +157,7 @@ def test_reload_of_a_catadioptric_rig_keeps_the_derived_angles(tmp_path) -> None
     text = text.replace("mirror_p = 0.5", "mirror_p = 1.5")  # m - l = 2p: a scale of 3
     text += (
         "\n[status]\nendpoint = 'tcp://127.0.0.1:*'\n\n[commands]\nendpoint = 'tcp://127.0.0.1:*'\n"
+        "\n[preview]\nendpoint = 'tcp://127.0.0.1:*'\n"
     )
     path = tmp_path / "omni.toml"
     path.write_text(text)
