@@ -22,6 +22,7 @@ SUBCOMMANDS: tuple[tuple[str, str], ...] = (
     ("bench", "foveate.daemon.cli.bench"),
     ("keys", "foveate.daemon.cli.keys"),
     ("monitor", "foveate.daemon.cli.monitor"),
+    ("dashboard", "foveate.daemon.cli.dashboard"),
     ("scan", "foveate.daemon.cli.scan"),
     ("figures", "foveate.daemon.cli.figures"),
     ("sim-bus", "foveate.sim_backend.bus_cli"),

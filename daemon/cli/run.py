@@ -33,6 +33,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--config", metavar="FILE", help="TOML config (default: the simulated rig)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument(
+        "--dashboard",
+        nargs="?",
+        const="127.0.0.1:7720",
+        metavar="HOST:PORT",
+        help="also start the web dashboard (its own process; default 127.0.0.1:7720)",
+    )
     p.set_defaults(func=cmd_run)
     c = sub.add_parser("check-config", help="validate a config file without starting anything")
     c.add_argument("file", metavar="FILE")
@@ -83,7 +90,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         live=not args.quiet and sys.stdout.isatty(),
         config_path=args.config,
+        dashboard=args.dashboard,
     )
+
+
+def start_dashboard(bind: str, status: str, commands: str, preview: str) -> Any:
+    """``foveate dashboard`` as a child process for these endpoints; prints its URL."""
+    import subprocess
+
+    argv = [sys.executable, "-m", "foveate.daemon", "dashboard", "--bind", bind,
+            "--status", status, "--commands", commands, "--preview", preview]  # fmt: skip
+    proc = subprocess.Popen(argv)
+    print(f"dashboard: http://{bind}/ (process {proc.pid})", flush=True)
+    return proc
 
 
 def run(
@@ -92,6 +111,7 @@ def run(
     duration_s: float | None = None,
     live: bool = False,
     config_path: str | None = None,
+    dashboard: str | None = None,
 ) -> int:
     """Start the daemon, run the loop until a signal (or ``duration_s``), stop the head."""
     from foveate.daemon.app.service import CommandError, Daemon
@@ -126,6 +146,11 @@ def run(
             daemon.shutdown()
             print(f"foveate: config error: {exc}", file=sys.stderr)
             return EX_CONFIG
+        dash_proc = None
+        if dashboard is not None:
+            dash_proc = start_dashboard(
+                dashboard, daemon.publisher.endpoint, server.endpoint, daemon.preview.endpoint
+            )
         last_line = [0.0]
 
         def status_line() -> str | None:
@@ -169,6 +194,12 @@ def run(
                 server.close()  # before the shared ZMQ context goes
                 daemon.shutdown(torque_off)
             notifier.close()
+            if dash_proc is not None:
+                dash_proc.terminate()
+                try:
+                    dash_proc.wait(timeout=5)
+                except Exception:  # noqa: BLE001 - it must not outlive the daemon
+                    dash_proc.kill()
     finally:
         for s, h in old.items():
             signal.signal(s, h)

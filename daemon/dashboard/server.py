@@ -1,0 +1,420 @@
+"""The dashboard's server: HTTP + WebSocket (aiohttp), bridging a daemon's ZMQ streams.
+
+It subscribes to the status stream (topics ``status``, ``snapshot``, ``event``) and the
+preview stream, and forwards them to every open page over a WebSocket: JSON text messages
+``{"type": "status" | "snapshot" | "event", "msg": …}`` and ``{"type": "conn", …}`` (whether
+a daemon is there), and binary preview messages (4 bytes big-endian meta length, the meta
+JSON, the JPEG). A slow page never holds anything up: each page has a small queue for
+text and a one-frame slot for the preview; what does not fit is dropped.
+
+The page sends ``{"cmd": …, <args>, "id"?: …}``; the server forwards it to the daemon's
+command channel (a DEALER; the daemon validates it like any other client's) and answers
+``{"type": "reply", "id": …, "ok": …, "result" | "error": …}``. With ``read_only`` every
+command is refused here. The dashboard never talks to the servos.
+
+Security: a ``token`` (required for a non-loopback bind; see :func:`check_dashboard_bind`)
+is checked on every HTTP and WebSocket request: ``/?token=…`` sets an HttpOnly cookie
+that later requests (the WebSocket upgrade included) carry.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import hmac
+import ipaddress
+import itertools
+import json
+import logging
+import struct
+import time
+from importlib import resources
+from typing import Any
+
+import zmq
+import zmq.asyncio
+from aiohttp import WSMsgType, web
+
+from foveate.control.errors import FoveateError
+
+log = logging.getLogger(__name__)
+
+COOKIE = "foveate_dashboard_token"
+#: No status message for this long: the page says there is no daemon.
+NO_DAEMON_AFTER_S = 2.5
+#: Text messages queued per page before newer ones are dropped.
+PAGE_QUEUE = 256
+#: A command not answered by the daemon within this time gets an error reply.
+COMMAND_TIMEOUT_S = 5.0
+#: Largest WebSocket message accepted from a page.
+MAX_WS_MESSAGE_BYTES = 16384
+STATIC_FILES = {
+    "index.html": "text/html",
+    "app.js": "text/javascript",
+    "plots.js": "text/javascript",
+    "style.css": "text/css",
+}
+
+
+class DashboardBindError(FoveateError, ValueError):
+    """The dashboard may not listen where it was asked to; the message says how to."""
+
+
+def is_loopback_host(host: str) -> bool:
+    """True for ``localhost`` and loopback IP addresses."""
+    host = host.strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_dashboard_bind(host: str, token: str | None) -> None:
+    """Refuse a non-loopback bind without a token."""
+    if not is_loopback_host(host) and not token:
+        raise DashboardBindError(
+            f"--bind {host}: a dashboard reachable from other hosts needs a token; "
+            "pass --token-file FILE (the token is generated and printed once when the file "
+            "does not exist), or bind 127.0.0.1"
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class DashboardSettings:
+    """Where the dashboard listens and which daemon it shows."""
+
+    host: str = "127.0.0.1"
+    port: int = 7720
+    status_endpoint: str = "tcp://127.0.0.1:7710"
+    commands_endpoint: str = "tcp://127.0.0.1:7711"
+    preview_endpoint: str = "tcp://127.0.0.1:7712"
+    token: str | None = None
+    read_only: bool = False
+
+
+class _Page:
+    """One open WebSocket: a bounded text queue and a one-frame preview slot."""
+
+    def __init__(self, ws: web.WebSocketResponse) -> None:
+        self.ws = ws
+        self.text: asyncio.Queue[str] = asyncio.Queue(PAGE_QUEUE)
+        self.frame: bytes | None = None
+        self.wake = asyncio.Event()
+        self.dropped = 0
+
+    def send_text(self, data: str) -> None:
+        try:
+            self.text.put_nowait(data)
+        except asyncio.QueueFull:
+            self.dropped += 1
+        self.wake.set()
+
+    def send_frame(self, data: bytes) -> None:
+        if self.frame is not None:
+            self.dropped += 1
+        self.frame = data
+        self.wake.set()
+
+
+class Dashboard:
+    """The server; :meth:`start` in a running event loop, :meth:`close` to stop."""
+
+    def __init__(self, settings: DashboardSettings) -> None:
+        self.s = settings
+        self.pages: set[_Page] = set()
+        self.context = zmq.asyncio.Context()
+        self.last_status_s: float | None = None
+        self.connected = False
+        self.rig_name: str | None = None
+        self.forwarded = 0
+        self._ids = itertools.count(1)
+        self._pending: dict[str, asyncio.Future[dict[str, Any]]] = {}
+        self._tasks: list[asyncio.Task[None]] = []
+        self._dealer: zmq.asyncio.Socket | None = None
+        self._runner: web.AppRunner | None = None
+        self.port: int | None = None
+
+    # -- the HTTP side ---------------------------------------------------------------------
+
+    def app(self) -> web.Application:
+        app = web.Application(middlewares=[self._auth], client_max_size=64 * 1024)
+        app.router.add_get("/", self._index)
+        app.router.add_get("/static/{name}", self._static)
+        app.router.add_get("/api/info", self._info)
+        app.router.add_get("/ws", self._ws)
+        return app
+
+    @web.middleware
+    async def _auth(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        token = self.s.token
+        if not token:
+            return await handler(request)
+        given = request.query.get("token") or request.cookies.get(COOKIE) or ""
+        if not hmac.compare_digest(given.encode(), token.encode()):
+            return web.Response(
+                status=401,
+                text="this dashboard needs its token: open it as /?token=<token> (printed when "
+                "it started, or the contents of its --token-file)\n",
+            )
+        response = await handler(request)
+        if request.query.get("token"):
+            response.set_cookie(COOKIE, token, httponly=True, samesite="Strict")
+        return response
+
+    async def _index(self, request: web.Request) -> web.StreamResponse:
+        return self._file("index.html")
+
+    async def _static(self, request: web.Request) -> web.StreamResponse:
+        name = request.match_info["name"]
+        if name not in STATIC_FILES:
+            raise web.HTTPNotFound(text=f"no such file: {name}")
+        return self._file(name)
+
+    def _file(self, name: str) -> web.Response:
+        body = resources.files("foveate.daemon.dashboard").joinpath("static", name).read_bytes()
+        return web.Response(
+            body=body,
+            content_type=STATIC_FILES[name],
+            charset="utf-8",
+            headers={"Cache-Control": "no-cache"},
+        )
+
+    async def _info(self, request: web.Request) -> web.StreamResponse:
+        return web.json_response(self.info())
+
+    def info(self) -> dict[str, Any]:
+        """What the page shows about where it looks."""
+        return {
+            "type": "info",
+            "status_endpoint": self.s.status_endpoint,
+            "commands_endpoint": self.s.commands_endpoint,
+            "preview_endpoint": self.s.preview_endpoint,
+            "read_only": self.s.read_only,
+            "connected": self.connected,
+            "rig_name": self.rig_name,
+        }
+
+    async def _ws(self, request: web.Request) -> web.StreamResponse:
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_MESSAGE_BYTES)
+        await ws.prepare(request)
+        page = _Page(ws)
+        self.pages.add(page)
+        page.send_text(json.dumps(self.info()))
+        sender = asyncio.create_task(self._sender(page))
+        try:
+            async for msg in ws:
+                if msg.type is WSMsgType.TEXT:
+                    asyncio.create_task(self._from_page(page, msg.data))
+                elif msg.type is WSMsgType.BINARY:
+                    page.send_text(_reply(None, False, error="binary messages are not accepted"))
+                elif msg.type is WSMsgType.ERROR:
+                    log.info("page connection error: %s", ws.exception())
+        finally:
+            self.pages.discard(page)
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sender
+        return ws
+
+    async def _sender(self, page: _Page) -> None:
+        ws = page.ws
+        try:
+            while not ws.closed:
+                await page.wake.wait()
+                page.wake.clear()
+                while not page.text.empty():
+                    await ws.send_str(page.text.get_nowait())
+                frame, page.frame = page.frame, None
+                if frame is not None:
+                    await ws.send_bytes(frame)
+        except (ConnectionError, RuntimeError) as exc:
+            log.debug("page gone: %s", exc)
+
+    async def _from_page(self, page: _Page, data: str) -> None:
+        try:
+            request = json.loads(data)
+        except ValueError as exc:
+            page.send_text(_reply(None, False, error=f"message is not JSON: {exc}"))
+            return
+        if not isinstance(request, dict):
+            page.send_text(_reply(None, False, error="a message must be a JSON object"))
+            return
+        rid = request.pop("id", None)
+        if not isinstance(rid, str | int) or isinstance(rid, bool):
+            rid = None
+        if not isinstance(request.get("cmd"), str):
+            page.send_text(_reply(rid, False, error="a message needs a 'cmd' (a string)"))
+            return
+        if self.s.read_only:
+            page.send_text(_reply(rid, False, error="this dashboard is read-only (--read-only)"))
+            return
+        reply = await self.command(request)
+        page.send_text(_reply(rid, reply.get("ok", False), reply.get("result"), reply.get("error")))
+
+    # -- the daemon side -------------------------------------------------------------------
+
+    async def command(self, request: dict[str, Any]) -> dict[str, Any]:
+        """Send one command to the daemon's command channel and wait for its reply."""
+        if self._dealer is None:
+            return {"ok": False, "error": "the dashboard is not running"}
+        cid = f"dashboard-{next(self._ids)}"
+        fut: asyncio.Future[dict[str, Any]] = asyncio.get_running_loop().create_future()
+        self._pending[cid] = fut
+        try:
+            await self._dealer.send(json.dumps({**request, "id": cid}).encode())
+            self.forwarded += 1
+            return await asyncio.wait_for(fut, COMMAND_TIMEOUT_S)
+        except TimeoutError:
+            return {
+                "ok": False,
+                "error": f"no reply from the daemon at {self.s.commands_endpoint} within "
+                f"{COMMAND_TIMEOUT_S} s",
+            }
+        except (TypeError, ValueError) as exc:
+            return {"ok": False, "error": f"cannot send that command: {exc}"}
+        finally:
+            self._pending.pop(cid, None)
+
+    async def _replies(self) -> None:
+        assert self._dealer is not None
+        while True:
+            data = await self._dealer.recv()
+            try:
+                reply = json.loads(data)
+                fut = self._pending.get(reply.get("id"))
+            except (ValueError, AttributeError):
+                log.warning("unreadable reply from the command channel")
+                continue
+            if fut is not None and not fut.done():
+                fut.set_result(reply)
+
+    async def _status(self) -> None:
+        sub = self.context.socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.setsockopt(zmq.RCVHWM, 200)
+        for topic in (b"status", b"snapshot", b"event"):
+            sub.setsockopt(zmq.SUBSCRIBE, topic)
+        sub.connect(self.s.status_endpoint)
+        try:
+            while True:
+                if not await sub.poll(500):
+                    continue
+                frames = await sub.recv_multipart()
+                if len(frames) != 2:
+                    continue
+                topic = frames[0].decode("ascii", "replace")
+                try:
+                    msg = json.loads(frames[1])
+                except ValueError:
+                    log.warning("unreadable %s message from the daemon", topic)
+                    continue
+                if topic in ("status", "snapshot"):
+                    self.last_status_s = time.monotonic()
+                    if isinstance(msg, dict):
+                        self.rig_name = msg.get("rig_name", self.rig_name)
+                    if not self.connected:
+                        self.connected = True
+                        self._broadcast(json.dumps(self.info() | {"type": "conn"}))
+                self._broadcast(json.dumps({"type": topic, "msg": msg}))
+        finally:
+            sub.close(linger=0)
+
+    async def _preview(self) -> None:
+        sub = self.context.socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.setsockopt(zmq.RCVHWM, 2)
+        sub.setsockopt(zmq.SUBSCRIBE, b"preview")
+        sub.connect(self.s.preview_endpoint)
+        try:
+            while True:
+                if not await sub.poll(500):
+                    continue
+                frames = await sub.recv_multipart()
+                if len(frames) != 3 or not self.pages:
+                    continue
+                meta, jpeg = frames[1], frames[2]
+                data = struct.pack(">I", len(meta)) + meta + jpeg
+                for page in list(self.pages):
+                    page.send_frame(data)
+        finally:
+            sub.close(linger=0)
+
+    async def _watch(self) -> None:
+        while True:
+            await asyncio.sleep(0.5)
+            alive = (
+                self.last_status_s is not None
+                and time.monotonic() - self.last_status_s < NO_DAEMON_AFTER_S
+            )
+            if alive != self.connected:
+                self.connected = alive
+                self._broadcast(json.dumps(self.info() | {"type": "conn"}))
+
+    def _broadcast(self, data: str) -> None:
+        for page in list(self.pages):
+            page.send_text(data)
+
+    # -- life cycle ------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Connect to the daemon's endpoints (ZMQ reconnects by itself) and listen."""
+        check_dashboard_bind(self.s.host, self.s.token)
+        dealer = self.context.socket(zmq.DEALER)
+        dealer.setsockopt(zmq.LINGER, 0)
+        dealer.setsockopt(zmq.SNDHWM, 100)
+        dealer.connect(self.s.commands_endpoint)
+        self._dealer = dealer
+        for coro in (self._status(), self._preview(), self._watch(), self._replies()):
+            self._tasks.append(asyncio.create_task(coro))
+        self._runner = web.AppRunner(self.app(), access_log=None)
+        await self._runner.setup()
+        site = web.TCPSite(self._runner, self.s.host, self.s.port)
+        await site.start()
+        server = getattr(site, "_server", None)
+        sockets = getattr(server, "sockets", None) or []
+        self.port = sockets[0].getsockname()[1] if sockets else self.s.port
+        log.info("dashboard on http://%s:%s/", self.s.host, self.port)
+
+    async def close(self) -> None:
+        """Close the pages, stop the tasks, close the sockets (linger 0)."""
+        for page in list(self.pages):
+            await page.ws.close()
+        if self._runner is not None:
+            await self._runner.cleanup()
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, zmq.ZMQError):
+                await task
+        if self._dealer is not None:
+            self._dealer.close(linger=0)
+            self._dealer = None
+        self.context.term()
+
+    def url(self) -> str:
+        host = self.s.host if ":" not in self.s.host else f"[{self.s.host}]"
+        return f"http://{host}:{self.port or self.s.port}/"
+
+
+def _reply(rid: Any, ok: bool, result: Any = None, error: Any = None) -> str:
+    out: dict[str, Any] = {"type": "reply", "id": rid, "ok": bool(ok)}
+    if ok:
+        out["result"] = result
+    else:
+        out["error"] = error if isinstance(error, str) else "refused"
+    return json.dumps(out)
+
+
+async def serve(settings: DashboardSettings, stop: asyncio.Event, ready: Any = None) -> None:
+    """Run a dashboard until ``stop`` is set; ``ready(dashboard)`` once it listens."""
+    dash = Dashboard(settings)
+    await dash.start()
+    try:
+        if ready is not None:
+            ready(dash)
+        await stop.wait()
+    finally:
+        await dash.close()

@@ -1,0 +1,138 @@
+"""The dashboard in a real browser (headless Chromium) against a running simulated daemon."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from .conftest import Stream, wait_js
+
+
+def _R(q: Any) -> np.ndarray:
+    """World → camera rotation of the Fick head (Eq. 45: Rx(-α_t) Ry(-α_p))."""
+    cp, sp, ct, st = math.cos(-q[0]), math.sin(-q[0]), math.cos(-q[1]), math.sin(-q[1])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rx = np.array([[1, 0, 0], [0, ct, -st], [0, st, ct]])
+    return rx @ ry
+
+
+def _reply(browser: Any, rid: int, timeout_s: float = 10.0) -> dict[str, Any]:
+    return wait_js(
+        browser, f"window.foveate.replies.find(r => r.id === {rid})", timeout_s=timeout_s
+    )
+
+
+def test_page_loads_streams_frames_and_plots(rig, dashboard, browser) -> None:
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate && window.foveate.connected")
+    seq0 = wait_js(browser, "window.foveate.frameSeq")
+    seq1 = wait_js(browser, f"window.foveate.frameSeq > {seq0} && window.foveate.frameSeq")
+    assert seq1 > seq0
+    wait_js(browser, "window.foveate.plotPoints > 20")
+    assert browser.find_element("id", "rig-name").text == "bench-rig-7"
+    assert rig.endpoints["status"] in browser.find_element("id", "endpoints").text
+    assert wait_js(browser, "window.foveate.meta.full_width_px") == 640
+    severe = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    assert severe == [], severe
+
+
+def test_each_button_reaches_the_daemon(rig, dashboard, browser) -> None:
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate.connected && window.foveate.lastState")
+    stream = Stream(rig.endpoints["status"])
+    try:
+        buttons = [
+            ("btn-pause", lambda t, m: t == "event" and m["kind"] == "paused"),
+            ("btn-resume", lambda t, m: t == "event" and m["kind"] == "resumed"),
+            ("btn-controller", lambda t, m: t == "event" and m["kind"] == "controller"),
+            ("btn-home", lambda t, m: t == "event" and m["kind"] == "home"),
+            ("btn-torque-off", lambda t, m: t == "event" and m["kind"] == "torque_off"),
+            ("btn-reboot", lambda t, m: t == "event" and m["kind"] == "reboot"),
+            ("btn-resume", lambda t, m: t == "event" and m["kind"] == "resumed"),
+        ]
+        browser.execute_script("document.getElementById('sel-controller').value = 'decoupled'")
+        for button, seen in buttons:
+            n = browser.execute_script("return window.foveate.replies.length")
+            browser.find_element("id", button).click()
+            stream.wait(seen, 10.0)
+            reply = wait_js(browser, f"window.foveate.replies.length > {n} && "
+                            "window.foveate.replies[window.foveate.replies.length - 1]")  # fmt: skip
+            assert reply["ok"], (button, reply)
+        assert stream.wait(lambda t, m: t == "status")["controller"] == "decoupled"
+        browser.execute_script("document.getElementById('sel-controller').value = 'exact'")
+        browser.find_element("id", "btn-controller").click()
+        stream.wait(lambda t, m: t == "status" and m["controller"] == "exact")
+    finally:
+        stream.close()
+
+
+def test_click_makes_the_exact_saccade_to_that_pixel(rig, dashboard, browser) -> None:
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate.frameSeq")
+    stream = Stream(rig.endpoints["status"])
+    try:
+        view = browser.find_element("id", "view")
+        w, h = view.size["width"], view.size["height"]
+        # Click at 20 % / 75 % of the shown image: captured pixel (128, 360) of 640x480.
+        ActionChains(browser).move_to_element_with_offset(
+            view, round(0.2 * w - w / 2), round(0.75 * h - h / 2)
+        ).click().perform()
+        sent = wait_js(browser, "window.foveate.lastLookAt")
+        assert abs(sent["u_px"] - 0.2 * 640) < 640 / w + 1
+        assert abs(sent["v_px"] - 0.75 * 480) < 480 / h + 1
+        reply = _reply(browser, sent["id"])
+        assert reply["ok"], reply
+        res = reply["result"]
+        stream.wait(lambda t, m: t == "status" and m["state"] == "SACCADE", 5.0)
+        idle = stream.wait(lambda t, m: t == "status" and m["state"] == "IDLE" and
+                           np.allclose(m["theta_rad"], res["q_rad"], atol=math.radians(0.5)))  # fmt: skip
+        assert idle["paused"] is True
+        # First principles: at the new pose the desired point's ray is the clicked pixel's
+        # ray at the exposure pose of the frame that was on screen (pinhole: the
+        # simulated camera of this config has no distortion).
+        goal = np.array(res["goal_rad"])
+        f, cx, cy = 225.0, 319.5, 239.5
+        x_d = np.array([(idle["desired_px"][0] - cx) / f, (idle["desired_px"][1] - cy) / f])
+        c = _R(res["q_exposure_rad"]) @ _R(goal).T @ np.array([x_d[0], x_d[1], 1.0])
+        assert np.allclose([f * c[0] / c[2] + cx, f * c[1] / c[2] + cy],
+                           [sent["u_px"], sent["v_px"]], atol=1e-6)  # fmt: skip
+        # Joints moved by that law: within the servos' resolution of the goal.
+        assert np.allclose(idle["theta_rad"], goal, atol=math.radians(0.5))
+        time.sleep(0.5)
+        assert stream.wait(lambda t, m: t == "status")["state"] == "IDLE"  # holds: paused
+        browser.find_element("id", "btn-resume").click()
+        stream.wait(lambda t, m: t == "status" and m["state"] in ("SACCADE", "PURSUIT"))
+    finally:
+        stream.close()
+
+
+def test_malformed_messages_are_answered_and_nothing_moves(rig, dashboard, browser) -> None:
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate.connected")
+    browser.execute_script("window.foveate.send('dance')")
+    r = wait_js(browser, "window.foveate.replies.find(r => !r.ok && /unknown command/.test(r.error))")
+    assert "dance" in r["error"]
+    browser.execute_script("window.foveate.send('look_at', {u_px: 9999, v_px: 5})")
+    r = wait_js(browser, "window.foveate.replies.find(r => !r.ok && /outside/.test(r.error))")
+    assert "640x480" in r["error"]
+    assert browser.execute_script("return window.foveate.connected")
+
+
+def test_a_servo_fault_shows_the_banner_and_the_fix_clears_it(rig, dashboard, browser) -> None:
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate.connected && window.foveate.lastState")
+    banner = browser.find_element("id", "fault-banner")
+    assert not banner.is_displayed()
+    rig.fault(2, "overload")
+    wait_js(browser, "window.foveate.lastState === 'FAULT'", 15.0)
+    wait_js(browser, "!document.getElementById('fault-banner').hidden")
+    assert banner.is_displayed()
+    assert browser.find_element("id", "fault-text").text
+    browser.execute_script("document.getElementById('reboot-id').value = 2")
+    browser.find_element("id", "fault-reboot").click()
+    wait_js(browser, "document.getElementById('fault-banner').hidden", 15.0)
