@@ -20,6 +20,11 @@ def test_readme_has_exactly_two_quick_start_commands_and_ci_runs_the_second() ->
     assert "foveate run" in commands[0]
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
     assert commands[1] in ci
+    # The test command sets up the browser, then installs and runs the suite.
+    script = (ROOT / "scripts" / "test").read_text()
+    assert commands[1] == "bash scripts/test"
+    assert "apt-get install" in script and "chromium-driver" in script
+    assert 'pip install -e ".[dev,plots]" && python -m pytest' in script
 
 
 def test_relative_links_in_docs_point_to_files() -> None:

@@ -133,3 +133,70 @@ def test_systemd_analyze_security_score(tmp_path: Path) -> None:
     m = re.search(r"Overall exposure level for \S+: (\d+(?:\.\d+)?)", proc.stdout)
     assert m, proc.stdout + proc.stderr
     assert float(m.group(1)) <= 3.0, proc.stdout
+
+
+# --- the dashboard's unit ----------------------------------------------------------------
+
+DASHBOARD_UNIT = UNIT.with_name("foveate-dashboard.service")
+DASHBOARD_EXEC = "/usr/local/bin/foveate dashboard --config /etc/foveate/foveate.toml"
+#: Hardened like the daemon's unit (its sandbox directives), and more: no devices at all,
+#: no capabilities, no real-time scheduling.
+DASHBOARD_REQUIRED = {
+    key: REQUIRED_SERVICE[key]
+    for key in (
+        "Restart", "TimeoutStopSec", "KillSignal", "DynamicUser", "DevicePolicy",
+        "ProtectSystem", "ProtectHome", "PrivateTmp", "NoNewPrivileges",
+        "RestrictAddressFamilies", "IPAddressDeny", "IPAddressAllow",
+        "ProtectKernelTunables", "ProtectKernelModules", "ProtectKernelLogs",
+        "ProtectControlGroups", "RestrictNamespaces", "LockPersonality",
+        "MemoryDenyWriteExecute", "SystemCallArchitectures", "UMask",
+    )
+} | {
+    "ExecStart": DASHBOARD_EXEC,
+    "PrivateDevices": "yes",
+    "CapabilityBoundingSet": "",
+    "AmbientCapabilities": "",
+    "RestrictRealtime": "yes",
+}  # fmt: skip
+
+
+def test_dashboard_unit_is_hardened_like_the_daemons() -> None:
+    unit = parse_unit(DASHBOARD_UNIT.read_text(encoding="utf-8"))
+    service = unit["Service"]
+    for key, want in DASHBOARD_REQUIRED.items():
+        assert key in service, f"[Service] {key}= missing"
+        assert service[key][-1] == want, f"[Service] {key}={service[key][-1]!r}, want {want!r}"
+    assert service["SystemCallFilter"][0] == "@system-service"
+    assert "DeviceAllow" not in service
+    assert unit["Install"]["WantedBy"] == ["multi-user.target"]
+
+
+def _dashboard_copy(tmp_path: Path) -> Path:
+    text = DASHBOARD_UNIT.read_text(encoding="utf-8")
+    exe = f"{shlex.quote(sys.executable)} -m foveate.daemon"
+    text = text.replace("\nExecStart=/usr/local/bin/foveate ", f"\nExecStart={exe} ", 1)
+    assert exe in text
+    out = tmp_path / "foveate-dashboard.service"
+    out.write_text(text, encoding="utf-8")
+    return out
+
+
+def test_dashboard_unit_systemd_analyze(tmp_path: Path) -> None:
+    exe = _analyze()
+    unit_file = _dashboard_copy(tmp_path)
+    proc = subprocess.run(
+        [exe, "verify", "--man=no", str(unit_file)], capture_output=True, text=True, timeout=60
+    )
+    ours = [line for line in proc.stderr.splitlines() if "foveate-dashboard.service" in line]
+    assert proc.returncode == 0 and not ours, proc.stdout + proc.stderr
+    proc = subprocess.run(
+        [exe, "security", "--offline=yes", "--no-pager", str(unit_file)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    if "--offline" in proc.stderr and "unrecognized" in proc.stderr:
+        pytest.skip("this systemd-analyze has no --offline (systemd < 250)")
+    m = re.search(r"Overall exposure level for \S+: (\d+(?:\.\d+)?)", proc.stdout)
+    assert m, proc.stdout + proc.stderr
+    assert float(m.group(1)) <= 3.0, proc.stdout
