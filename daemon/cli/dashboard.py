@@ -24,16 +24,24 @@ DEFAULT_BIND = "127.0.0.1:7720"
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("dashboard", help="serve the live web dashboard of a running daemon")
-    p.add_argument("--bind", default=DEFAULT_BIND, metavar="HOST:PORT",
-                   help=f"where to listen (default {DEFAULT_BIND}; non-loopback needs a token)")
+    p.add_argument(
+        "--bind",
+        default=DEFAULT_BIND,
+        metavar="HOST:PORT",
+        help=f"where to listen (default {DEFAULT_BIND}; non-loopback needs a token)",
+    )
     p.add_argument("--config", metavar="FILE", help="the daemon's config (for its endpoints)")
     p.add_argument("--status", metavar="ENDPOINT", help="the daemon's status stream")
     p.add_argument("--commands", metavar="ENDPOINT", help="the daemon's command channel")
     p.add_argument("--preview", metavar="ENDPOINT", help="the daemon's preview stream")
-    p.add_argument("--token-file", metavar="FILE",
-                   help="the access token (created with a new one if missing)")
-    p.add_argument("--read-only", action="store_true",
-                   help="serve the page without the controls and refuse every command")
+    p.add_argument(
+        "--token-file", metavar="FILE", help="the access token (created with a new one if missing)"
+    )
+    p.add_argument(
+        "--read-only",
+        action="store_true",
+        help="serve the page without the controls and refuse every command",
+    )
     p.set_defaults(func=cmd_dashboard)  # fmt: skip
 
 

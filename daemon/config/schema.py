@@ -272,9 +272,7 @@ class PreviewSection:
     )
     fps: float = key(15.0, "preview frames per second at most", min=0.5, max=120)
     jpeg_quality: int = key(70, "JPEG quality of the preview frames", min=10, max=100)
-    max_width_px: int = key(
-        640, "preview frames wider than this are scaled down", min=64, max=8192
-    )
+    max_width_px: int = key(640, "preview frames wider than this are scaled down", min=64, max=8192)
 
 
 @dataclass(frozen=True)

@@ -305,20 +305,20 @@ class Dashboard:
                 frames = await sub.recv_multipart()
                 if len(frames) != 2:
                     continue
-                topic = frames[0].decode("ascii", "replace")
+                name = frames[0].decode("ascii", "replace")
                 try:
                     msg = json.loads(frames[1])
                 except ValueError:
-                    log.warning("unreadable %s message from the daemon", topic)
+                    log.warning("unreadable %s message from the daemon", name)
                     continue
-                if topic in ("status", "snapshot"):
+                if name in ("status", "snapshot"):
                     self.last_status_s = time.monotonic()
                     if isinstance(msg, dict):
                         self.rig_name = msg.get("rig_name", self.rig_name)
                     if not self.connected:
                         self.connected = True
                         self._broadcast(json.dumps(self.info() | {"type": "conn"}))
-                self._broadcast(json.dumps({"type": topic, "msg": msg}))
+                self._broadcast(json.dumps({"type": name, "msg": msg}))
         finally:
             sub.close(linger=0)
 

@@ -181,7 +181,9 @@ def encode(
     scale = 1.0
     if w > max_width_px:
         scale = max_width_px / w
-        img = cv2.resize(img, (max_width_px, max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+        img = cv2.resize(
+            img, (max_width_px, max(1, round(h * scale))), interpolation=cv2.INTER_AREA
+        )
     ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
     if not ok:
         raise ValueError(f"JPEG encoding failed for frame {frame.seq}")

@@ -58,8 +58,8 @@ def test_each_button_reaches_the_daemon(rig, dashboard, browser) -> None:
             n = browser.execute_script("return window.foveate.replies.length")
             browser.find_element("id", button).click()
             stream.wait(seen, 10.0)
-            reply = wait_js(browser, f"window.foveate.replies.length > {n} && "
-                            "window.foveate.replies[window.foveate.replies.length - 1]")  # fmt: skip
+            last = "window.foveate.replies[window.foveate.replies.length - 1]"
+            reply = wait_js(browser, f"window.foveate.replies.length > {n} && {last}")
             assert reply["ok"], (button, reply)
         assert stream.wait(lambda t, m: t == "status")["controller"] == "decoupled"
         browser.execute_script("document.getElementById('sel-controller').value = 'exact'")
@@ -89,8 +89,16 @@ def test_click_makes_the_exact_saccade_to_that_pixel(rig, dashboard, browser) ->
         assert reply["ok"], reply
         res = reply["result"]
         stream.wait(lambda t, m: t == "status" and m["state"] == "SACCADE", 5.0)
-        idle = stream.wait(lambda t, m: t == "status" and m["state"] == "IDLE" and
-                           np.allclose(m["theta_rad"], res["q_rad"], atol=math.radians(0.5)))  # fmt: skip
+
+        def settled(t: str, m: dict[str, Any]) -> bool:
+            tol = math.radians(0.5)
+            return bool(
+                t == "status"
+                and m["state"] == "IDLE"
+                and np.allclose(m["theta_rad"], res["q_rad"], atol=tol)
+            )
+
+        idle = stream.wait(settled)
         assert idle["paused"] is True
         # First principles: at the new pose the desired point's ray is the clicked pixel's
         # ray at the exposure pose of the frame that was on screen (pinhole: the
@@ -115,7 +123,9 @@ def test_malformed_messages_are_answered_and_nothing_moves(rig, dashboard, brows
     browser.get(dashboard)
     wait_js(browser, "window.foveate.connected")
     browser.execute_script("window.foveate.send('dance')")
-    r = wait_js(browser, "window.foveate.replies.find(r => !r.ok && /unknown command/.test(r.error))")
+    r = wait_js(
+        browser, "window.foveate.replies.find(r => !r.ok && /unknown command/.test(r.error))"
+    )
     assert "dance" in r["error"]
     browser.execute_script("window.foveate.send('look_at', {u_px: 9999, v_px: 5})")
     r = wait_js(browser, "window.foveate.replies.find(r => !r.ok && /outside/.test(r.error))")
