@@ -1,0 +1,192 @@
+"""What the dashboard costs the loop, and how fast a state change reaches the page.
+
+One plant process (``foveate sim``) and one daemon (``foveate run``, real clock, 200 Hz)
+run throughout. Phases alternate, ``--pairs`` times: *alone* (no dashboard process, no
+browser) and *with dashboard* (``foveate dashboard`` and one headless Chromium with three
+tabs on it), each ``--phase-s`` long (≥ 10 s, the span of the loop's lateness window); the
+order inside each pair alternates too. At the end of each phase the daemon's own
+``loop.lateness_p99_us`` and its CPU time (``/proc/<pid>/stat``) over the phase are read.
+The ratio is the median over the pairs of p99(with) / p99(alone).
+
+The change-to-pixels latency: ``pause``/``resume`` are sent from the page; the time from
+the daemon's first status message carrying the change (its ``t_mono_ns``, the tick that
+published it, on the machine's monotonic clock) until the page shows it (polled through
+Selenium every few milliseconds).
+
+Last line: one JSON object with the keys ``lateness_p99_us_alone``,
+``lateness_p99_us_with_dashboard``, ``lateness_ratio_median``, ``pairs``, ``preview_fps``,
+``daemon_cpu_pct_alone``, ``daemon_cpu_pct_with_dashboard``, ``change_to_pixels_ms_median``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import zmq
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "daemon" / "dashboard"))
+
+from conftest import (  # noqa: E402 - the same processes and browser as the browser tests
+    Daemon,
+    _stop,
+    browser_available,
+    make_browser,
+    start_dashboard,
+)
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _latest_status(sub: zmq.Socket[Any], timeout_s: float = 3.0) -> dict[str, Any]:
+    last: dict[str, Any] = {}
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if sub.poll(100):
+            last = json.loads(sub.recv_multipart()[1])
+            while sub.poll(0):
+                last = json.loads(sub.recv_multipart()[1])
+            return last
+    raise RuntimeError("no status from the daemon")
+
+
+def _phase(d: Daemon, sub: zmq.Socket[Any], phase_s: float) -> tuple[float, float]:
+    assert d.proc is not None
+    _latest_status(sub)
+    c0, t0 = _cpu_s(d.proc.pid), time.monotonic()
+    time.sleep(phase_s)
+    c1, t1 = _cpu_s(d.proc.pid), time.monotonic()
+    p99 = float(_latest_status(sub)["loop"]["lateness_p99_us"])
+    return p99, 100.0 * (c1 - c0) / (t1 - t0)
+
+
+def _open_dashboard(d: Daemon, tmp: Path) -> tuple[Any, Any, str]:
+    proc, url = start_dashboard(d.endpoints)
+    drv = make_browser(tmp)
+    drv.get(url)
+    for _ in range(2):
+        drv.switch_to.new_window("tab")
+        drv.get(url)
+    drv.switch_to.window(drv.window_handles[0])
+    return proc, drv, url
+
+
+def _wait_js(drv: Any, expr: str, timeout_s: float = 10.0) -> float:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if drv.execute_script(f"return !!({expr});"):
+            return time.monotonic()
+        time.sleep(0.002)
+    raise RuntimeError(f"timed out waiting for {expr}")
+
+
+def _change_to_pixels_ms(drv: Any, sub: zmq.Socket[Any], n: int) -> list[float]:
+    out = []
+    _wait_js(drv, "window.foveate.connected && window.foveate.lastState")
+    for i in range(n):
+        paused = i % 2 == 0
+        while sub.poll(0):
+            sub.recv_multipart()
+        drv.execute_script(f"window.foveate.send('{'pause' if paused else 'resume'}')")
+        flag = "!document.getElementById('paused-flag').hidden"
+        t_page = _wait_js(drv, flag if paused else f"!({flag})")
+        t_pub = None
+        while sub.poll(1000):
+            msg = json.loads(sub.recv_multipart()[1])
+            if msg.get("paused") is paused:
+                t_pub = msg["t_mono_ns"] / 1e9
+                break
+        if t_pub is not None:
+            out.append((t_page - t_pub) * 1e3)
+        time.sleep(0.3)
+    drv.execute_script("window.foveate.send('resume')")
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--phase-s", type=float, default=10.0)
+    ap.add_argument("--changes", type=int, default=20)
+    ap.add_argument(
+        "--sched-fifo",
+        type=int,
+        default=0,
+        metavar="PRIO",
+        help="loop.sched_fifo_priority of the daemon (needs root or CAP_SYS_NICE)",
+    )
+    args = ap.parse_args()
+    why = browser_available()
+    if why is not None:
+        print(f"bench_dashboard: no browser ({why}); apt-get install chromium chromium-driver")
+        return 1
+    tmp = Path(tempfile.mkdtemp(prefix="foveate-bench-dash-"))
+    d = Daemon(tmp, f"[loop]\nsched_fifo_priority = {args.sched_fifo}\n")
+    ctx = zmq.Context()
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.setsockopt(zmq.SUBSCRIBE, b"status")
+    alone: list[tuple[float, float]] = []
+    withd: list[tuple[float, float]] = []
+    fps: list[float] = []
+    changes: list[float] = []
+    try:
+        d.start_sim()
+        d.start()
+        sub.connect(d.endpoints["status"])
+        _latest_status(sub, 30.0)
+        time.sleep(2.0)
+        for k in range(args.pairs):
+            order = ("alone", "with") if k % 2 == 0 else ("with", "alone")
+            for which in order:
+                if which == "alone":
+                    alone.append(_phase(d, sub, args.phase_s))
+                    print(f"pair {k}: alone p99 {alone[-1][0]:.0f} us cpu {alone[-1][1]:.0f} %")
+                    continue
+                proc, drv, _url = _open_dashboard(d, tmp / f"chromium-{k}")
+                try:
+                    _wait_js(drv, "window.foveate.frameSeq")
+                    f0, t0 = drv.execute_script("return window.foveate.frames"), time.monotonic()
+                    withd.append(_phase(d, sub, args.phase_s))
+                    f1, t1 = drv.execute_script("return window.foveate.frames"), time.monotonic()
+                    fps.append((f1 - f0) / (t1 - t0))
+                    if k == 0:
+                        changes = _change_to_pixels_ms(drv, sub, args.changes)
+                finally:
+                    drv.quit()
+                    _stop(proc)
+                print(f"pair {k}: with  p99 {withd[-1][0]:.0f} us cpu {withd[-1][1]:.0f} %"
+                      f" preview {fps[-1]:.1f} fps")  # fmt: skip
+    finally:
+        sub.close(linger=0)
+        ctx.term()
+        d.stop()
+    ratios = [w[0] / a[0] for a, w in zip(alone, withd, strict=True) if a[0] > 0]
+    result = {
+        "lateness_p99_us_alone": round(statistics.median(a[0] for a in alone), 1),
+        "lateness_p99_us_with_dashboard": round(statistics.median(w[0] for w in withd), 1),
+        "lateness_ratio_median": round(statistics.median(ratios), 3),
+        "pairs": len(ratios),
+        "preview_fps": round(statistics.median(fps), 2),
+        "daemon_cpu_pct_alone": round(statistics.median(a[1] for a in alone), 1),
+        "daemon_cpu_pct_with_dashboard": round(statistics.median(w[1] for w in withd), 1),
+        "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
+        "sched_fifo_priority": args.sched_fifo,
+    }
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
