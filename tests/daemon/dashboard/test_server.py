@@ -86,9 +86,14 @@ def test_token_is_checked_on_http_and_websocket_and_set_as_httponly_cookie() -> 
 def test_read_only_refuses_commands_and_bad_messages_are_answered() -> None:
     async def main() -> None:
         e = _nowhere()
-        ro = Dashboard(DashboardSettings(port=0, status_endpoint=e["status"],
-                                         commands_endpoint=e["commands"],
-                                         preview_endpoint=e["preview"], read_only=True))  # fmt: skip
+        settings = DashboardSettings(
+            port=0,
+            status_endpoint=e["status"],
+            commands_endpoint=e["commands"],
+            preview_endpoint=e["preview"],
+            read_only=True,
+        )
+        ro = Dashboard(settings)
         await ro.start()
         try:
             async with ClientSession() as s:
