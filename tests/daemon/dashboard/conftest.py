@@ -136,6 +136,7 @@ endpoint = "{e["status"]}"
 rate_hz = 50.0
 [commands]
 endpoint = "{e["commands"]}"
+reply_timeout_s = 5.0
 [preview]
 endpoint = "{e["preview"]}"
 {self.extra}

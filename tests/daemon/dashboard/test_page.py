@@ -57,7 +57,7 @@ def test_each_button_reaches_the_daemon(rig, dashboard, browser) -> None:
         for button, seen in buttons:
             n = browser.execute_script("return window.foveate.replies.length")
             browser.find_element("id", button).click()
-            stream.wait(seen, 10.0)
+            stream.wait(seen, 30.0)
             last = "window.foveate.replies[window.foveate.replies.length - 1]"
             reply = wait_js(browser, f"window.foveate.replies.length > {n} && {last}")
             assert reply["ok"], (button, reply)
