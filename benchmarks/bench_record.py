@@ -69,7 +69,7 @@ def one_run(
             config_fn=lambda: config_dict(cfg),
             **opts,  # type: ignore[arg-type]
         )
-        rig.perception.on_frame = rec.frame
+        rig.perception.frame_hooks.append(rec.frame)
 
         def on_tick(r: object) -> None:
             fr = r.frame  # type: ignore[attr-defined]

@@ -266,7 +266,7 @@ def run_once(cfg: Config, duration_s: float, record_path: Path | None = None) ->
                 dataclasses.replace(r, rotate_mb=0.0, rotate_s=0.0, min_free_mb=0.0)
             ),
         )
-        rig.perception.on_frame = recorder.frame
+        rig.perception.frame_hooks.append(recorder.frame)
 
     def on_tick_recorded(rec: Any) -> None:
         on_tick(rec)

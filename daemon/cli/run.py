@@ -38,6 +38,13 @@ def add_parser(sub: Any) -> None:
         metavar="PATH.mcap",
         help="record the run as MCAP to this file (see `foveate replay`, `foveate report`)",
     )
+    p.add_argument(
+        "--dashboard",
+        nargs="?",
+        const="127.0.0.1:7720",
+        metavar="HOST:PORT",
+        help="also start the web dashboard (its own process; default 127.0.0.1:7720)",
+    )
     p.set_defaults(func=cmd_run)
     c = sub.add_parser("check-config", help="validate a config file without starting anything")
     c.add_argument("file", metavar="FILE")
@@ -89,7 +96,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         live=not args.quiet and sys.stdout.isatty(),
         config_path=args.config,
         record_path=args.record,
+        dashboard=args.dashboard,
     )
+
+
+def start_dashboard(bind: str, status: str, commands: str, preview: str) -> Any:
+    """``foveate dashboard`` as a child process for these endpoints; prints its URL."""
+    import subprocess
+
+    argv = [sys.executable, "-m", "foveate.daemon", "dashboard", "--bind", bind,
+            "--status", status, "--commands", commands, "--preview", preview]  # fmt: skip
+    proc = subprocess.Popen(argv)
+    print(f"dashboard: http://{bind}/ (process {proc.pid})", flush=True)
+    return proc
 
 
 def run(
@@ -99,6 +118,7 @@ def run(
     live: bool = False,
     config_path: str | None = None,
     record_path: str | None = None,
+    dashboard: str | None = None,
 ) -> int:
     """Start the daemon, run the loop until a signal (or ``duration_s``), stop the head.
 
@@ -144,6 +164,11 @@ def run(
             daemon.shutdown()
             print(f"foveate: config error: {exc}", file=sys.stderr)
             return EX_CONFIG
+        dash_proc = None
+        if dashboard is not None:
+            dash_proc = start_dashboard(
+                dashboard, daemon.publisher.endpoint, server.endpoint, daemon.preview.endpoint
+            )
         last_line = [0.0]
 
         def status_line() -> str | None:
@@ -187,6 +212,12 @@ def run(
                 server.close()  # before the shared ZMQ context goes
                 daemon.shutdown(torque_off)
             notifier.close()
+            if dash_proc is not None:
+                dash_proc.terminate()
+                try:
+                    dash_proc.wait(timeout=5)
+                except Exception:  # noqa: BLE001 - it must not outlive the daemon
+                    dash_proc.kill()
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -42,7 +42,7 @@ import orjson
 from foveate.control.errors import FoveateError
 from foveate.daemon.config.schema import ChunkCompression, RecordSection
 from foveate.daemon.core.loop import TickRecord
-from foveate.drivers.interfaces import Frame
+from foveate.drivers.interfaces import Frame, Observation
 
 log = logging.getLogger(__name__)
 
@@ -345,8 +345,9 @@ class Recorder:
         self._maybe_rotate(rec.t_s)
         self._put(("tick", rec, pose))
 
-    def frame(self, frame: Frame) -> None:
-        """A camera frame (perception thread); decimated to ``frame_fps``."""
+    def frame(self, frame: Frame, observation: Observation | None = None) -> None:
+        """A camera frame (perception thread; a perception frame hook); decimated to
+        ``frame_fps``. The observation is recorded with the tick that uses it."""
         if not self.active or not self.frames:
             return
         t = frame.t_capture_s
