@@ -117,7 +117,8 @@ DAEMON_ALLOWED = {
     "io": ("config", "core"),
     "app": ("config", "core", "io"),
     "bench": ("app", "config", "core", "io"),
-    "cli": ("app", "bench", "config", "core", "io"),
+    "dashboard": ("config", "io"),
+    "cli": ("app", "bench", "config", "core", "dashboard", "io"),
 }
 
 
