@@ -32,9 +32,11 @@ from typing import Any
 import dynamixel_sdk as sdk
 
 from foveate.drivers import control_tables as ct
+from foveate.drivers.control_tables import BROADCAST_ID
 from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
+from foveate.sim_backend.instructions import Opcode
 from foveate.sim_backend.transport import PtyBus
 
 MODEL = "XM430-W350"
@@ -124,10 +126,10 @@ def _cycles(port: Any, ph: Any, n: int) -> list[float]:
 
 def _limit_s(baud: int) -> float:
     read_params = p2.make_sync_read_params(READ_ADDR, READ_LEN, IDS)
-    read_req = p2.encode_instruction(p2.BROADCAST_ID, p2.FAST_SYNC_READ, read_params)
+    read_req = p2.encode_instruction(BROADCAST_ID, Opcode.FAST_SYNC_READ, read_params)
     reply = p2.encode_fast_read_status([(0, sid, bytes(READ_LEN)) for sid in IDS])
     write_params = p2.make_sync_write_params(116, 4, [(sid, bytes(4)) for sid in IDS])
-    write_req = p2.encode_instruction(p2.BROADCAST_ID, p2.SYNC_WRITE, write_params)
+    write_req = p2.encode_instruction(BROADCAST_ID, Opcode.SYNC_WRITE, write_params)
     return transaction_time_s(len(read_req), [len(reply)], baud) + transaction_time_s(
         len(write_req), [], baud
     )

@@ -55,7 +55,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from foveate.control.cameras import Catadioptric, Perspective
+from foveate.control.cameras import CameraModel, Catadioptric, Perspective
 from foveate.control.errors import FoveateError
 
 logger = logging.getLogger(__name__)
@@ -69,7 +69,24 @@ __all__ = [
     "save_camera",
 ]
 
-MIRROR_TYPES = ("parabolic", "hyperbolic", "elliptical", "planar")
+#: The mirror type a ``mirror`` node names -> the camera model it makes (a planar mirror
+#: keeps the perspective camera).
+_MIRROR_MODELS: dict[str, CameraModel] = {
+    "parabolic": CameraModel.PARABOLIC,
+    "hyperbolic": CameraModel.HYPERBOLIC,
+    "elliptical": CameraModel.ELLIPTICAL,
+    "planar": CameraModel.PERSPECTIVE,
+}
+_MIRROR_NAMES = {model: name for name, model in _MIRROR_MODELS.items()}
+#: The mirror parameters each camera model's mirror type needs.
+_MIRROR_PARAMS: dict[CameraModel, tuple[str, ...]] = {
+    CameraModel.PARABOLIC: ("p",),
+    CameraModel.HYPERBOLIC: ("d", "p"),
+    CameraModel.ELLIPTICAL: ("d", "p"),
+    CameraModel.PERSPECTIVE: (),
+}
+
+MIRROR_TYPES = tuple(_MIRROR_MODELS)
 """The mirror types of Table 3 that a ``mirror`` node may name."""
 
 _K_KEYS = ("camera_matrix", "K")
@@ -241,20 +258,23 @@ def _read_image_size(r: _Reader) -> tuple[int, int] | None:
     return r.integer(w, "image_width"), r.integer(h, "image_height")
 
 
-def _mirror_from_type(r: _Reader, node: Any, kind: str) -> tuple[float, float]:
+def _mirror_from_type(r: _Reader, node: Any, kind: CameraModel) -> tuple[float, float]:
     params = {}
-    needed = {"parabolic": ("p",), "hyperbolic": ("d", "p"), "elliptical": ("d", "p")}.get(kind, ())
+    needed = _MIRROR_PARAMS[kind]
+    name_of_kind = _MIRROR_NAMES[kind]
     for name in needed:
         sub = r.child(node, name)
         if sub is None:
-            raise r.error(f"mirror.{name}", f"missing (a {kind} mirror needs {', '.join(needed)})")
+            raise r.error(
+                f"mirror.{name}", f"missing (a {name_of_kind} mirror needs {', '.join(needed)})"
+            )
         params[name] = r.real(sub, f"mirror.{name}")
     try:
-        if kind == "parabolic":
+        if kind is CameraModel.PARABOLIC:
             cam = Catadioptric.parabolic(params["p"])
-        elif kind == "hyperbolic":
+        elif kind is CameraModel.HYPERBOLIC:
             cam = Catadioptric.hyperbolic(params["d"], params["p"])
-        elif kind == "elliptical":
+        elif kind is CameraModel.ELLIPTICAL:
             cam = Catadioptric.elliptical(params["d"], params["p"])
         else:
             cam = Catadioptric.planar()
@@ -264,15 +284,15 @@ def _mirror_from_type(r: _Reader, node: Any, kind: str) -> tuple[float, float]:
     return cam.l, cam.m
 
 
-def _check_type_matches(r: _Reader, kind: str, l: float, m: float) -> None:
+def _check_type_matches(r: _Reader, kind: CameraModel, l: float, m: float) -> None:
     ok = {
-        "parabolic": l == 1.0 and m > l,
-        "planar": l == 0.0,
-        "hyperbolic": 0.0 < l < 1.0 and m > l,
-        "elliptical": 0.0 < l < 1.0 and m < l,
+        CameraModel.PARABOLIC: l == 1.0 and m > l,
+        CameraModel.PERSPECTIVE: l == 0.0,
+        CameraModel.HYPERBOLIC: 0.0 < l < 1.0 and m > l,
+        CameraModel.ELLIPTICAL: 0.0 < l < 1.0 and m < l,
     }[kind]
     if not ok:
-        raise r.error("mirror.type", f"{kind!r} does not match l={l!r}, m={m!r}")
+        raise r.error("mirror.type", f"{_MIRROR_NAMES[kind]!r} does not match l={l!r}, m={m!r}")
 
 
 def _read_mirror(r: _Reader, node: Any) -> tuple[float, float]:
@@ -281,9 +301,10 @@ def _read_mirror(r: _Reader, node: Any) -> tuple[float, float]:
     type_node = r.child(node, "type")
     kind = None
     if type_node is not None:
-        kind = r.string(type_node, "mirror.type").strip().lower()
-        if kind not in MIRROR_TYPES:
-            raise r.error("mirror.type", f"unknown mirror type {kind!r}; known: {MIRROR_TYPES}")
+        text = r.string(type_node, "mirror.type").strip().lower()
+        if text not in _MIRROR_MODELS:
+            raise r.error("mirror.type", f"unknown mirror type {text!r}; known: {MIRROR_TYPES}")
+        kind = _MIRROR_MODELS[text]
     l_node, m_node = r.child(node, "l"), r.child(node, "m")
     if (l_node is None) != (m_node is None):
         missing = "mirror.l" if l_node is None else "mirror.m"
@@ -298,7 +319,8 @@ def _read_mirror(r: _Reader, node: Any) -> tuple[float, float]:
             for name, a, b in (("l", lm[0], from_type[0]), ("m", lm[1], from_type[1])):
                 if not math.isclose(a, b, rel_tol=_REL_TOL, abs_tol=_REL_TOL):
                     raise r.error(
-                        f"mirror.{name}", f"{a!r} disagrees with the {kind} mirror ({b!r})"
+                        f"mirror.{name}",
+                        f"{a!r} disagrees with the {_MIRROR_NAMES[kind]} mirror ({b!r})",
                     )
         return from_type
     if lm is None:
@@ -391,12 +413,13 @@ def load_camera(
 # --- writing ---------------------------------------------------------------------------
 
 
-def _mirror_type(l: float, m: float) -> str | None:
+def _mirror_type(l: float, m: float) -> CameraModel | None:
+    """The camera model of the mirror with unified-model parameters ``l``, ``m`` (if any)."""
     if l == 1.0:
-        return "parabolic" if m > l else None
+        return CameraModel.PARABOLIC if m > l else None
     if l == 0.0:
-        return "planar"
-    return "hyperbolic" if m > l else "elliptical"
+        return CameraModel.PERSPECTIVE
+    return CameraModel.HYPERBOLIC if m > l else CameraModel.ELLIPTICAL
 
 
 def save_camera(
@@ -452,7 +475,7 @@ def save_camera(
             fs.startWriteStruct("mirror", cv2.FileNode_MAP)
             kind = _mirror_type(camera.l, camera.m)
             if kind is not None:
-                fs.write("type", kind)
+                fs.write("type", _MIRROR_NAMES[kind])
             fs.write("l", float(camera.l))
             fs.write("m", float(camera.m))
             fs.endWriteStruct()

@@ -24,15 +24,20 @@ listed in ``docs/control_tables.md``. Conventions used throughout:
   unsigned here.
 
 The status error bits are hardware facts too: :class:`HardwareFault` (the Protocol 2.0
-Hardware Error Status register) and :class:`Protocol1ErrorBit` (the Protocol 1.0 status
-packet's error byte).
+Hardware Error Status register), :class:`ErrorNumber` and :data:`ALERT_BIT` (the Protocol
+2.0 status packet's error byte) and :class:`Protocol1ErrorBit` (the Protocol 1.0 status
+packet's error byte); so are the values of the registers the scanner and the emulator
+decode (:class:`OperatingMode`, the Baud Rate register's rates: :func:`baud_rate_bps`) and
+the broadcast ID (:data:`BROADCAST_ID`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import logging
+import operator
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -42,19 +47,32 @@ from foveate.control.errors import FoveateError
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "ALERT_BIT",
+    "BROADCAST_ID",
     "EEPROM",
+    "ERROR_NUMBER_MASK",
     "MODELS",
+    "P1_BAUD_RATES_HIGH",
+    "P1_HARDWARE_BITS",
+    "P1_REFUSAL_BITS",
+    "P2_BAUD_RATES",
+    "PROTOCOL1_FAULT_BITS",
     "RAM",
     "Access",
     "Area",
+    "ErrorNumber",
     "Field",
     "HardwareFault",
+    "MessageKeyError",
     "ModelSpec",
+    "OperatingMode",
     "Protocol1ErrorBit",
     "UnknownFieldError",
     "UnknownModelError",
+    "baud_rate_bps",
     "get_model",
     "model_by_number",
+    "shared_field",
 ]
 
 
@@ -102,18 +120,105 @@ class Protocol1ErrorBit(enum.IntFlag):
     INSTRUCTION = 0x40
 
 
-class UnknownModelError(FoveateError, KeyError):
+#: The Protocol 1.0 error bit that reports each hardware fault it can report.
+PROTOCOL1_FAULT_BITS: Mapping[HardwareFault, Protocol1ErrorBit] = MappingProxyType(
+    {
+        HardwareFault.INPUT_VOLTAGE: Protocol1ErrorBit.INPUT_VOLTAGE,
+        HardwareFault.OVERHEATING: Protocol1ErrorBit.OVERHEATING,
+        HardwareFault.OVERLOAD: Protocol1ErrorBit.OVERLOAD,
+    }
+)
+#: Protocol 1.0 error bits that report a hardware state (input voltage, overheating,
+#: overload) rather than a refused instruction.
+P1_HARDWARE_BITS = functools.reduce(
+    operator.or_, PROTOCOL1_FAULT_BITS.values(), Protocol1ErrorBit(0)
+)
+#: Protocol 1.0 error bits that mean "instruction refused" (the others of the error byte).
+P1_REFUSAL_BITS = functools.reduce(operator.or_, Protocol1ErrorBit) & ~P1_HARDWARE_BITS
+
+
+class ErrorNumber(enum.IntEnum):
+    """Protocol 2.0 status error numbers (bits 0-6 of the error byte): why an instruction failed.
+
+    The emulator's firmware refuses instructions with these numbers on either protocol
+    (on Protocol 1.0 they map to :class:`Protocol1ErrorBit`).
+    """
+
+    RESULT_FAIL = 1
+    INSTRUCTION = 2
+    CRC = 3
+    DATA_RANGE = 4
+    DATA_LENGTH = 5
+    DATA_LIMIT = 6
+    ACCESS = 7
+
+
+#: Bits 0-6 of a Protocol 2.0 status packet's error byte: the :class:`ErrorNumber`.
+ERROR_NUMBER_MASK = 0x7F
+#: Bit 7 of a Protocol 2.0 status packet's error byte: a hardware error is latched.
+ALERT_BIT = 0x80
+#: The broadcast ID (both protocols): every servo executes the instruction.
+BROADCAST_ID = 0xFE
+
+
+class OperatingMode(enum.IntEnum):
+    """Values of the Protocol 2.0 Operating Mode register."""
+
+    CURRENT = 0
+    VELOCITY = 1
+    POSITION = 3
+    EXTENDED_POSITION = 4
+    CURRENT_BASED_POSITION = 5
+    PWM = 16
+
+    @property
+    def label(self) -> str:
+        """The mode as the e-manual names it, in lower case (``"current-based position"``)."""
+        return self.name.lower().replace("current_based", "current-based").replace("_", " ")
+
+
+#: Protocol 2.0 Baud Rate register values (X series, MX(2.0)) -> bps.
+P2_BAUD_RATES: Mapping[int, int] = MappingProxyType(
+    {
+        0: 9600,
+        1: 57600,
+        2: 115200,
+        3: 1_000_000,
+        4: 2_000_000,
+        5: 3_000_000,
+        6: 4_000_000,
+        7: 4_500_000,
+    }
+)
+#: Protocol 1.0 Baud Rate register values above 249 (MX series) -> bps; values 0-249
+#: select ``2 Mbps / (value + 1)``.
+P1_BAUD_RATES_HIGH: Mapping[int, int] = MappingProxyType(
+    {250: 2_250_000, 251: 2_500_000, 252: 3_000_000}
+)
+
+
+def baud_rate_bps(protocol: int, value: int) -> int | None:
+    """The rate a Baud Rate register ``value`` selects on ``protocol``, or None if unknown."""
+    if protocol == 2:
+        return P2_BAUD_RATES.get(value)
+    if 0 <= value <= 249:
+        return round(2_000_000 / (value + 1))
+    return P1_BAUD_RATES_HIGH.get(value)
+
+
+class MessageKeyError(FoveateError, KeyError):
+    """Base of our ``KeyError`` subclasses: ``str()`` is the message, not its quoted repr."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class UnknownModelError(MessageKeyError):
     """No control table is known for the requested model name or model number."""
 
-    def __str__(self) -> str:
-        return str(self.args[0]) if self.args else ""
 
-
-class UnknownFieldError(FoveateError, KeyError):
+class UnknownFieldError(MessageKeyError):
     """The model's control table has no field with the requested name."""
-
-    def __str__(self) -> str:
-        return str(self.args[0]) if self.args else ""
 
 
 @dataclass(frozen=True)
@@ -725,3 +830,20 @@ def model_by_number(protocol: int, model_number: int) -> ModelSpec:
             f"no servo model with model number {model_number} on protocol {protocol}; "
             f"known: {known}"
         ) from None
+
+
+def shared_field(specs: Iterable[ModelSpec], name: str) -> Field:
+    """The field ``name`` of the first of ``specs``, checked to be the same on all of them.
+
+    Raises ``ValueError`` naming the model whose address or size differs (and
+    :class:`UnknownFieldError` if a model lacks the field).
+    """
+    models = list(specs)
+    if not models:
+        raise ValueError(f"no models to take field {name!r} from")
+    first = models[0].field(name)
+    for spec in models[1:]:
+        other = spec.field(name)
+        if (other.address, other.size) != (first.address, first.size):
+            raise ValueError(f"{spec.name}: {name} differs from {models[0].name}")
+    return first

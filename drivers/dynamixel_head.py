@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 from dynamixel_sdk import (
-    BROADCAST_ID,
     COMM_RX_CORRUPT,
     COMM_RX_TIMEOUT,
     COMM_SUCCESS,
@@ -36,6 +35,14 @@ from dynamixel_sdk import (
 
 from foveate.control.errors import FoveateError
 from foveate.control.types import FloatArray
+from foveate.drivers.control_tables import (
+    ALERT_BIT,
+    BROADCAST_ID,
+    ERROR_NUMBER_MASK,
+    P1_HARDWARE_BITS,
+    P1_REFUSAL_BITS,
+    OperatingMode,
+)
 from foveate.drivers.dynamixel_port import PortError, PortHandler, warn_if_slow_latency
 from foveate.drivers.dynamixel_registers import (
     HW_ERROR_BITS,
@@ -54,7 +61,6 @@ from foveate.drivers.interfaces import (
 
 log = logging.getLogger(__name__)
 
-ALERT_BIT = 0x80
 _PROFILE_ACCEL_RAD_S2 = 214.577 * 2.0 * math.pi / 3600.0  # one Profile Acceleration unit
 
 
@@ -188,7 +194,7 @@ class DynamixelHead:
         self.clamp_count = 0
         self.latency_timer_ms: int | None = None
         # Error bits that mean "instruction refused" (not a latched hardware state).
-        self._refusal_mask = 0x7F if bus.protocol == 2 else 0x5A
+        self._refusal_mask = ERROR_NUMBER_MASK if bus.protocol == 2 else int(P1_REFUSAL_BITS)
 
     # -- properties --------------------------------------------------------------------
 
@@ -328,7 +334,7 @@ class DynamixelHead:
             if fam.protocol == 2:
                 if self.bus.watchdog_ms:
                     self._write(sid, "bus_watchdog", 0)
-                self._write_verified(sid, "operating_mode", 3)
+                self._write_verified(sid, "operating_mode", OperatingMode.POSITION)
                 self._write_verified(sid, "drive_mode", 0)
                 self._write_verified(sid, "homing_offset", 0)
                 self._write_verified(sid, "min_position_limit", lo)
@@ -466,7 +472,7 @@ class DynamixelHead:
                     raise self._comm_error(result, f"read of id {sid}", sid)
             ticks.append(_signed(data[0:2], 2))
             vel.append(_p1_speed(_signed(data[2:4], 2)))
-            alert = alert or bool(err & 0x25)  # input voltage, overheating, overload
+            alert = alert or bool(err & P1_HARDWARE_BITS)
         return ticks, vel, alert
 
     def _comm_error(self, result: int, what: str, servo_id: int | None = None) -> BusError:

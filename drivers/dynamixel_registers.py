@@ -69,12 +69,8 @@ def _family(
     first = specs[0]
     registers: dict[str, Register] = {}
     for reg_name in register_names:
-        f = first.field(reg_name)
+        f = ct.shared_field(specs, reg_name)
         registers[reg_name] = Register(f.address, f.size)
-        for spec in specs[1:]:
-            g = spec.field(reg_name)
-            if (g.address, g.size) != (f.address, f.size):
-                raise ValueError(f"{spec.name}: {reg_name} differs from {first.name}")
     ticks = first.ticks_per_rev
     return Family(
         name=name,

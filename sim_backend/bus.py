@@ -40,11 +40,12 @@ from types import ModuleType
 
 from foveate.control.errors import FoveateError
 from foveate.drivers import control_tables as ct
+from foveate.drivers.control_tables import ALERT_BIT, BROADCAST_ID, ErrorNumber, MessageKeyError
 from foveate.drivers.interfaces import Clock
 from foveate.sim_backend import protocol1 as p1
 from foveate.sim_backend import protocol2 as p2
-from foveate.sim_backend.firmware_errors import ErrorKind, ServoError, protocol1_error_bit
-from foveate.sim_backend.framing import Corrupt, Instruction
+from foveate.sim_backend.firmware_errors import ServoError, protocol1_error_bit
+from foveate.sim_backend.framing import Corrupt, Instruction, PacketFormatError
 from foveate.sim_backend.instructions import READ_CLASS, Opcode
 from foveate.sim_backend.servo import EmulatedServo
 from foveate.sim_backend.wire_faults import Reply, WireFaults
@@ -52,7 +53,6 @@ from foveate.sim_backend.wire_faults import Reply, WireFaults
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "BROADCAST_ID",
     "MAX_ID",
     "Bus",
     "BusSetupError",
@@ -63,32 +63,14 @@ __all__ = [
     "transaction_time_s",
 ]
 
-BROADCAST_ID = 0xFE
 MAX_ID = 252
-
-PING = Opcode.PING
-READ = Opcode.READ
-WRITE = Opcode.WRITE
-REG_WRITE = Opcode.REG_WRITE
-ACTION = Opcode.ACTION
-FACTORY_RESET = Opcode.FACTORY_RESET
-REBOOT = Opcode.REBOOT
-CLEAR = Opcode.CLEAR
-SYNC_READ = Opcode.SYNC_READ
-SYNC_WRITE = Opcode.SYNC_WRITE
-FAST_SYNC_READ = Opcode.FAST_SYNC_READ
-BULK_READ = Opcode.BULK_READ
-BULK_WRITE = Opcode.BULK_WRITE
-FAST_BULK_READ = Opcode.FAST_BULK_READ
-
-ALERT_BIT = 0x80
 
 
 class BusSetupError(FoveateError, ValueError):
     """A servo cannot be put on this bus (protocol mismatch, duplicate or invalid id)."""
 
 
-class UnknownServoError(FoveateError, KeyError):
+class UnknownServoError(MessageKeyError):
     """No servo with that id on the bus."""
 
 
@@ -155,6 +137,10 @@ class _Out:
     source_id: int | None
     return_delay_s: float
     servo_ids: tuple[int, ...]
+
+
+#: A unicast instruction handler: (servo, instruction, parameters) -> its status, if any.
+_Unicast = Callable[[EmulatedServo, int, bytes], _Out | None]
 
 
 # --------------------------------------------------------------------------- the bus
@@ -341,7 +327,7 @@ class Bus:
     @staticmethod
     def _answers(servo: EmulatedServo, instruction: int) -> bool:
         level = servo.status_return_level
-        if instruction == PING:
+        if instruction == Opcode.PING:
             return True
         if instruction in READ_CLASS:
             return level >= 1
@@ -373,7 +359,7 @@ class Bus:
         if inst is not None and not self._answers(servo, inst):
             return []
         logger.debug("corrupt packet for servo %d: CRC/checksum error status", sid)
-        return [self._error_out(servo, ErrorKind.CRC)]
+        return [self._error_out(servo, ErrorNumber.CRC)]
 
     # -- status encoding ------------------------------------------------------
 
@@ -390,10 +376,10 @@ class Bus:
             data = p1.encode_status(sid, error, params)
         return _Out(bytes(data), sid, servo.return_delay_s, (sid,))
 
-    def _error_code(self, kind: ErrorKind) -> int:
+    def _error_code(self, kind: ErrorNumber) -> int:
         return kind.value if self.protocol == 2 else protocol1_error_bit(kind)
 
-    def _error_out(self, servo: EmulatedServo, kind: ErrorKind) -> _Out:
+    def _error_out(self, servo: EmulatedServo, kind: ErrorNumber) -> _Out:
         return self._status(servo, self._error_code(kind))
 
     def _run(
@@ -418,56 +404,71 @@ class Bus:
 
     # -- Protocol 2.0 ---------------------------------------------------------
 
-    def _dispatch2(self, sid: int, inst: int, params: bytes) -> list[_Out]:
-        if sid == BROADCAST_ID:
-            return self._broadcast2(inst, params)
+    def _unicast(self, sid: int, inst: int, params: bytes, handler: _Unicast) -> list[_Out]:
+        """Hand an instruction for one id to ``handler`` if that servo hears it."""
         servo = self._reachable(sid)
         if servo is None:
             return []
         self._note(servo)
-        out = self._unicast2(servo, inst, params)
+        out = handler(servo, inst, params)
         return [] if out is None else [out]
+
+    def _to_all(self, inst: int, params: bytes, handler: _Unicast) -> list[_Out]:
+        """A broadcast instruction every servo on the bus executes; nobody answers."""
+        for servo in self._present(self.ids):
+            self._note(servo)
+            handler(servo, inst, params)
+        return []
+
+    def _dispatch2(self, sid: int, inst: int, params: bytes) -> list[_Out]:
+        if sid == BROADCAST_ID:
+            return self._broadcast2(inst, params)
+        return self._unicast(sid, inst, params, self._unicast2)
 
     def _unicast2(self, servo: EmulatedServo, inst: int, params: bytes) -> _Out | None:
         def length_error() -> bytes:
-            raise ServoError(ErrorKind.DATA_LENGTH, f"bad parameter length {len(params)}")
+            raise ServoError(ErrorNumber.DATA_LENGTH, f"bad parameter length {len(params)}")
 
-        if inst == PING:
+        if inst == Opcode.PING:
             if params:
                 return self._run(servo, inst, length_error)
             return self._run(servo, inst, lambda: _ping_params(servo))
-        if inst == READ:
-            if len(params) != 4:
-                return self._run(servo, inst, length_error)
-            addr, length = _u16(params, 0), _u16(params, 2)
-            return self._run(servo, inst, lambda: bytes(servo.read(addr, length)))
-        if inst in (WRITE, REG_WRITE):
-            if len(params) < 3:
-                return self._run(servo, inst, length_error)
-            addr, data = _u16(params, 0), params[2:]
-            if inst == WRITE:
-                return self._run(servo, inst, lambda: servo.write(addr, data))
-            return self._run(servo, inst, lambda: servo.reg_write(addr, data))
-        if inst == ACTION:
+        if inst in (Opcode.READ, Opcode.WRITE, Opcode.REG_WRITE):
+            return self._read_write(servo, inst, params, length_error)
+        if inst == Opcode.ACTION:
             if params:
                 return self._run(servo, inst, length_error)
             return self._run(servo, inst, servo.action)
-        if inst == FACTORY_RESET:
+        if inst == Opcode.FACTORY_RESET:
             if len(params) != 1:
                 return self._run(servo, inst, length_error)
             return self._deferred(servo, inst, lambda: servo.factory_reset(params[0]))
-        if inst == REBOOT:
+        if inst == Opcode.REBOOT:
             if params:
                 return self._run(servo, inst, length_error)
             return self._deferred(servo, inst, servo.reboot)
-        if inst == CLEAR:
+        if inst == Opcode.CLEAR:
             return self._run(servo, inst, lambda: servo.clear(params))
-        if inst in (SYNC_READ, SYNC_WRITE, FAST_SYNC_READ, BULK_READ, BULK_WRITE, FAST_BULK_READ):
-            # broadcast-only instructions sent to one id: the firmware rejects them
-            return self._error_or_none(servo, inst, ErrorKind.INSTRUCTION)
-        return self._error_or_none(servo, inst, ErrorKind.INSTRUCTION)
+        # an unknown instruction, or a broadcast-only one (sync / bulk) sent to one id:
+        # the firmware rejects it
+        return self._error_or_none(servo, inst, ErrorNumber.INSTRUCTION)
 
-    def _error_or_none(self, servo: EmulatedServo, inst: int, kind: ErrorKind) -> _Out | None:
+    def _read_write(
+        self, servo: EmulatedServo, inst: int, params: bytes, malformed: Callable[[], bytes]
+    ) -> _Out | None:
+        """READ / WRITE / REG_WRITE, the parameters decoded by the bus protocol's codec."""
+        try:
+            if inst == Opcode.READ:
+                addr, length = self._codec.parse_read(params)
+                return self._run(servo, inst, lambda: bytes(servo.read(addr, length)))
+            addr, data = self._codec.parse_write(params)
+        except PacketFormatError:
+            return self._run(servo, inst, malformed)
+        if inst == Opcode.WRITE:
+            return self._run(servo, inst, lambda: servo.write(addr, data))
+        return self._run(servo, inst, lambda: servo.reg_write(addr, data))
+
+    def _error_or_none(self, servo: EmulatedServo, inst: int, kind: ErrorNumber) -> _Out | None:
         def fail() -> bytes:
             raise ServoError(kind, f"instruction 0x{inst:02X}")
 
@@ -484,43 +485,40 @@ class Bus:
         return out
 
     def _broadcast2(self, inst: int, params: bytes) -> list[_Out]:
-        if inst == PING:
+        if inst == Opcode.PING:
             outs = []
             for servo in self._present(self.ids):
                 self._note(servo)
                 out = self._status(servo, 0, _ping_params(servo))
                 outs.append(out)
             return outs
-        if inst in (SYNC_READ, FAST_SYNC_READ):
-            return self._sync_read2(params, fast=inst == FAST_SYNC_READ)
-        if inst in (BULK_READ, FAST_BULK_READ):
-            return self._bulk_read2(params, fast=inst == FAST_BULK_READ)
-        if inst == SYNC_WRITE:
-            self._sync_write(params, addr_len=2)
+        if inst in (Opcode.SYNC_READ, Opcode.FAST_SYNC_READ):
+            return self._sync_read2(params, fast=inst == Opcode.FAST_SYNC_READ)
+        if inst in (Opcode.BULK_READ, Opcode.FAST_BULK_READ):
+            return self._bulk_read2(params, fast=inst == Opcode.FAST_BULK_READ)
+        if inst == Opcode.SYNC_WRITE:
+            self._sync_write(params)
             return []
-        if inst == BULK_WRITE:
+        if inst == Opcode.BULK_WRITE:
             self._bulk_write2(params)
             return []
         # WRITE / REG_WRITE / ACTION / REBOOT / CLEAR / FACTORY_RESET to everyone, no answer
-        if inst == FACTORY_RESET and params[:1] == b"\xff":
+        if inst == Opcode.FACTORY_RESET and params[:1] == b"\xff":
             return []  # the e-manual: not executed when broadcast with option 0xFF
-        for servo in self._present(self.ids):
-            self._note(servo)
-            self._unicast2(servo, inst, params)
-        return []
+        return self._to_all(inst, params, self._unicast2)
 
     def _sync_read2(self, params: bytes, *, fast: bool) -> list[_Out]:
-        if len(params) < 5:
+        try:
+            addr, length, ids = p2.parse_sync_read(params)
+        except PacketFormatError:
             return []
-        addr, length = _u16(params, 0), _u16(params, 2)
-        return self._chained_reads([(sid, addr, length) for sid in params[4:]], fast=fast)
+        return self._chained_reads([(sid, addr, length) for sid in ids], fast=fast)
 
     def _bulk_read2(self, params: bytes, *, fast: bool) -> list[_Out]:
-        if len(params) < 5 or len(params) % 5:
+        try:
+            reqs = p2.parse_bulk_read(params)
+        except PacketFormatError:
             return []
-        reqs = [
-            (params[i], _u16(params, i + 1), _u16(params, i + 3)) for i in range(0, len(params), 5)
-        ]
         return self._chained_reads(reqs, fast=fast)
 
     def _chained_reads(self, reqs: Sequence[tuple[int, int, int]], *, fast: bool) -> list[_Out]:
@@ -541,7 +539,7 @@ class Bus:
                 broken = True
                 segments.append((0, sid, bytes(length)))
                 continue
-            inst = FAST_SYNC_READ if fast else SYNC_READ
+            inst = Opcode.FAST_SYNC_READ if fast else Opcode.SYNC_READ
             if not self._answers(servo, inst):
                 broken = True
                 if fast:
@@ -573,28 +571,14 @@ class Bus:
         ids = tuple(seg[1] for seg in segments[:answered])
         return [_Out(full, BROADCAST_ID, sum(rdts), ids)]
 
-    def _sync_write(self, params: bytes, *, addr_len: int) -> None:
-        if len(params) < 2 * addr_len + 1:
-            return
-        if addr_len == 2:
-            addr, length = _u16(params, 0), _u16(params, 2)
-        else:
-            addr, length = params[0], params[1]
-        body = params[2 * addr_len :]
-        stride = length + 1
-        if length == 0 or len(body) % stride:
+    def _sync_write(self, params: bytes) -> None:
+        try:
+            addr, _length, items = self._codec.parse_sync_write(params)
+        except PacketFormatError:
             logger.debug("sync write with a bad parameter length ignored")
             return
-        for i in range(0, len(body), stride):
-            sid, data = body[i], body[i + 1 : i + stride]
-            servo = self._reachable(sid)
-            if servo is None:
-                continue
-            self._note(servo)
-            try:
-                servo.write(addr, data)
-            except ServoError as exc:
-                logger.debug("sync write to servo %d refused: %s", sid, exc)
+        for sid, data in items:
+            self._write_quietly(sid, addr, data, "sync write")
 
     def _bulk_write2(self, params: bytes) -> None:
         i = 0
@@ -605,74 +589,61 @@ class Bus:
             if len(data) != length:
                 logger.debug("bulk write truncated for servo %d", sid)
                 return
-            servo = self._reachable(sid)
-            if servo is None:
-                continue
-            self._note(servo)
-            try:
-                servo.write(addr, data)
-            except ServoError as exc:
-                logger.debug("bulk write to servo %d refused: %s", sid, exc)
+            self._write_quietly(sid, addr, data, "bulk write")
+
+    def _write_quietly(self, sid: int, addr: int, data: bytes, what: str) -> None:
+        """One servo's part of a sync / bulk write: executed if it hears it, never answered."""
+        servo = self._reachable(sid)
+        if servo is None:
+            return
+        self._note(servo)
+        try:
+            servo.write(addr, data)
+        except ServoError as exc:
+            logger.debug("%s to servo %d refused: %s", what, sid, exc)
 
     # -- Protocol 1.0 ---------------------------------------------------------
 
     def _dispatch1(self, sid: int, inst: int, params: bytes) -> list[_Out]:
         if sid == BROADCAST_ID:
-            if inst == SYNC_WRITE:
-                self._sync_write(params, addr_len=1)
-            elif inst == BULK_READ:
+            if inst == Opcode.SYNC_WRITE:
+                self._sync_write(params)
+            elif inst == Opcode.BULK_READ:
                 return self._bulk_read1(params)
-            elif inst in (WRITE, REG_WRITE, ACTION, FACTORY_RESET):
-                for each in self._present(self.ids):
-                    self._note(each)
-                    self._unicast1(each, inst, params)
+            elif inst in (Opcode.WRITE, Opcode.REG_WRITE, Opcode.ACTION, Opcode.FACTORY_RESET):
+                return self._to_all(inst, params, self._unicast1)
             # broadcast PING is not answered in Protocol 1.0
             return []
-        servo = self._reachable(sid)
-        if servo is None:
-            return []
-        self._note(servo)
-        out = self._unicast1(servo, inst, params)
-        return [] if out is None else [out]
+        return self._unicast(sid, inst, params, self._unicast1)
 
     def _unicast1(self, servo: EmulatedServo, inst: int, params: bytes) -> _Out | None:
         def instruction_error() -> bytes:
-            raise ServoError(ErrorKind.INSTRUCTION, f"instruction 0x{inst:02X}")
+            raise ServoError(ErrorNumber.INSTRUCTION, f"instruction 0x{inst:02X}")
 
-        if inst == PING:
+        if inst == Opcode.PING:
             return self._run(servo, inst, lambda: b"")
-        if inst == READ:
-            if len(params) != 2:
-                return self._run(servo, inst, instruction_error)
-            addr, length = params[0], params[1]
-            return self._run(servo, inst, lambda: bytes(servo.read(addr, length)))
-        if inst in (WRITE, REG_WRITE):
-            if len(params) < 2:
-                return self._run(servo, inst, instruction_error)
-            addr, data = params[0], params[1:]
-            if inst == WRITE:
-                return self._run(servo, inst, lambda: servo.write(addr, data))
-            return self._run(servo, inst, lambda: servo.reg_write(addr, data))
-        if inst == ACTION:
+        if inst in (Opcode.READ, Opcode.WRITE, Opcode.REG_WRITE):
+            return self._read_write(servo, inst, params, instruction_error)
+        if inst == Opcode.ACTION:
             return self._run(servo, inst, servo.action)
-        if inst == FACTORY_RESET:
+        if inst == Opcode.FACTORY_RESET:
             return self._deferred(servo, inst, lambda: servo.factory_reset(0xFF))
         return self._run(servo, inst, instruction_error)
 
     def _bulk_read1(self, params: bytes) -> list[_Out]:
-        body = params[1:]
-        if not params or len(body) % 3:
+        try:
+            reqs = p1.parse_bulk_read(params)
+        except PacketFormatError:
             return []
         outs: list[_Out] = []
-        for i in range(0, len(body), 3):
-            length, sid, addr = body[i], body[i + 1], body[i + 2]
+        for sid, addr, length in reqs:
             servo = self._reachable(sid)
             if servo is None or not servo.model.name.startswith("MX"):
                 break  # absent, off the bus, or an AX (no BULK_READ): later ids stay silent
             self._note(servo)
-            if not self._answers(servo, BULK_READ):
+            if not self._answers(servo, Opcode.BULK_READ):
                 break
-            out = self._run(servo, BULK_READ, functools.partial(servo.read, addr, length))
+            out = self._run(servo, Opcode.BULK_READ, functools.partial(servo.read, addr, length))
             if out is None:
                 break
             outs.append(out)

@@ -41,8 +41,9 @@ from pathlib import Path
 from typing import Any
 
 from foveate.control.errors import FoveateError
+from foveate.drivers.control_tables import HardwareFault
 from foveate.sim_backend.bus import Bus
-from foveate.sim_backend.servo import EmulatedServo, HardwareFault
+from foveate.sim_backend.servo import EmulatedServo
 from foveate.sim_backend.wire_faults import WireFaultError
 
 logger = logging.getLogger(__name__)

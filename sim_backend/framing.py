@@ -8,6 +8,12 @@ after its header, keep only a tail that may still become a header, and drop an i
 frame when the bus goes idle. A protocol supplies the small pieces that differ (header
 bytes, where LEN is and what it counts, checksum or CRC, byte stuffing, field layout) as the
 four hook methods.
+
+The parameter blocks of SYNC_WRITE and BULK_READ have the same entries on both protocols
+(only the width of the address and length fields differs): their types
+(:class:`SyncWriteEntry`, :class:`SyncWriteParams`, :class:`BulkReadEntry`) and the
+splitting and joining of the SYNC_WRITE entries (:func:`split_sync_write`,
+:func:`join_sync_write`) live here.
 """
 
 from __future__ import annotations
@@ -15,13 +21,16 @@ from __future__ import annotations
 import abc
 import enum
 import logging
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from foveate.control.errors import FoveateError
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "BulkReadEntry",
     "Corrupt",
     "CorruptReason",
     "Instruction",
@@ -29,6 +38,10 @@ __all__ = [
     "PacketFormatError",
     "Status",
     "StreamParser",
+    "SyncWriteEntry",
+    "SyncWriteParams",
+    "join_sync_write",
+    "split_sync_write",
 ]
 
 
@@ -182,3 +195,64 @@ class StreamParser(abc.ABC):
             pos = end
         if pos:
             del buf[:pos]
+
+
+# ------------------------------------------------------------------- parameter blocks
+
+
+class SyncWriteEntry(NamedTuple):
+    """One servo's part of a SYNC_WRITE."""
+
+    id: int
+    data: bytes
+
+
+class SyncWriteParams(NamedTuple):
+    """Parameters of SYNC_WRITE."""
+
+    address: int
+    length: int
+    items: list[SyncWriteEntry]
+
+
+class BulkReadEntry(NamedTuple):
+    """One servo's part of a BULK_READ / FAST_BULK_READ."""
+
+    id: int
+    address: int
+    length: int
+
+
+def split_sync_write(address: int, length: int, body: bytes) -> SyncWriteParams:
+    """Split the entries ``[ID DATA(length)]...`` of a SYNC_WRITE writing ``address``.
+
+    Raises :class:`PacketFormatError` unless ``body`` is a positive multiple of
+    ``length + 1`` bytes (and ``length`` is positive).
+    """
+    stride = length + 1
+    if length == 0 or not body or len(body) % stride:
+        raise PacketFormatError(
+            f"SYNC_WRITE of {length} bytes at address {address}: {len(body)} bytes of "
+            f"entries is not a positive multiple of {stride}"
+        )
+    items = [
+        SyncWriteEntry(body[k], bytes(body[k + 1 : k + stride]))
+        for k in range(0, len(body), stride)
+    ]
+    return SyncWriteParams(address, length, items)
+
+
+def join_sync_write(head: bytes, length: int, items: Iterable[tuple[int, bytes]]) -> bytes:
+    """``head`` (the encoded address and length) then the entries ``[ID DATA(length)]...``.
+
+    Raises ``ValueError`` for an entry whose data is not ``length`` bytes long.
+    """
+    out = bytearray(head)
+    for servo_id, data in items:
+        if len(data) != length:
+            raise ValueError(
+                f"SYNC_WRITE data for ID {servo_id} has {len(data)} bytes, expected {length}"
+            )
+        out.append(servo_id)
+        out += data
+    return bytes(out)

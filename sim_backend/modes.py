@@ -1,6 +1,7 @@
 """The servo's control modes, as the registers select them.
 
-Protocol 2.0: the Operating Mode register (:class:`OperatingMode`). Protocol 1.0 has no
+Protocol 2.0: the Operating Mode register
+(:class:`~foveate.drivers.control_tables.OperatingMode`). Protocol 1.0 has no
 such register: the CW/CCW Angle Limits select wheel, joint or multi-turn mode
 (:func:`protocol1_mode`).
 """
@@ -10,21 +11,11 @@ from __future__ import annotations
 import enum
 import logging
 
+from foveate.drivers.control_tables import OperatingMode
+
 logger = logging.getLogger(__name__)
 
-__all__ = ["POSITION_MODES", "JointMode", "OperatingMode", "protocol1_mode"]
-
-
-class OperatingMode(enum.IntEnum):
-    """Values of the Protocol 2.0 Operating Mode register."""
-
-    CURRENT = 0
-    VELOCITY = 1
-    POSITION = 3
-    EXTENDED_POSITION = 4
-    CURRENT_BASED_POSITION = 5
-    PWM = 16
-
+__all__ = ["POSITION_MODES", "JointMode", "protocol1_mode"]
 
 #: Operating modes that follow Goal Position.
 POSITION_MODES = frozenset(

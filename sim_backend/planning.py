@@ -11,8 +11,9 @@ from __future__ import annotations
 import logging
 import math
 
+from foveate.drivers.control_tables import OperatingMode
 from foveate.sim_backend.encoder import RPM_TO_RAD_S, Encoder
-from foveate.sim_backend.modes import JointMode, OperatingMode, protocol1_mode
+from foveate.sim_backend.modes import JointMode, protocol1_mode
 from foveate.sim_backend.motion import (
     ProfileType,
     Trajectory,

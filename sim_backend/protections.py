@@ -7,15 +7,13 @@ it times and readings and acts on what it reports.
 from __future__ import annotations
 
 import logging
-from types import MappingProxyType
 
-from foveate.drivers.control_tables import HardwareFault, Protocol1ErrorBit
+from foveate.drivers.control_tables import PROTOCOL1_FAULT_BITS, HardwareFault
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "OVERLOAD_DETECT_S",
-    "PROTOCOL1_FAULT_BITS",
     "WATCHDOG_UNIT_S",
     "BusWatchdog",
     "ErrorLatch",
@@ -26,15 +24,6 @@ __all__ = [
 OVERLOAD_DETECT_S = 1.0
 #: Unit of the Bus Watchdog register.
 WATCHDOG_UNIT_S = 0.020
-
-#: Protocol 1.0 error byte bits of the hardware faults it can report.
-PROTOCOL1_FAULT_BITS = MappingProxyType(
-    {
-        HardwareFault.INPUT_VOLTAGE: Protocol1ErrorBit.INPUT_VOLTAGE,
-        HardwareFault.OVERHEATING: Protocol1ErrorBit.OVERHEATING,
-        HardwareFault.OVERLOAD: Protocol1ErrorBit.OVERLOAD,
-    }
-)
 
 
 class ErrorLatch:

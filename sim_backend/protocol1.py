@@ -12,7 +12,11 @@ instruction packet cannot be told from a status packet by its bytes alone, so a
 packet types and the parser shell are shared with Protocol 2.0
 (:mod:`foveate.sim_backend.framing`); this module holds the Protocol 1.0 layout.
 
-IDs are 0..253, 0xFE is the broadcast ID. BULK_READ (0x92, MX series) parameters are
+IDs are 0..253, 0xFE is the broadcast ID
+(:data:`~foveate.drivers.control_tables.BROADCAST_ID`). Instruction codes are
+:class:`~foveate.sim_backend.instructions.Opcode` (0x06, FACTORY_RESET, is called RESET in
+Protocol 1.0), error bits :class:`~foveate.drivers.control_tables.Protocol1ErrorBit`.
+BULK_READ (0x92, MX series) parameters are
 ``0x00`` followed by ``[LEN ID ADDR]`` triples (note the order); its replies are ordinary
 status packets, one per servo.
 
@@ -28,8 +32,9 @@ import logging
 from collections.abc import Iterable
 from typing import Literal, NamedTuple
 
-from foveate.drivers.control_tables import Protocol1ErrorBit
+from foveate.drivers.control_tables import BROADCAST_ID
 from foveate.sim_backend.framing import (
+    BulkReadEntry,
     Corrupt,
     CorruptReason,
     Instruction,
@@ -37,43 +42,22 @@ from foveate.sim_backend.framing import (
     PacketFormatError,
     Status,
     StreamParser,
+    SyncWriteParams,
+    join_sync_write,
+    split_sync_write,
 )
-from foveate.sim_backend.instructions import PROTOCOL1, Opcode, instruction_names
+from foveate.sim_backend.instructions import PROTOCOL1, instruction_names
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "ACTION",
-    "BROADCAST_ID",
-    "BULK_READ",
-    "ERR_ANGLE_LIMIT",
-    "ERR_CHECKSUM",
-    "ERR_INPUT_VOLTAGE",
-    "ERR_INSTRUCTION",
-    "ERR_OVERHEATING",
-    "ERR_OVERLOAD",
-    "ERR_RANGE",
     "HEADER",
     "INSTRUCTION_NAMES",
     "MAX_ID",
     "MAX_LENGTH",
-    "PING",
-    "READ",
-    "REG_WRITE",
-    "RESET",
-    "SYNC_WRITE",
-    "WRITE",
-    "BulkReadEntry",
-    "Corrupt",
-    "Instruction",
-    "Packet",
-    "PacketFormatError",
     "Parser",
     "ParserMode",
     "ReadParams",
-    "Status",
-    "SyncWriteEntry",
-    "SyncWriteParams",
     "WriteParams",
     "checksum",
     "encode_instruction",
@@ -89,35 +73,14 @@ __all__ = [
 ]
 
 HEADER = b"\xff\xff"
-BROADCAST_ID = 0xFE
 MAX_ID = 0xFD
 """Largest ID a single servo may have."""
 
 MAX_LENGTH = 250
 """Default limit on the LEN byte (dynamixel_sdk's ``RXPACKET_MAX_LEN`` for Protocol 1.0)."""
 
-# The Protocol 1.0 instruction codes (defined in :mod:`foveate.sim_backend.instructions`).
-PING = Opcode.PING
-READ = Opcode.READ
-WRITE = Opcode.WRITE
-REG_WRITE = Opcode.REG_WRITE
-ACTION = Opcode.ACTION
-RESET = Opcode.FACTORY_RESET
-SYNC_WRITE = Opcode.SYNC_WRITE
-BULK_READ = Opcode.BULK_READ
-
 INSTRUCTION_NAMES = instruction_names(PROTOCOL1, 1)
 """Instruction code -> name, for log messages."""
-
-# Error bits of the status packet's error byte (bit 7 is always 0); defined with the
-# control tables in :class:`foveate.drivers.control_tables.Protocol1ErrorBit`.
-ERR_INPUT_VOLTAGE = Protocol1ErrorBit.INPUT_VOLTAGE
-ERR_ANGLE_LIMIT = Protocol1ErrorBit.ANGLE_LIMIT
-ERR_OVERHEATING = Protocol1ErrorBit.OVERHEATING
-ERR_RANGE = Protocol1ErrorBit.RANGE
-ERR_CHECKSUM = Protocol1ErrorBit.CHECKSUM
-ERR_OVERLOAD = Protocol1ErrorBit.OVERLOAD
-ERR_INSTRUCTION = Protocol1ErrorBit.INSTRUCTION
 
 
 def checksum(data: bytes | bytearray | memoryview) -> int:
@@ -242,29 +205,6 @@ class WriteParams(NamedTuple):
     data: bytes
 
 
-class SyncWriteEntry(NamedTuple):
-    """One servo's part of a SYNC_WRITE."""
-
-    id: int
-    data: bytes
-
-
-class SyncWriteParams(NamedTuple):
-    """Parameters of SYNC_WRITE."""
-
-    address: int
-    length: int
-    items: list[SyncWriteEntry]
-
-
-class BulkReadEntry(NamedTuple):
-    """One servo's part of a BULK_READ."""
-
-    id: int
-    address: int
-    length: int
-
-
 def parse_read(params: bytes) -> ReadParams:
     """Decode READ parameters ``ADDR LEN``."""
     if len(params) != 2:
@@ -285,19 +225,7 @@ def parse_sync_write(params: bytes) -> SyncWriteParams:
     """Decode SYNC_WRITE parameters ``ADDR LEN [ID DATA(LEN)]...``."""
     if len(params) < 2:
         raise PacketFormatError(f"SYNC_WRITE needs at least 2 parameter bytes, got {len(params)}")
-    address, length = params[0], params[1]
-    body = params[2:]
-    stride = length + 1
-    if length == 0 or not body or len(body) % stride:
-        raise PacketFormatError(
-            f"SYNC_WRITE of {length} bytes at address {address}: {len(body)} bytes of "
-            f"entries is not a positive multiple of {stride}"
-        )
-    items = [
-        SyncWriteEntry(body[k], bytes(body[k + 1 : k + stride]))
-        for k in range(0, len(body), stride)
-    ]
-    return SyncWriteParams(address, length, items)
+    return split_sync_write(params[0], params[1], params[2:])
 
 
 def parse_bulk_read(params: bytes) -> list[BulkReadEntry]:
@@ -332,15 +260,7 @@ def make_write_params(address: int, data: bytes) -> bytes:
 
 def make_sync_write_params(address: int, length: int, items: Iterable[tuple[int, bytes]]) -> bytes:
     """Encode SYNC_WRITE parameters; every ``data`` must be ``length`` bytes long."""
-    out = bytearray((_u8(address, "address"), _u8(length, "length")))
-    for servo_id, data in items:
-        if len(data) != length:
-            raise ValueError(
-                f"SYNC_WRITE data for ID {servo_id} has {len(data)} bytes, expected {length}"
-            )
-        out.append(servo_id)
-        out += data
-    return bytes(out)
+    return join_sync_write(bytes((_u8(address, "address"), _u8(length, "length"))), length, items)
 
 
 def make_bulk_read_params(entries: Iterable[tuple[int, int, int]]) -> bytes:

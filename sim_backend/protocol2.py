@@ -53,7 +53,9 @@ import sys
 from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
+from foveate.drivers.control_tables import BROADCAST_ID
 from foveate.sim_backend.framing import (
+    BulkReadEntry,
     Corrupt,
     CorruptReason,
     Instruction,
@@ -61,54 +63,24 @@ from foveate.sim_backend.framing import (
     PacketFormatError,
     Status,
     StreamParser,
+    SyncWriteParams,
+    join_sync_write,
+    split_sync_write,
 )
 from foveate.sim_backend.instructions import PROTOCOL2, Opcode, instruction_names
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "ACTION",
-    "ALERT_BIT",
-    "BROADCAST_ID",
-    "BULK_READ",
-    "BULK_WRITE",
-    "CLEAR",
-    "CONTROL_TABLE_BACKUP",
-    "ERR_ACCESS",
-    "ERR_CRC",
-    "ERR_DATA_LENGTH",
-    "ERR_DATA_LIMIT",
-    "ERR_DATA_RANGE",
-    "ERR_INSTRUCTION",
-    "ERR_RESULT_FAIL",
-    "FACTORY_RESET",
-    "FAST_BULK_READ",
-    "FAST_SYNC_READ",
     "HEADER",
     "INSTRUCTION_NAMES",
     "MAX_ID",
     "MAX_LENGTH",
-    "PING",
-    "READ",
-    "REBOOT",
-    "REG_WRITE",
-    "STATUS",
-    "SYNC_READ",
-    "SYNC_WRITE",
-    "WRITE",
-    "BulkReadEntry",
     "BulkWriteEntry",
-    "Corrupt",
     "FastReadSegment",
-    "Instruction",
-    "Packet",
-    "PacketFormatError",
     "Parser",
     "ReadParams",
-    "Status",
     "SyncReadParams",
-    "SyncWriteEntry",
-    "SyncWriteParams",
     "WriteParams",
     "crc16",
     "decode_fast_read_status",
@@ -137,43 +109,15 @@ __all__ = [
 HEADER = b"\xff\xff\xfd\x00"
 """The four header bytes (three header bytes and the reserved 0x00)."""
 
-BROADCAST_ID = 0xFE
 MAX_ID = 0xFC
 """Largest ID a single servo may have (0xFD and 0xFF are never used as IDs)."""
 
 MAX_LENGTH = 1024
 """Default limit on the LEN field (dynamixel_sdk's ``RXPACKET_MAX_LEN``)."""
 
-# The Protocol 2.0 instruction codes (defined in :mod:`foveate.sim_backend.instructions`).
-PING = Opcode.PING
-READ = Opcode.READ
-WRITE = Opcode.WRITE
-REG_WRITE = Opcode.REG_WRITE
-ACTION = Opcode.ACTION
-FACTORY_RESET = Opcode.FACTORY_RESET
-REBOOT = Opcode.REBOOT
-CLEAR = Opcode.CLEAR
-CONTROL_TABLE_BACKUP = Opcode.CONTROL_TABLE_BACKUP
-STATUS = Opcode.STATUS
-SYNC_READ = Opcode.SYNC_READ
-SYNC_WRITE = Opcode.SYNC_WRITE
-FAST_SYNC_READ = Opcode.FAST_SYNC_READ
-BULK_READ = Opcode.BULK_READ
-BULK_WRITE = Opcode.BULK_WRITE
-FAST_BULK_READ = Opcode.FAST_BULK_READ
-
 INSTRUCTION_NAMES = instruction_names(PROTOCOL2, 2)
 """Instruction code -> name, for log messages."""
 
-# Error numbers of the status packet's error byte (bits 0-6); bit 7 is the alert flag.
-ERR_RESULT_FAIL = 1
-ERR_INSTRUCTION = 2
-ERR_CRC = 3
-ERR_DATA_RANGE = 4
-ERR_DATA_LENGTH = 5
-ERR_DATA_LIMIT = 6
-ERR_ACCESS = 7
-ALERT_BIT = 0x80
 
 _HEADER3 = b"\xff\xff\xfd"
 _STUFFED = b"\xff\xff\xfd\xfd"
@@ -293,7 +237,7 @@ def encode_status(
     _check_id(id)
     if not 0 <= error <= 0xFF:
         raise ValueError(f"invalid error byte {error} in status of ID {id}")
-    return _frame(id, bytes((STATUS, error)) + bytes(params), max_length)
+    return _frame(id, bytes((Opcode.STATUS, error)) + bytes(params), max_length)
 
 
 def fast_read_chunks(
@@ -311,7 +255,7 @@ def fast_read_chunks(
     if length > max_length:
         raise ValueError(f"fast read reply too long: LEN={length} exceeds {max_length} bytes")
     chunks: list[bytes] = []
-    prefix = HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, STATUS))
+    prefix = HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, Opcode.STATUS))
     crc = crc16(prefix)
     for error, servo_id, data in segments:
         _check_id(servo_id, allow_broadcast=False)
@@ -362,7 +306,7 @@ def decode_fast_read_status(status: Status, lengths: Sequence[int]) -> list[Fast
             f"for segment lengths {list(lengths)}"
         )
     length = expected + 4  # instruction + error + params + CRC
-    crc = crc16(HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, STATUS)))
+    crc = crc16(HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, Opcode.STATUS)))
     segments: list[FastReadSegment] = []
     stream = bytes((status.error,)) + params
     pos = 0
@@ -431,7 +375,7 @@ class Parser(StreamParser):
     def _decode(self, buf: bytearray, i: int, end: int) -> Packet:
         packet_id, instruction = buf[i + 4], buf[i + 7]
         raw = bytes(buf[i + 7 : end - 2])
-        if instruction == STATUS:
+        if instruction == Opcode.STATUS:
             if packet_id != BROADCAST_ID:
                 raw = raw.replace(_STUFFED, _HEADER3)
             if len(raw) < 2:
@@ -464,29 +408,6 @@ class SyncReadParams(NamedTuple):
     address: int
     length: int
     ids: list[int]
-
-
-class SyncWriteEntry(NamedTuple):
-    """One servo's part of a SYNC_WRITE."""
-
-    id: int
-    data: bytes
-
-
-class SyncWriteParams(NamedTuple):
-    """Parameters of SYNC_WRITE."""
-
-    address: int
-    length: int
-    items: list[SyncWriteEntry]
-
-
-class BulkReadEntry(NamedTuple):
-    """One servo's part of a BULK_READ / FAST_BULK_READ."""
-
-    id: int
-    address: int
-    length: int
 
 
 class BulkWriteEntry(NamedTuple):
@@ -536,19 +457,7 @@ def parse_sync_write(params: bytes) -> SyncWriteParams:
     """Decode SYNC_WRITE parameters ``ADDR(2) LEN(2) [ID DATA(LEN)]...``."""
     if len(params) < 4:
         raise PacketFormatError(f"SYNC_WRITE needs at least 4 parameter bytes, got {len(params)}")
-    address, length = _u16(params, 0), _u16(params, 2)
-    body = params[4:]
-    stride = length + 1
-    if length == 0 or not body or len(body) % stride:
-        raise PacketFormatError(
-            f"SYNC_WRITE of {length} bytes at address {address}: {len(body)} bytes of "
-            f"entries is not a positive multiple of {stride}"
-        )
-    items = [
-        SyncWriteEntry(body[k], bytes(body[k + 1 : k + stride]))
-        for k in range(0, len(body), stride)
-    ]
-    return SyncWriteParams(address, length, items)
+    return split_sync_write(_u16(params, 0), _u16(params, 2), params[4:])
 
 
 def parse_bulk_read(params: bytes) -> list[BulkReadEntry]:
@@ -603,15 +512,7 @@ def make_sync_read_params(address: int, length: int, ids: Iterable[int]) -> byte
 
 def make_sync_write_params(address: int, length: int, items: Iterable[tuple[int, bytes]]) -> bytes:
     """Encode SYNC_WRITE parameters; every ``data`` must be ``length`` bytes long."""
-    out = bytearray(_le16(address, "address") + _le16(length, "length"))
-    for servo_id, data in items:
-        if len(data) != length:
-            raise ValueError(
-                f"SYNC_WRITE data for ID {servo_id} has {len(data)} bytes, expected {length}"
-            )
-        out.append(servo_id)
-        out += data
-    return bytes(out)
+    return join_sync_write(_le16(address, "address") + _le16(length, "length"), length, items)
 
 
 def make_bulk_read_params(entries: Iterable[tuple[int, int, int]]) -> bytes:

@@ -14,8 +14,8 @@ import logging
 import re
 from collections.abc import Iterable
 
-from foveate.drivers.control_tables import Access, Area, Field, ModelSpec
-from foveate.sim_backend.firmware_errors import ErrorKind, ServoError
+from foveate.drivers.control_tables import Access, Area, ErrorNumber, Field, ModelSpec
+from foveate.sim_backend.firmware_errors import ServoError
 
 logger = logging.getLogger(__name__)
 
@@ -102,7 +102,7 @@ class RegisterFile:
 
     # -- errors ----------------------------------------------------------------------
 
-    def error(self, kind: ErrorKind, text: str) -> ServoError:
+    def error(self, kind: ErrorNumber, text: str) -> ServoError:
         """A :class:`ServoError` naming this servo (its ID register) and model."""
         return ServoError(kind, f"servo {self.get('id')} ({self.model.name}): {text}")
 
@@ -112,7 +112,7 @@ class RegisterFile:
         """Refuse (ACCESS) a READ range outside the table, or of length 0."""
         if length <= 0 or address < 0 or address + length > len(self.mem):
             raise self.error(
-                ErrorKind.ACCESS,
+                ErrorNumber.ACCESS,
                 f"read {address}+{length} is outside the control table (size {len(self.mem)})",
             )
 
@@ -139,10 +139,10 @@ class RegisterFile:
         Indirect Data bytes are redirected to their target addresses first.
         """
         if not data:
-            raise self.error(ErrorKind.DATA_LENGTH, f"empty write at {address}")
+            raise self.error(ErrorNumber.DATA_LENGTH, f"empty write at {address}")
         if address < 0 or address + len(data) > len(self.mem):
             raise self.error(
-                ErrorKind.ACCESS,
+                ErrorNumber.ACCESS,
                 f"write {address}+{len(data)} is outside the control table (size {len(self.mem)})",
             )
         values: dict[str, int] = {}
@@ -160,27 +160,27 @@ class RegisterFile:
         for name in values:
             f = self.fields[name]
             if f.access != Access.RW:
-                raise self.error(ErrorKind.ACCESS, f"{name} is read-only")
+                raise self.error(ErrorNumber.ACCESS, f"{name} is read-only")
             if f.area == Area.EEPROM and eeprom_locked_because is not None:
                 raise self.error(
-                    ErrorKind.ACCESS, f"{name} is in EEPROM and {eeprom_locked_because}"
+                    ErrorNumber.ACCESS, f"{name} is in EEPROM and {eeprom_locked_because}"
                 )
 
     def check_range(self, name: str, value: int) -> None:
         """Refuse (DATA_RANGE) a value outside the field's documented static range."""
         f = self.fields[name]
         if f.minimum is not None and value < f.minimum:
-            raise self.error(ErrorKind.DATA_RANGE, f"{name}={value} below {f.minimum}")
+            raise self.error(ErrorNumber.DATA_RANGE, f"{name}={value} below {f.minimum}")
         if f.maximum is not None and value > f.maximum:
-            raise self.error(ErrorKind.DATA_RANGE, f"{name}={value} above {f.maximum}")
+            raise self.error(ErrorNumber.DATA_RANGE, f"{name}={value} above {f.maximum}")
 
     def _fields_of_block(self, address: int, length: int) -> list[Field]:
         end = address + length
         if length <= 0:
-            raise self.error(ErrorKind.DATA_LENGTH, f"write of {length} bytes at {address}")
+            raise self.error(ErrorNumber.DATA_LENGTH, f"write of {length} bytes at {address}")
         if address < 0 or end > len(self.mem):
             raise self.error(
-                ErrorKind.ACCESS,
+                ErrorNumber.ACCESS,
                 f"write {address}+{length} is outside the control table (size {len(self.mem)})",
             )
         fields: list[Field] = []
@@ -188,10 +188,10 @@ class RegisterFile:
         while a < end:
             f = self.model.covering(a)
             if f is None:
-                raise self.error(ErrorKind.ACCESS, f"address {a} is not defined")
+                raise self.error(ErrorNumber.ACCESS, f"address {a} is not defined")
             if f.address < address or f.address + f.size > end:
                 raise self.error(
-                    ErrorKind.DATA_LENGTH,
+                    ErrorNumber.DATA_LENGTH,
                     f"write {address}+{length} covers only part of {f.name} ({f.address}+{f.size})",
                 )
             fields.append(f)

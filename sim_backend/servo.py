@@ -4,7 +4,7 @@
 the control table of its :class:`~foveate.drivers.control_tables.ModelSpec`
 (:class:`~foveate.sim_backend.registers.RegisterFile`), answers
 READ / WRITE / REG_WRITE / ACTION / FACTORY_RESET / REBOOT / CLEAR with the firmware's
-errors (:class:`ServoError` carrying a protocol-neutral :class:`ErrorKind`), validates
+errors (:class:`ServoError` carrying a protocol-neutral :class:`ErrorNumber`), validates
 writes with :mod:`foveate.sim_backend.write_rules`, plans the setpoint with
 :mod:`foveate.sim_backend.planning`, and lets the plant (:mod:`foveate.sim_backend.plant`)
 move the shaft; the protections (latched errors, overload, bus watchdog) are the small
@@ -54,16 +54,20 @@ Physics
     The shaft follows the profile exactly (ideal tracking; the Following Error bit is
     never set). Present Position = round(raw ticks) + Homing Offset, 4096 ticks/rev (AX:
     1024 over 300°); Position/Velocity Trajectory equal the present values. Profile
-    acceleration 0 ("infinite") means :data:`STEP_ACCELERATION_RAD_S2`; profile velocity 0
+    acceleration 0 ("infinite") means
+    :data:`~foveate.sim_backend.planning.STEP_ACCELERATION_RAD_S2`; profile velocity 0
     means the Velocity Limit. On Torque Enable → 1 in a position mode, Goal Position is
     set to Present Position (the shaft holds). Torque off: goals are accepted but do not
-    move the shaft, which coasts to rest at :data:`COAST_DECELERATION_RAD_S2`. Present
+    move the shaft, which coasts to rest at
+    :data:`~foveate.sim_backend.plant.COAST_DECELERATION_RAD_S2`. Present
     Current = (J·α + load torque)/Kt while torque is on (0 off), with ±1 LSB seeded noise;
     Present Load (models without current sensing) is the same torque in 0.1 % of stall
     torque. Temperature is first-order toward ambient + K·I² (time constant
-    :data:`THERMAL_TIME_CONSTANT_S`); crossing Temperature Limit latches Overheating.
-    Input voltage outside Min/Max Voltage Limit latches Input Voltage; a load torque above
-    the stall torque for :data:`OVERLOAD_DETECT_S` with torque on latches Overload.
+    :data:`~foveate.sim_backend.plant.THERMAL_TIME_CONSTANT_S`); crossing Temperature
+    Limit latches Overheating. Input voltage outside Min/Max Voltage Limit latches Input
+    Voltage; a load torque above the stall torque for
+    :data:`~foveate.sim_backend.protections.OVERLOAD_DETECT_S` with torque on latches
+    Overload.
     Moving = \\|Present Velocity\\| > Moving Threshold; Moving Status bit 0 in-position
     (profile finished and \\|goal − present\\| ≤ 1 tick in position modes, velocity reached in
     velocity mode), bit 1 profile ongoing, bit 3 following error (never), bits 4-5 profile
@@ -115,15 +119,17 @@ import random
 import threading
 from collections.abc import Callable
 
-from foveate.drivers.control_tables import Area, HardwareFault, ModelSpec
+from foveate.drivers.control_tables import (
+    PROTOCOL1_FAULT_BITS,
+    Area,
+    ErrorNumber,
+    HardwareFault,
+    ModelSpec,
+    OperatingMode,
+)
 from foveate.drivers.interfaces import Clock
 from foveate.sim_backend.encoder import RPM_TO_RAD_S, Encoder
-from foveate.sim_backend.firmware_errors import (
-    ErrorKind,
-    ServoError,
-    UnsupportedFaultError,
-    protocol1_error_bit,
-)
+from foveate.sim_backend.firmware_errors import ServoError, UnsupportedFaultError
 from foveate.sim_backend.modes import POSITION_MODES, JointMode, protocol1_mode
 from foveate.sim_backend.motion import ProfileType, State, hold, plan_velocity
 from foveate.sim_backend.planning import (
@@ -133,41 +139,18 @@ from foveate.sim_backend.planning import (
 )
 from foveate.sim_backend.plant import (
     COAST_DECELERATION_RAD_S2,
-    THERMAL_RISE_AT_STALL_C,
-    THERMAL_TIME_CONSTANT_S,
     IdealFollower,
-    MotorParams,
     Plant,
     motor_current_a,
     motor_for,
 )
-from foveate.sim_backend.protections import (
-    OVERLOAD_DETECT_S,
-    PROTOCOL1_FAULT_BITS,
-    BusWatchdog,
-    ErrorLatch,
-    OverloadDetector,
-)
+from foveate.sim_backend.protections import BusWatchdog, ErrorLatch, OverloadDetector
 from foveate.sim_backend.registers import RegisterFile, unit_value
 from foveate.sim_backend.write_rules import GOAL_FIELDS_2, WriteContext, validate_write
 
 logger = logging.getLogger(__name__)
 
-__all__ = [
-    "COAST_DECELERATION_RAD_S2",
-    "OVERLOAD_DETECT_S",
-    "REBOOT_DURATION_S",
-    "STEP_ACCELERATION_RAD_S2",
-    "THERMAL_RISE_AT_STALL_C",
-    "THERMAL_TIME_CONSTANT_S",
-    "EmulatedServo",
-    "ErrorKind",
-    "HardwareFault",
-    "MotorParams",
-    "ServoError",
-    "UnsupportedFaultError",
-    "protocol1_error_bit",
-]
+__all__ = ["REBOOT_DURATION_S", "EmulatedServo"]
 
 #: How long the servo is silent after REBOOT / FACTORY_RESET.
 REBOOT_DURATION_S = 0.5
@@ -377,7 +360,7 @@ class EmulatedServo:
             self._advance()
             if self._pending is None:
                 raise ServoError(
-                    ErrorKind.INSTRUCTION, f"servo {self.id}: ACTION without a REG_WRITE"
+                    ErrorNumber.INSTRUCTION, f"servo {self.id}: ACTION without a REG_WRITE"
                 )
             address, data = self._pending
             self._pending = None
@@ -398,7 +381,7 @@ class EmulatedServo:
                 keep = ("id", "baud_rate")
             else:
                 raise ServoError(
-                    ErrorKind.DATA_RANGE, f"servo {self.id}: factory reset mode 0x{mode:02X}"
+                    ErrorNumber.DATA_RANGE, f"servo {self.id}: factory reset mode 0x{mode:02X}"
                 )
             logger.info("servo %d (%s): factory reset 0x%02X", self.id, self.model.name, mode)
             self._regs.fill_defaults(keep=keep)
@@ -421,10 +404,10 @@ class EmulatedServo:
             self._advance()
             if bytes(params) != _CLEAR_MULTI_TURN:
                 raise ServoError(
-                    ErrorKind.DATA_RANGE, f"servo {self.id}: CLEAR parameters {params.hex()}"
+                    ErrorNumber.DATA_RANGE, f"servo {self.id}: CLEAR parameters {params.hex()}"
                 )
             if self._plant.ongoing(self._t) or abs(self._state().velocity_rad_s) > 1e-6:
-                raise ServoError(ErrorKind.RESULT_FAIL, f"servo {self.id}: CLEAR while moving")
+                raise ServoError(ErrorNumber.RESULT_FAIL, f"servo {self.id}: CLEAR while moving")
             self._reset_turns()
             if self._torque() and self._mode() in POSITION_MODES:
                 self._replan_hold_here()
@@ -500,11 +483,7 @@ class EmulatedServo:
 
     def _after_write(self, values: dict[str, int], old: dict[str, int]) -> None:
         t = self._t
-        goal_names = (
-            GOAL_FIELDS_2
-            if self.protocol == 2
-            else ("goal_position", "moving_speed", "goal_acceleration")
-        )
+        goal_names = GOAL_FIELDS_2 if self.protocol == 2 else _P1_GOAL_FIELDS
         goal_written = any(n in values for n in goal_names)
         if self.protocol == 2:
             if "bus_watchdog" in values:
@@ -517,7 +496,7 @@ class EmulatedServo:
             mode_changed = values.get("operating_mode", old.get("operating_mode")) != old.get(
                 "operating_mode"
             )
-            if mode_changed and values["operating_mode"] == 3:
+            if mode_changed and values["operating_mode"] == OperatingMode.POSITION:
                 self._reset_turns()
             if (
                 goal_written
@@ -552,10 +531,7 @@ class EmulatedServo:
                 self._torque_on_s = None
             self._update_overload_watch()
             self._replan()
-        elif goal_written or any(
-            n in values
-            for n in ("operating_mode", "cw_angle_limit", "ccw_angle_limit", "drive_mode")
-        ):
+        elif goal_written or any(n in values for n in _REPLAN_FIELDS):
             self._replan()
         self._refresh()
 
@@ -565,7 +541,7 @@ class EmulatedServo:
         return self._get_or("torque_enable", 0) == 1
 
     def _mode(self) -> int:
-        return self._get_or("operating_mode", 3)
+        return self._get_or("operating_mode", OperatingMode.POSITION)
 
     def _shutdown_latched(self) -> bool:
         return self._errors.shutdown_latched(self._get_or("shutdown", 0))
@@ -721,7 +697,7 @@ class EmulatedServo:
                 pos = max(cw, min(ccw, pos))
         else:
             lo, hi = self._get_or("min_position_limit", 0), self._get_or("max_position_limit", 0)
-            if self._mode() == 3 and lo <= hi:
+            if self._mode() == OperatingMode.POSITION and lo <= hi:
                 pos = max(lo, min(hi, pos))
         self._set("goal_position", pos)
 

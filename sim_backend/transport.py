@@ -36,6 +36,7 @@ from typing import Any, Protocol
 import serial
 
 from foveate.control.errors import FoveateError
+from foveate.drivers.control_tables import MessageKeyError
 from foveate.sim_backend.wire_faults import Reply
 
 logger = logging.getLogger(__name__)
@@ -71,7 +72,7 @@ class TransportError(FoveateError, OSError):
     """The transport could not be set up (pty, symlink) or is closed."""
 
 
-class BusRegistryError(FoveateError, KeyError):
+class BusRegistryError(MessageKeyError):
     """No bus registered under a ``foveate-sim://`` name, or the name is taken."""
 
 

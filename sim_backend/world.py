@@ -66,6 +66,29 @@ def _bad(kind: str, name: str, value: object, allowed: str) -> TrajectoryError:
     )
 
 
+def _oscillation(
+    kind: str,
+    pan_deg: float,
+    tilt_deg: float,
+    pan_amplitude_deg: float,
+    tilt_amplitude_deg: float,
+    frequency_hz: float,
+) -> tuple[float, float, float, float, float]:
+    """Checked centre, amplitudes (rad) and angular frequency (rad/s) of an oscillation."""
+    pan_rad = math.radians(_number(kind, "pan_deg", pan_deg, low=-180, high=180))
+    tilt_rad = math.radians(_number(kind, "tilt_deg", tilt_deg, low=-89, high=89))
+    pan_amplitude_rad = math.radians(
+        _number(kind, "pan_amplitude_deg", pan_amplitude_deg, low=0, high=180)
+    )
+    tilt_amplitude_rad = math.radians(
+        _number(kind, "tilt_amplitude_deg", tilt_amplitude_deg, low=0, high=89)
+    )
+    if abs(math.degrees(tilt_rad)) + tilt_amplitude_deg > 89.0:
+        raise _bad(kind, "tilt_amplitude_deg", tilt_amplitude_deg, "|tilt_deg| + it <= 89")
+    omega_rad_s = 2.0 * math.pi * _number(kind, "frequency_hz", frequency_hz, low=0)
+    return pan_rad, tilt_rad, pan_amplitude_rad, tilt_amplitude_rad, omega_rad_s
+
+
 def _number(
     kind: str,
     name: str,
@@ -297,20 +320,17 @@ class Sinusoid(_AngularTrajectory):
         distance_m: float = 2.0,
     ) -> None:
         super().__init__(distance_m)
-        k = self.kind
-        self.pan_rad = math.radians(_number(k, "pan_deg", pan_deg, low=-180, high=180))
-        self.tilt_rad = math.radians(_number(k, "tilt_deg", tilt_deg, low=-89, high=89))
-        self.pan_amplitude_rad = math.radians(
-            _number(k, "pan_amplitude_deg", pan_amplitude_deg, low=0, high=180)
+        (
+            self.pan_rad,
+            self.tilt_rad,
+            self.pan_amplitude_rad,
+            self.tilt_amplitude_rad,
+            self.omega_rad_s,
+        ) = _oscillation(
+            self.kind, pan_deg, tilt_deg, pan_amplitude_deg, tilt_amplitude_deg, frequency_hz
         )
-        self.tilt_amplitude_rad = math.radians(
-            _number(k, "tilt_amplitude_deg", tilt_amplitude_deg, low=0, high=89)
-        )
-        if abs(math.degrees(self.tilt_rad)) + tilt_amplitude_deg > 89.0:
-            raise _bad(k, "tilt_amplitude_deg", tilt_amplitude_deg, "|tilt_deg| + it <= 89")
-        self.omega_rad_s = 2.0 * math.pi * _number(k, "frequency_hz", frequency_hz, low=0)
-        self.pan_phase_rad = math.radians(_number(k, "pan_phase_deg", pan_phase_deg))
-        self.tilt_phase_rad = math.radians(_number(k, "tilt_phase_deg", tilt_phase_deg))
+        self.pan_phase_rad = math.radians(_number(self.kind, "pan_phase_deg", pan_phase_deg))
+        self.tilt_phase_rad = math.radians(_number(self.kind, "tilt_phase_deg", tilt_phase_deg))
 
     def _angles(self, t_s: float) -> tuple[float, float]:
         w = self.omega_rad_s
@@ -345,18 +365,15 @@ class FigureEight(_AngularTrajectory):
         distance_m: float = 2.0,
     ) -> None:
         super().__init__(distance_m)
-        k = self.kind
-        self.pan_rad = math.radians(_number(k, "pan_deg", pan_deg, low=-180, high=180))
-        self.tilt_rad = math.radians(_number(k, "tilt_deg", tilt_deg, low=-89, high=89))
-        self.pan_amplitude_rad = math.radians(
-            _number(k, "pan_amplitude_deg", pan_amplitude_deg, low=0, high=180)
+        (
+            self.pan_rad,
+            self.tilt_rad,
+            self.pan_amplitude_rad,
+            self.tilt_amplitude_rad,
+            self.omega_rad_s,
+        ) = _oscillation(
+            self.kind, pan_deg, tilt_deg, pan_amplitude_deg, tilt_amplitude_deg, frequency_hz
         )
-        self.tilt_amplitude_rad = math.radians(
-            _number(k, "tilt_amplitude_deg", tilt_amplitude_deg, low=0, high=89)
-        )
-        if abs(math.degrees(self.tilt_rad)) + tilt_amplitude_deg > 89.0:
-            raise _bad(k, "tilt_amplitude_deg", tilt_amplitude_deg, "|tilt_deg| + it <= 89")
-        self.omega_rad_s = 2.0 * math.pi * _number(k, "frequency_hz", frequency_hz, low=0)
 
     def _angles(self, t_s: float) -> tuple[float, float]:
         w = self.omega_rad_s

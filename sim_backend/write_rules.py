@@ -12,8 +12,8 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from foveate.sim_backend.firmware_errors import ErrorKind
-from foveate.sim_backend.modes import JointMode, OperatingMode, protocol1_mode
+from foveate.drivers.control_tables import ErrorNumber, OperatingMode
+from foveate.sim_backend.modes import JointMode, protocol1_mode
 from foveate.sim_backend.registers import RegisterFile
 
 logger = logging.getLogger(__name__)
@@ -51,7 +51,7 @@ def validate_write(regs: RegisterFile, values: dict[str, int], ctx: WriteContext
         why = "Lock is set"
     regs.check_access(values, why if locked else None)
     if not protocol2 and values.get("lock", 1) == 0 and regs.get("lock") == 1:
-        raise regs.error(ErrorKind.ACCESS, "Lock can only be cleared by power off")
+        raise regs.error(ErrorNumber.ACCESS, "Lock can only be cleared by power off")
     if protocol2:
         _validate2(regs, values, new, ctx)
     else:
@@ -72,7 +72,7 @@ def _valid_modes(regs: RegisterFile) -> set[int]:
 
 def _check_torque_enable(regs: RegisterFile, value: int, ctx: WriteContext) -> None:
     if value not in (0, 1):
-        raise regs.error(ErrorKind.DATA_RANGE, f"torque_enable={value}")
+        raise regs.error(ErrorNumber.DATA_RANGE, f"torque_enable={value}")
     if value == 1 and ctx.shutdown_latched:
         bits = ctx.hardware_error_bits
         text = (
@@ -80,12 +80,12 @@ def _check_torque_enable(regs: RegisterFile, value: int, ctx: WriteContext) -> N
             if regs.model.protocol == 2
             else f"error 0x{bits:02X} latched"
         )
-        raise regs.error(ErrorKind.RESULT_FAIL, f"torque_enable=1 refused: {text}")
+        raise regs.error(ErrorNumber.RESULT_FAIL, f"torque_enable=1 refused: {text}")
 
 
 def _check_limit(regs: RegisterFile, name: str, value: int, lim: int, limit_name: str) -> None:
     if abs(value) > lim:
-        raise regs.error(ErrorKind.DATA_LIMIT, f"{name}={value} beyond {limit_name} {lim}")
+        raise regs.error(ErrorNumber.DATA_LIMIT, f"{name}={value} beyond {limit_name} {lim}")
 
 
 def _validate2(
@@ -95,7 +95,7 @@ def _validate2(
         for name in values:
             if name in GOAL_FIELDS_2:
                 raise regs.error(
-                    ErrorKind.DATA_RANGE, f"{name} is read-only after a bus watchdog error"
+                    ErrorNumber.DATA_RANGE, f"{name} is read-only after a bus watchdog error"
                 )
     time_based = bool(new("drive_mode") & 0x04)
     for name, value in values.items():
@@ -105,11 +105,11 @@ def _validate2(
                 lo, hi = new("min_position_limit"), new("max_position_limit", 4095)
                 if not lo <= value <= hi:
                     raise regs.error(
-                        ErrorKind.DATA_LIMIT,
+                        ErrorNumber.DATA_LIMIT,
                         f"goal_position={value} outside position limits [{lo}, {hi}]",
                     )
             elif abs(value) > 1_048_575:
-                raise regs.error(ErrorKind.DATA_RANGE, f"goal_position={value}")
+                raise regs.error(ErrorNumber.DATA_RANGE, f"goal_position={value}")
         elif name == "goal_velocity":
             _check_limit(regs, name, value, new("velocity_limit", 1023), "velocity_limit")
         elif name == "goal_current":
@@ -121,15 +121,15 @@ def _validate2(
             lim = new("acceleration_limit")
             if not time_based and value > lim:
                 raise regs.error(
-                    ErrorKind.DATA_LIMIT,
+                    ErrorNumber.DATA_LIMIT,
                     f"profile_acceleration={value} beyond acceleration_limit {lim}",
                 )
         elif name == "operating_mode":
             if value not in _valid_modes(regs):
-                raise regs.error(ErrorKind.DATA_RANGE, f"operating_mode={value}")
+                raise regs.error(ErrorNumber.DATA_RANGE, f"operating_mode={value}")
         elif name == "bus_watchdog":
             if not 0 <= value <= 127:
-                raise regs.error(ErrorKind.DATA_RANGE, f"bus_watchdog={value}")
+                raise regs.error(ErrorNumber.DATA_RANGE, f"bus_watchdog={value}")
         elif name == "torque_enable":
             _check_torque_enable(regs, value, ctx)
         else:
@@ -147,24 +147,26 @@ def _validate1(
         if name == "goal_position":
             if mode is JointMode.MULTI_TURN:
                 if abs(value) > 28672:
-                    raise regs.error(ErrorKind.DATA_RANGE, f"goal_position={value}")
+                    raise regs.error(ErrorNumber.DATA_RANGE, f"goal_position={value}")
                 continue
             if not 0 <= value <= max_tick:
-                raise regs.error(ErrorKind.DATA_RANGE, f"goal_position={value}")
+                raise regs.error(ErrorNumber.DATA_RANGE, f"goal_position={value}")
             lo, hi = new("cw_angle_limit"), new("ccw_angle_limit")
             if mode is JointMode.JOINT and not lo <= value <= hi:
                 raise regs.error(
-                    ErrorKind.DATA_LIMIT,
+                    ErrorNumber.DATA_LIMIT,
                     f"goal_position={value} outside angle limits [{lo}, {hi}]",
                 )
         elif name == "moving_speed":
             top = 2047 if mode is JointMode.WHEEL else 1023
             if not 0 <= value <= top:
-                raise regs.error(ErrorKind.DATA_RANGE, f"moving_speed={value} ({mode.value} mode)")
+                raise regs.error(
+                    ErrorNumber.DATA_RANGE, f"moving_speed={value} ({mode.value} mode)"
+                )
         elif name == "torque_enable":
             _check_torque_enable(regs, value, ctx)
         elif name in ("cw_angle_limit", "ccw_angle_limit"):
             if not 0 <= value <= max_tick:
-                raise regs.error(ErrorKind.DATA_RANGE, f"{name}={value}")
+                raise regs.error(ErrorNumber.DATA_RANGE, f"{name}={value}")
         else:
             regs.check_range(name, value)

@@ -47,16 +47,18 @@ TABLE_COLUMNS = (
 
 def cycle_limit_s(baud: int, n_servos: int = 2) -> float:
     """Wire time of one head cycle: fast sync read of 8 bytes per servo + sync write."""
+    from foveate.drivers.control_tables import BROADCAST_ID
     from foveate.sim_backend import protocol2 as p2
     from foveate.sim_backend.bus import transaction_time_s
+    from foveate.sim_backend.instructions import Opcode
 
     ids = list(range(1, n_servos + 1))
     read_req = p2.encode_instruction(
-        p2.BROADCAST_ID, p2.FAST_SYNC_READ, bytes([128, 0, 8, 0, *ids])
+        BROADCAST_ID, Opcode.FAST_SYNC_READ, bytes([128, 0, 8, 0, *ids])
     )
     reply = p2.encode_fast_read_status([(0, i, bytes(8)) for i in ids])
     write_params = bytes([112, 0, 8, 0]) + b"".join(bytes([i]) + bytes(8) for i in ids)
-    write_req = p2.encode_instruction(p2.BROADCAST_ID, p2.SYNC_WRITE, write_params)
+    write_req = p2.encode_instruction(BROADCAST_ID, Opcode.SYNC_WRITE, write_params)
     return transaction_time_s(len(read_req), [len(reply)], baud) + transaction_time_s(
         len(write_req), [], baud
     )

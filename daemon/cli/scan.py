@@ -1,33 +1,8 @@
 """``foveate scan``: find the Dynamixel servos on a bus, across protocols and baud rates.
 
-For each protocol and baud rate asked for (default: Protocol 2.0 then 1.0, at 57600,
-115200, 1000000, 2000000, 3000000, 4000000 and 9600 bps) the scan pings every ID of
-``--ids`` and, for each servo that answers, reads its model number, firmware version,
-baud-rate register, operating mode (Protocol 2.0: the Operating Mode register; 1.0: joint /
-wheel / multi-turn from the CW/CCW angle limits) and hardware error state (2.0: the
-Hardware Error Status register; 1.0: the error bits of its status packets), decoded into
-names.
-
-Discovery on Protocol 2.0 uses one broadcast PING, read with this module's own receive
-window instead of the SDK's ``broadcastPing`` (which always waits for ID 252, ~0.8 s at
-1 Mbps, ~4.4 s at 9600 bps): servos answer in ID order, and the window covers the
-transmission of every status packet up to the highest requested ID plus the SDK's 3 ms
-allowance per ID, so ``--ids 0-20`` takes ~0.07 s. When the requested IDs are few and high,
-individual PINGs are cheaper and are used instead (whichever the estimate says is
-shorter). Protocol 1.0 has no broadcast PING, so each ID is pinged on its own. Every wait
-uses the :class:`~foveate.drivers.dynamixel_port.PortHandler` packet timeout (transmission
-time + twice the USB latency allowance + 2 ms), which blocks without spinning; the
-latency allowance is the port's FTDI latency timer when it can be read, else 1 ms.
-
-A servo answers only at its own baud rate, but an emulated bus (or a loopback) answers at
-every rate; the same servo (protocol, ID, model number, firmware) found at several rates is
-reported once, at the rate its Baud Rate register names if that is one of them, else at
-the first rate it answered at. Servos that share an ID but differ in model or firmware
-are all reported.
-
-The full default sweep of all 253 IDs takes about 20 s with a 1 ms USB latency timer
-(Protocol 2.0: ~0.8 s per rate, ~4.5 s at 9600 bps; Protocol 1.0: ~1 s per rate, ~4 s at
-9600 bps); ``--baud`` and ``--ids`` shorten it proportionally.
+The command line of :mod:`foveate.drivers.dynamixel_scan`, which holds the scan (what is
+pinged and read, how long it takes, how a servo seen at several rates is reported): argument
+parsing, the table or JSON output and the exit status.
 
 Exit status: 0 if servos were found, 1 if none, 69 if the port cannot be opened, 2 for
 bad arguments.
@@ -37,105 +12,31 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
 from typing import Any
 
-from dynamixel_sdk import COMM_SUCCESS, PacketHandler
-
-from foveate.drivers import control_tables as ct
-from foveate.drivers.dynamixel_port import PortError, PortHandler, ftdi_latency_ms
-from foveate.drivers.dynamixel_registers import HW_ERROR_BITS, P1_ERROR_BITS
-
-log = logging.getLogger(__name__)
+from foveate.drivers.dynamixel_port import PortError
+from foveate.drivers.dynamixel_scan import (
+    DEFAULT_BAUDS,
+    DEFAULT_PROTOCOLS,
+    MAX_ID,
+    ServoInfo,
+    scan,
+)
 
 __all__ = [
-    "DEFAULT_BAUDS",
     "EX_NOT_FOUND",
     "EX_UNAVAILABLE",
-    "ServoInfo",
     "add_parser",
     "cmd_scan",
-    "dedupe",
     "format_table",
     "parse_bauds",
     "parse_ids",
-    "register_baud_bps",
-    "scan",
 ]
 
 EX_UNAVAILABLE = 69
 EX_NOT_FOUND = 1
-MAX_ID = 252
-BROADCAST_ID = 0xFE
-DEFAULT_BAUDS: tuple[int, ...] = (57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 9600)
-DEFAULT_PROTOCOLS: tuple[int, ...] = (2, 1)
-#: Attempts at each detail read of a servo that answered PING (a lost reply is retried).
-READ_ATTEMPTS = 3
-
-#: Protocol 2.0 Operating Mode register values.
-P2_MODES = {
-    0: "current",
-    1: "velocity",
-    3: "position",
-    4: "extended position",
-    5: "current-based position",
-    16: "pwm",
-}
-#: Protocol 2.0 Baud Rate register values (X series, MX 2.0), bps.
-P2_BAUD_REGISTER = {
-    0: 9600,
-    1: 57600,
-    2: 115200,
-    3: 1_000_000,
-    4: 2_000_000,
-    5: 3_000_000,
-    6: 4_000_000,
-    7: 4_500_000,
-}
-#: Protocol 1.0 Baud Rate register values above 249 (MX series), bps.
-P1_BAUD_REGISTER_HIGH = {250: 2_250_000, 251: 2_500_000, 252: 3_000_000}
-#: The Protocol 2.0 error field's Alert bit: a hardware error is latched.
-ALERT_BIT = 0x80
-
-# Control-table addresses used when the model is not in the tables (same on every
-# X / MX(2.0) model, and on every Protocol 1.0 model for the first 10 bytes).
-_P2_DEFAULTS = {"firmware_version": 6, "baud_rate": 8, "operating_mode": 11}
-_P2_HW_ERROR_ADDR = 70
-_P1_BLOCK_LEN = 10  # model(0,1) firmware(2) id(3) baud(4) rdt(5) cw(6,7) ccw(8,9)
-
-_PING_STATUS_LEN = 14  # Protocol 2.0 PING status packet
-_HEADER2 = b"\xff\xff\xfd\x00"
-
-
-@dataclass
-class ServoInfo:
-    """One servo found by :func:`scan`.
-
-    ``hardware_error``: the Hardware Error Status register (2.0) or the status packets'
-    error bits (1.0), None if it could not be read; ``errors``: their names.
-    ``baud_register_bps``: the rate the servo's Baud Rate register names (None if it
-    could not be read). ``also_answered_bps``: other rates it answered at (emulated buses
-    only).
-    """
-
-    protocol: int
-    id: int
-    baud: int
-    model_number: int
-    model: str
-    firmware: int | None = None
-    mode: str | None = None
-    hardware_error: int | None = None
-    errors: list[str] = field(default_factory=list)
-    baud_register_bps: int | None = None
-    also_answered_bps: list[int] = field(default_factory=list)
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict."""
-        return asdict(self)
 
 
 # --------------------------------------------------------------------------- parsing
@@ -180,275 +81,6 @@ def parse_bauds(text: str) -> list[int]:
     if not out:
         raise ValueError(f"no baud rates in {text!r}")
     return out
-
-
-def register_baud_bps(protocol: int, value: int) -> int | None:
-    """The rate a Baud Rate register value selects on ``protocol``, or None if unknown."""
-    if protocol == 2:
-        return P2_BAUD_REGISTER.get(value)
-    if 0 <= value <= 249:
-        return round(2_000_000 / (value + 1))
-    return P1_BAUD_REGISTER_HIGH.get(value)
-
-
-def _decode_bits(bits: int, names: Mapping[int, str]) -> list[str]:
-    return [names.get(b, f"bit{b}") for b in range(8) if bits & (1 << b)]
-
-
-def _model_name(protocol: int, model_number: int) -> tuple[str, ct.ModelSpec | None]:
-    try:
-        spec = ct.model_by_number(protocol, model_number)
-    except ct.UnknownModelError:
-        return f"model {model_number}", None
-    return spec.name, spec
-
-
-def _addr(spec: ct.ModelSpec | None, name: str, default: int) -> int:
-    if spec is None:
-        return default
-    try:
-        return spec.field(name).address
-    except ct.UnknownFieldError:
-        return default
-
-
-def _retry(read: Callable[..., tuple[Any, int, int]], *args: Any) -> tuple[Any, int, int]:
-    """``read(*args)`` of a servo that has just answered PING, up to :data:`READ_ATTEMPTS`."""
-    for _ in range(READ_ATTEMPTS - 1):
-        data, res, err = read(*args)
-        if res == COMM_SUCCESS:
-            return data, res, err
-    return read(*args)
-
-
-def _close(a: int, b: int) -> bool:
-    return abs(a - b) <= 0.03 * max(a, b)
-
-
-# --------------------------------------------------------------------------- Protocol 2.0
-
-
-def _p2_broadcast_window_ms(port: PortHandler, max_id: int) -> float:
-    n = max_id + 1
-    tx_ms = port.tx_time_per_byte * (10 + _PING_STATUS_LEN * n)
-    return tx_ms + 3.0 * n + 2.0 * port.latency_ms + port.margin_ms
-
-
-def _p2_unicast_cost_ms(port: PortHandler) -> float:
-    return port.tx_time_per_byte * (10 + _PING_STATUS_LEN) + 2.0 * port.latency_ms + port.margin_ms
-
-
-def _p2_broadcast_ping(
-    port: PortHandler, ph: Any, wanted: set[int], window_ms: float
-) -> dict[int, tuple[int, int, int]]:
-    """Broadcast PING; ``{id: (model number, firmware, error byte)}`` of ``wanted`` ids."""
-    port.clearPort()
-    tx = [0] * 10
-    tx[4], tx[5], tx[6], tx[7] = BROADCAST_ID, 3, 0, 0x01
-    result = ph.txPacket(port, tx)
-    port.is_using = False
-    if result != COMM_SUCCESS:
-        log.warning("%s: broadcast ping not sent: %s", port.port_name, ph.getTxRxResult(result))
-        return {}
-    port.setPacketTimeoutMillis(window_ms)
-    buf = bytearray()
-    found: dict[int, tuple[int, int, int]] = {}
-    while not port.isPacketTimeout():
-        buf += bytes(port.readPort(4096))
-        found.update(_parse_ping_statuses(ph, buf))
-        if wanted and wanted.issubset(found):
-            break
-    return {i: v for i, v in found.items() if i in wanted}
-
-
-def _parse_ping_statuses(ph: Any, buf: bytearray) -> dict[int, tuple[int, int, int]]:
-    """Every valid PING status packet in ``buf`` (CRC checked; garbage skipped)."""
-    found: dict[int, tuple[int, int, int]] = {}
-    i = buf.find(_HEADER2)
-    while i >= 0 and i + 7 <= len(buf):
-        length = buf[i + 5] | (buf[i + 6] << 8)
-        end = i + 7 + length
-        if end > len(buf):
-            break
-        pkt = buf[i:end]
-        crc = pkt[-2] | (pkt[-1] << 8)
-        if length == 7 and pkt[7] == 0x55 and ph.updateCRC(0, list(pkt), len(pkt) - 2) == crc:
-            found[pkt[4]] = (pkt[9] | (pkt[10] << 8), pkt[11], pkt[8])
-            i = buf.find(_HEADER2, end)
-        else:
-            i = buf.find(_HEADER2, i + 1)
-    return found
-
-
-def _p2_details(port: PortHandler, ph: Any, sid: int, baud: int, model_number: int) -> ServoInfo:
-    name, spec = _model_name(2, model_number)
-    info = ServoInfo(protocol=2, id=sid, baud=baud, model_number=model_number, model=name)
-    fw_addr = _addr(spec, "firmware_version", _P2_DEFAULTS["firmware_version"])
-    baud_addr = _addr(spec, "baud_rate", _P2_DEFAULTS["baud_rate"])
-    mode_addr = _addr(spec, "operating_mode", _P2_DEFAULTS["operating_mode"])
-    lo = min(fw_addr, baud_addr, mode_addr)
-    hi = max(fw_addr, baud_addr, mode_addr)
-    data, res, err = _retry(ph.readTxRx, port, sid, lo, hi - lo + 1)
-    if res == COMM_SUCCESS:
-        info.firmware = data[fw_addr - lo]
-        info.baud_register_bps = register_baud_bps(2, data[baud_addr - lo])
-        mode = data[mode_addr - lo]
-        info.mode = P2_MODES.get(mode, f"mode {mode}")
-    else:
-        log.info("servo id %d (%s): read failed: %s", sid, name, ph.getTxRxResult(res))
-    hw_addr = _addr(spec, "hardware_error_status", _P2_HW_ERROR_ADDR)
-    hw, res, err2 = _retry(ph.read1ByteTxRx, port, sid, hw_addr)
-    if res == COMM_SUCCESS:
-        info.hardware_error = int(hw)
-        info.errors = _decode_bits(int(hw), HW_ERROR_BITS)
-    elif (err | err2) & ALERT_BIT:
-        info.errors = ["alert"]
-    return info
-
-
-def _scan_p2(port: PortHandler, ph: Any, ids: Sequence[int], baud: int) -> list[ServoInfo]:
-    window_ms = _p2_broadcast_window_ms(port, max(ids))
-    unicast_ms = _p2_unicast_cost_ms(port) * len(ids)
-    models: dict[int, int] = {}
-    firmware: dict[int, int] = {}
-    if window_ms <= unicast_ms:
-        for sid, (model_number, fw, _err) in _p2_broadcast_ping(
-            port, ph, set(ids), window_ms
-        ).items():
-            models[sid] = model_number
-            firmware[sid] = fw
-    else:
-        for sid in ids:
-            model_number, res, _err = ph.ping(port, sid)
-            if res == COMM_SUCCESS:
-                models[sid] = int(model_number)
-    out = []
-    for sid in sorted(models):
-        info = _p2_details(port, ph, sid, baud, models[sid])
-        if info.firmware is None:
-            info.firmware = firmware.get(sid)
-        out.append(info)
-    return out
-
-
-# --------------------------------------------------------------------------- Protocol 1.0
-
-
-def _p1_mode(model_name: str, cw: int, ccw: int) -> str:
-    if cw == 0 and ccw == 0:
-        return "wheel"
-    if model_name.startswith("MX") and cw == 4095 and ccw == 4095:
-        return "multi-turn"
-    return "joint"
-
-
-def _scan_p1(port: PortHandler, ph: Any, ids: Sequence[int], baud: int) -> list[ServoInfo]:
-    out = []
-    for sid in ids:
-        model_number, res, err = ph.ping(port, sid)
-        if res != COMM_SUCCESS:
-            continue
-        name, _spec = _model_name(1, int(model_number))
-        info = ServoInfo(protocol=1, id=sid, baud=baud, model_number=int(model_number), model=name)
-        data, res, err2 = _retry(ph.readTxRx, port, sid, 0, _P1_BLOCK_LEN)
-        bits = int(err)
-        if res == COMM_SUCCESS:
-            bits |= int(err2)
-            info.firmware = data[2]
-            info.baud_register_bps = register_baud_bps(1, data[4])
-            info.mode = _p1_mode(name, data[6] | (data[7] << 8), data[8] | (data[9] << 8))
-        else:
-            log.info("servo id %d (%s): read failed: %s", sid, name, ph.getTxRxResult(res))
-        info.hardware_error = bits
-        info.errors = _decode_bits(bits, P1_ERROR_BITS)
-        out.append(info)
-    return out
-
-
-# --------------------------------------------------------------------------- the scan
-
-
-def dedupe(found: Iterable[ServoInfo]) -> list[ServoInfo]:
-    """Merge one servo found at several baud rates (see the module documentation)."""
-    groups: dict[tuple[int, int, int, int | None], list[ServoInfo]] = {}
-    for info in found:
-        groups.setdefault((info.protocol, info.id, info.model_number, info.firmware), []).append(
-            info
-        )
-    out = []
-    for group in groups.values():
-        best = group[0]
-        for info in group:
-            reg = info.baud_register_bps
-            if reg is not None and _close(info.baud, reg):
-                best = info
-                break
-        best.also_answered_bps = [i.baud for i in group if i is not best]
-        if best.also_answered_bps:
-            log.info(
-                "servo id %d (%s) answered at %s bps; reported at %d",
-                best.id,
-                best.model,
-                ", ".join(str(i.baud) for i in group),
-                best.baud,
-            )
-        out.append(best)
-    return sorted(out, key=lambda i: (i.protocol, i.baud, i.id))
-
-
-def scan(
-    port_name: str,
-    *,
-    protocols: Sequence[int] = DEFAULT_PROTOCOLS,
-    bauds: Sequence[int] = DEFAULT_BAUDS,
-    ids: Sequence[int] = tuple(range(MAX_ID + 1)),
-    latency_ms: float | None = None,
-    port_factory: Callable[..., PortHandler] = PortHandler,
-    progress: Callable[[int, int], None] | None = None,
-) -> list[ServoInfo]:
-    """Scan ``port_name`` (device path or pyserial URL); the servos found, deduplicated.
-
-    ``latency_ms``: USB latency allowance in every packet timeout (default: the FTDI
-    latency timer if readable, else 1 ms). Raises
-    :class:`~foveate.drivers.dynamixel_port.PortError` if the port cannot be opened at
-    the first baud rate; a later rate the port refuses is skipped with a warning.
-    ``progress(protocol, baud)`` is called before each protocol / rate is scanned.
-    """
-    if not ids:
-        raise ValueError("no servo ids to scan")
-    if latency_ms is None:
-        latency_ms = float(max(1, ftdi_latency_ms(port_name) or 1))
-    port = port_factory(port_name, latency_ms=latency_ms)
-    found: list[ServoInfo] = []
-    opened = False
-    try:
-        for protocol in protocols:
-            ph = PacketHandler(float(protocol))
-            for baud in bauds:
-                try:
-                    port.setBaudRate(baud)
-                except PortError:
-                    if not opened:
-                        raise
-                    log.warning("%s: cannot set %d bps; skipped", port_name, baud)
-                    continue
-                opened = True
-                if progress is not None:
-                    progress(protocol, baud)
-                scanner = _scan_p2 if protocol == 2 else _scan_p1
-                hits = scanner(port, ph, ids, baud)
-                log.info(
-                    "%s: protocol %d at %d bps: ids %s",
-                    port_name,
-                    protocol,
-                    baud,
-                    [h.id for h in hits],
-                )
-                found.extend(hits)
-    finally:
-        if port.is_open:
-            port.closePort()
-    return dedupe(found)
 
 
 def format_table(servos: Sequence[ServoInfo]) -> str:

@@ -15,6 +15,8 @@ from hypothesis import strategies as st
 
 from foveate.daemon.cli import main as cli
 from foveate.daemon.cli import scan as scan_cli
+from foveate.drivers import control_tables as ct
+from foveate.drivers import dynamixel_scan
 from foveate.drivers.control_tables import HardwareFault
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus
@@ -156,7 +158,7 @@ def test_no_servo_in_the_id_range_exits_1(
 def test_high_sparse_ids_use_individual_pings(p2_bus: tuple[Bus, PtyBus]) -> None:
     bus, pty = p2_bus
     bus.add("XM430-W350", 240)
-    found = scan_cli.scan(
+    found = dynamixel_scan.scan(
         pty.path, protocols=(2,), bauds=(1_000_000,), ids=[7, 239, 240], latency_ms=LATENCY_MS
     )
     assert [(s.id, s.model) for s in found] == [(7, "MX-28(2.0)"), (240, "XM430-W350")]
@@ -193,7 +195,7 @@ def _as_ranges(ids: list[int]) -> str:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.sets(st.integers(0, scan_cli.MAX_ID), min_size=1))
+@given(st.sets(st.integers(0, dynamixel_scan.MAX_ID), min_size=1))
 def test_parse_ids_round_trips_ranges(ids: set[int]) -> None:
     assert scan_cli.parse_ids(_as_ranges(sorted(ids))) == sorted(ids)
 
@@ -212,11 +214,11 @@ def test_parse_bauds_keeps_order_and_drops_duplicates() -> None:
 
 
 def test_register_baud_rates() -> None:
-    assert scan_cli.register_baud_bps(2, 3) == 1_000_000
-    assert scan_cli.register_baud_bps(2, 99) is None
-    assert scan_cli.register_baud_bps(1, 1) == 1_000_000
-    assert scan_cli.register_baud_bps(1, 207) == 9615
-    assert scan_cli.register_baud_bps(1, 252) == 3_000_000
+    assert ct.baud_rate_bps(2, 3) == 1_000_000
+    assert ct.baud_rate_bps(2, 99) is None
+    assert ct.baud_rate_bps(1, 1) == 1_000_000
+    assert ct.baud_rate_bps(1, 207) == 9615
+    assert ct.baud_rate_bps(1, 252) == 3_000_000
 
 
 def test_ping_status_parser_skips_garbage_and_bad_crc() -> None:
@@ -228,14 +230,14 @@ def test_ping_status_parser_skips_garbage_and_bad_crc() -> None:
     bad[-1] ^= 0xFF
     noise = bytes(rng.randrange(256) for _ in range(13))
     buf = bytearray(noise + good_a + bytes(bad) + noise + good_b + good_a[:6])
-    found = scan_cli._parse_ping_statuses(ph, buf)
+    found = dynamixel_scan._parse_ping_statuses(ph, buf)
     assert found == {4: (1020, 48, 0), 9: (30, 45, 0x80)}
 
 
 def test_progress_is_reported_per_protocol_and_rate(p1_bus: tuple[Bus, PtyBus]) -> None:
     _, pty = p1_bus
     calls: list[tuple[int, int]] = []
-    found = scan_cli.scan(
+    found = dynamixel_scan.scan(
         pty.path,
         bauds=(57600, 1_000_000),
         ids=[2, 3],
@@ -247,14 +249,14 @@ def test_progress_is_reported_per_protocol_and_rate(p1_bus: tuple[Bus, PtyBus]) 
 
 
 def test_table_names_unknown_models_by_number() -> None:
-    name, spec = scan_cli._model_name(2, 4242)
+    name, spec = dynamixel_scan._model_name(2, 4242)
     assert (name, spec) == ("model 4242", None)
     rows = [
-        scan_cli.ServoInfo(protocol=2, id=5, baud=57600, model_number=4242, model=name),
-        scan_cli.ServoInfo(
+        dynamixel_scan.ServoInfo(protocol=2, id=5, baud=57600, model_number=4242, model=name),
+        dynamixel_scan.ServoInfo(
             protocol=2, id=6, baud=57600, model_number=1020, model="XM430-W350", hardware_error=0
         ),
-        scan_cli.ServoInfo(
+        dynamixel_scan.ServoInfo(
             protocol=1,
             id=12,
             baud=1_000_000,

@@ -13,7 +13,9 @@ from dynamixel_sdk import COMM_SUCCESS, GroupBulkRead, GroupSyncWrite, PacketHan
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from foveate.drivers import control_tables as ct
 from foveate.sim_backend import protocol1 as p1
+from foveate.sim_backend.instructions import Opcode
 
 
 def h(text: str) -> bytes:
@@ -22,24 +24,24 @@ def h(text: str) -> bytes:
 
 # (e-manual section, id, instruction, params, wire)
 GOLDEN_INSTRUCTIONS: list[tuple[str, int, int, bytes, bytes]] = [
-    ("#instruction-checksum", 1, p1.WRITE, h("0C64AA"), h("FFFF 01 05 03 0C64AA DC")),
-    ("#ping", 1, p1.PING, b"", h("FFFF 01 02 01 FB")),
-    ("#read", 1, p1.READ, h("2B01"), h("FFFF 01 04 02 2B01 CC")),
-    ("#write", 0xFE, p1.WRITE, h("0301"), h("FFFF FE 04 03 0301 F6")),
-    ("#reg-write", 1, p1.REG_WRITE, h("1EF401"), h("FFFF 01 05 04 1EF401 E2")),
-    ("#action", 0xFE, p1.ACTION, b"", h("FFFF FE 02 05 FA")),
-    ("#factory-reset", 0, p1.RESET, b"", h("FFFF 00 02 06 F7")),
+    ("#instruction-checksum", 1, Opcode.WRITE, h("0C64AA"), h("FFFF 01 05 03 0C64AA DC")),
+    ("#ping", 1, Opcode.PING, b"", h("FFFF 01 02 01 FB")),
+    ("#read", 1, Opcode.READ, h("2B01"), h("FFFF 01 04 02 2B01 CC")),
+    ("#write", 0xFE, Opcode.WRITE, h("0301"), h("FFFF FE 04 03 0301 F6")),
+    ("#reg-write", 1, Opcode.REG_WRITE, h("1EF401"), h("FFFF 01 05 04 1EF401 E2")),
+    ("#action", 0xFE, Opcode.ACTION, b"", h("FFFF FE 02 05 FA")),
+    ("#factory-reset", 0, Opcode.FACTORY_RESET, b"", h("FFFF 00 02 06 F7")),
     (
         "#sync-write",
         0xFE,
-        p1.SYNC_WRITE,
+        Opcode.SYNC_WRITE,
         h("1E04 00 10005001 01 20026003"),
         h("FFFF FE 0E 83 1E04 00 10005001 01 20026003 67"),
     ),
     (
         "#bulk-read",
         0xFE,
-        p1.BULK_READ,
+        Opcode.BULK_READ,
         h("00 02011E 020224"),
         h("FFFF FE 09 92 00 02011E 020224 1D"),
     ),
@@ -47,7 +49,13 @@ GOLDEN_INSTRUCTIONS: list[tuple[str, int, int, bytes, bytes]] = [
 
 # (e-manual section, id, error, params, wire)
 GOLDEN_STATUSES: list[tuple[str, int, int, bytes, bytes]] = [
-    ("#error", 1, p1.ERR_OVERLOAD | p1.ERR_OVERHEATING, b"", h("FFFF 01 02 24 D8")),
+    (
+        "#error",
+        1,
+        ct.Protocol1ErrorBit.OVERLOAD | ct.Protocol1ErrorBit.OVERHEATING,
+        b"",
+        h("FFFF 01 02 24 D8"),
+    ),
     ("#ping", 1, 0, b"", h("FFFF 01 02 00 FC")),
     ("#read", 1, 0, h("20"), h("FFFF 01 03 00 20 DB")),
     ("#factory-reset", 0, 0, b"", h("FFFF 00 02 00 FD")),
@@ -142,13 +150,13 @@ def test_parameter_block_round_trips(
 
 def test_encoders_reject_bad_arguments() -> None:
     with pytest.raises(ValueError, match="255"):
-        p1.encode_instruction(0xFF, p1.PING)
+        p1.encode_instruction(0xFF, Opcode.PING)
     with pytest.raises(ValueError, match="ID 254"):
         p1.encode_status(0xFE, 0)
     with pytest.raises(ValueError, match="ID 1"):
         p1.encode_status(1, 0x80)
     with pytest.raises(ValueError, match="too long"):
-        p1.encode_instruction(1, p1.WRITE, bytes(250))
+        p1.encode_instruction(1, Opcode.WRITE, bytes(250))
     with pytest.raises(ValueError, match="ID 2"):
         p1.make_sync_write_params(30, 2, [(2, b"\x00")])
 
@@ -171,17 +179,17 @@ def test_parser_skips_garbage_and_extra_header_bytes() -> None:
     parser = p1.Parser()
     assert parser.feed(h("00 12 FF 34 FF")) == []
     assert parser.pending() == 1
-    assert parser.feed(h("FF FF 01 02 01 FB")) == [p1.Instruction(1, p1.PING, b"")]
+    assert parser.feed(h("FF FF 01 02 01 FB")) == [p1.Instruction(1, Opcode.PING, b"")]
     assert parser.pending() == 0
 
 
 def test_parser_reports_checksum_error_and_resyncs() -> None:
-    bad = bytearray(p1.encode_instruction(3, p1.READ, h("2402")))
+    bad = bytearray(p1.encode_instruction(3, Opcode.READ, h("2402")))
     bad[5] ^= 0x10
-    good = p1.encode_instruction(1, p1.PING)
+    good = p1.encode_instruction(1, Opcode.PING)
     assert p1.Parser().feed(bytes(bad) + good) == [
-        p1.Corrupt("checksum", 3, p1.READ),
-        p1.Instruction(1, p1.PING, b""),
+        p1.Corrupt("checksum", 3, Opcode.READ),
+        p1.Instruction(1, Opcode.PING, b""),
     ]
 
 
@@ -195,22 +203,22 @@ def test_parser_modes_and_limits() -> None:
         assert p1.Parser("status").feed(junk + status) == [p1.Status(1, 0, h("20"))]
     # LEN above max_length (or below 2) is garbage: no waiting.
     small = p1.Parser(max_length=8)
-    long_write = p1.encode_instruction(1, p1.WRITE, bytes(10))
-    ping = p1.encode_instruction(1, p1.PING)
-    assert small.feed(long_write + ping) == [p1.Instruction(1, p1.PING, b"")]
-    assert p1.Parser().feed(h("FFFF 01 01") + ping) == [p1.Instruction(1, p1.PING, b"")]
+    long_write = p1.encode_instruction(1, Opcode.WRITE, bytes(10))
+    ping = p1.encode_instruction(1, Opcode.PING)
+    assert small.feed(long_write + ping) == [p1.Instruction(1, Opcode.PING, b"")]
+    assert p1.Parser().feed(h("FFFF 01 01") + ping) == [p1.Instruction(1, Opcode.PING, b"")]
     with pytest.raises(ValueError, match="mode"):
         p1.Parser("both")  # type: ignore[arg-type]
 
 
 def test_parser_idle_and_reset() -> None:
-    ping = p1.encode_instruction(1, p1.PING)
-    damaged = bytearray(p1.encode_instruction(2, p1.READ, h("2402")))
+    ping = p1.encode_instruction(1, Opcode.PING)
+    damaged = bytearray(p1.encode_instruction(2, Opcode.READ, h("2402")))
     damaged[3] = 0x30  # LEN 4 -> 48
     parser = p1.Parser()
     assert parser.feed(bytes(damaged) + ping) == []
     assert parser.pending() == len(damaged) + len(ping)
-    assert parser.idle() == [p1.Instruction(1, p1.PING, b"")]
+    assert parser.idle() == [p1.Instruction(1, Opcode.PING, b"")]
     assert parser.pending() == 0
     parser.feed(ping[:3])
     parser.reset()
@@ -350,15 +358,15 @@ def test_sdk_ping_read_write_agree_with_us() -> None:
     port.rx += p1.encode_status(1, 0) + p1.encode_status(1, 0, (12).to_bytes(2, "little"))
     assert ph.ping(port, 1) == (12, COMM_SUCCESS, 0)
     assert port.tx[0] == h("FFFF 01 02 01 FB")
-    assert p1.Parser().feed(port.tx[1]) == [p1.Instruction(1, p1.READ, h("0002"))]
+    assert p1.Parser().feed(port.tx[1]) == [p1.Instruction(1, Opcode.READ, h("0002"))]
 
     port.rx += p1.encode_status(1, 0, h("20"))
     assert ph.read1ByteTxRx(port, 1, 0x2B) == (0x20, COMM_SUCCESS, 0)
     assert port.tx[-1] == h("FFFF 01 04 02 2B01 CC")
 
-    port.rx += p1.encode_status(1, p1.ERR_ANGLE_LIMIT)
-    assert ph.write2ByteTxRx(port, 1, 30, 0x1F4) == (COMM_SUCCESS, p1.ERR_ANGLE_LIMIT)
-    assert port.tx[-1] == p1.encode_instruction(1, p1.WRITE, h("1EF401"))
+    port.rx += p1.encode_status(1, ct.Protocol1ErrorBit.ANGLE_LIMIT)
+    assert ph.write2ByteTxRx(port, 1, 30, 0x1F4) == (COMM_SUCCESS, ct.Protocol1ErrorBit.ANGLE_LIMIT)
+    assert port.tx[-1] == p1.encode_instruction(1, Opcode.WRITE, h("1EF401"))
 
     port.rx += p1.encode_status(1, 0)
     assert ph.regWriteTxRx(port, 1, 30, 2, [0xF4, 0x01]) == (COMM_SUCCESS, 0)

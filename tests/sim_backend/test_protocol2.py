@@ -21,7 +21,9 @@ from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from foveate.drivers import control_tables as ct
 from foveate.sim_backend import protocol2 as p2
+from foveate.sim_backend.instructions import Opcode
 
 
 def h(text: str) -> bytes:
@@ -32,78 +34,78 @@ def h(text: str) -> bytes:
 
 # (e-manual section, packet id, instruction, params, wire bytes)
 GOLDEN_INSTRUCTIONS: list[tuple[str, int, int, bytes, bytes]] = [
-    ("#ping-0x01 example 1", 1, p2.PING, b"", h("FFFFFD00 01 0300 01 194E")),
-    ("#ping-0x01 example 2", 0xFE, p2.PING, b"", h("FFFFFD00 FE 0300 01 3142")),
+    ("#ping-0x01 example 1", 1, Opcode.PING, b"", h("FFFFFD00 01 0300 01 194E")),
+    ("#ping-0x01 example 2", 0xFE, Opcode.PING, b"", h("FFFFFD00 FE 0300 01 3142")),
     (
         "#read-0x02",
         1,
-        p2.READ,
+        Opcode.READ,
         h("84000400"),
         h("FFFFFD00 01 0700 02 84000400 1D15"),
     ),
     (
         "#write-0x03",
         1,
-        p2.WRITE,
+        Opcode.WRITE,
         h("7400 00020000"),
         h("FFFFFD00 01 0900 03 7400 00020000 CA89"),
     ),
     (
         "#reg-write-0x04",
         1,
-        p2.REG_WRITE,
+        Opcode.REG_WRITE,
         h("6800 C8000000"),
         h("FFFFFD00 01 0900 04 6800 C8000000 AE8E"),
     ),
-    ("#action-0x05", 1, p2.ACTION, b"", h("FFFFFD00 01 0300 05 02CE")),
-    ("#factory-reset-0x06", 1, p2.FACTORY_RESET, h("01"), h("FFFFFD00 01 0400 06 01 A1E6")),
-    ("#reboot-0x08", 1, p2.REBOOT, b"", h("FFFFFD00 01 0300 08 2F4E")),
+    ("#action-0x05", 1, Opcode.ACTION, b"", h("FFFFFD00 01 0300 05 02CE")),
+    ("#factory-reset-0x06", 1, Opcode.FACTORY_RESET, h("01"), h("FFFFFD00 01 0400 06 01 A1E6")),
+    ("#reboot-0x08", 1, Opcode.REBOOT, b"", h("FFFFFD00 01 0300 08 2F4E")),
     (
         "#clear-0x10",
         1,
-        p2.CLEAR,
+        Opcode.CLEAR,
         h("01 44584C22"),
         h("FFFFFD00 01 0800 10 01 44584C22 B1DC"),
     ),
     (
         "#control-table-backup-0x20",
         1,
-        p2.CONTROL_TABLE_BACKUP,
+        Opcode.CONTROL_TABLE_BACKUP,
         h("01 4354524C"),
         h("FFFFFD00 01 0800 20 01 4354524C 16F5"),
     ),
     (
         "#sync-read-0x82",
         0xFE,
-        p2.SYNC_READ,
+        Opcode.SYNC_READ,
         h("8400 0400 01 02"),
         h("FFFFFD00 FE 0900 82 8400 0400 01 02 CEFA"),
     ),
     (
         "#sync-write-0x83",
         0xFE,
-        p2.SYNC_WRITE,
+        Opcode.SYNC_WRITE,
         h("7400 0400 01 96000000 02 AA000000"),
         h("FFFFFD00 FE 1100 83 7400 0400 01 96000000 02 AA000000 8287"),
     ),
     (
         "#fast-sync-read-0x8a",
         0xFE,
-        p2.FAST_SYNC_READ,
+        Opcode.FAST_SYNC_READ,
         h("8400 0400 03 07 04"),
         h("FFFFFD00 FE 0A00 8A 8400 0400 03 07 04 20F2"),
     ),
     (
         "#bulk-read-0x92",
         0xFE,
-        p2.BULK_READ,
+        Opcode.BULK_READ,
         h("01 9000 0200 02 9200 0100"),
         h("FFFFFD00 FE 0D00 92 01 9000 0200 02 9200 0100 1A05"),
     ),
     (
         "#bulk-write-0x93",
         0xFE,
-        p2.BULK_WRITE,
+        Opcode.BULK_WRITE,
         h("01 2000 0200 A000 02 1F00 0100 50"),
         h("FFFFFD00 FE 1000 93 01 2000 0200 A000 02 1F00 0100 50 B768"),
     ),
@@ -166,7 +168,7 @@ def test_golden_fast_sync_read_reply() -> None:
     assert b"".join(chunks) == FAST_SYNC_REPLY
     (status,) = p2.Parser().feed(FAST_SYNC_REPLY)
     assert isinstance(status, p2.Status)
-    assert status.id == p2.BROADCAST_ID
+    assert status.id == ct.BROADCAST_ID
     assert status.error == 0
     assert status.params == FAST_SYNC_REPLY[9:-2]
     segments = p2.decode_fast_read_status(status, [4, 4, 4])
@@ -188,7 +190,7 @@ def test_fast_bulk_read_instruction_matches_sdk() -> None:
     # The e-manual's Fast Bulk Read instruction example prints CRC 20 F2, copied from the Fast
     # Sync Read example; the real CRC of those bytes is DA 2D (dynamixel_sdk agrees, see
     # test_sdk_fast_bulk_read_accepts_our_reply). Only the body is taken from the manual.
-    wire = p2.encode_instruction(p2.BROADCAST_ID, p2.FAST_BULK_READ, FAST_BULK_PARAMS)
+    wire = p2.encode_instruction(ct.BROADCAST_ID, Opcode.FAST_BULK_READ, FAST_BULK_PARAMS)
     assert wire[:-2] == h("FFFFFD00 FE 1200 9A") + FAST_BULK_PARAMS
     assert wire[-2:] == h("DA2D")
 
@@ -284,10 +286,12 @@ def split(stream: bytes, sizes: Sequence[int]) -> Iterator[bytes]:
 
 
 # 0xFF is drawn often: stuffing may straddle the instruction / error byte and the params.
-instruction_codes = st.one_of(st.just(0xFF), st.integers(0, 255).filter(lambda c: c != p2.STATUS))
+instruction_codes = st.one_of(
+    st.just(0xFF), st.integers(0, 255).filter(lambda c: c != Opcode.STATUS)
+)
 error_bytes = st.one_of(st.just(0xFF), st.integers(0, 255))
 servo_ids = st.integers(0, p2.MAX_ID)
-any_ids = st.one_of(servo_ids, st.just(p2.BROADCAST_ID))
+any_ids = st.one_of(servo_ids, st.just(ct.BROADCAST_ID))
 
 
 @st.composite
@@ -308,7 +312,7 @@ def packets(draw: st.DrawFn) -> tuple[bytes, p2.Packet]:
         )
     )
     wire = p2.encode_fast_read_status(segments)
-    return wire, p2.Status(p2.BROADCAST_ID, segments[0][0], wire[9:-2])
+    return wire, p2.Status(ct.BROADCAST_ID, segments[0][0], wire[9:-2])
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
@@ -349,7 +353,7 @@ def test_fast_read_decode_rejects_bad_layout() -> None:
 
 def test_encoders_reject_bad_arguments() -> None:
     with pytest.raises(ValueError, match="253"):
-        p2.encode_instruction(0xFD, p2.PING)
+        p2.encode_instruction(0xFD, Opcode.PING)
     with pytest.raises(ValueError, match="ID 1"):
         p2.encode_instruction(1, 0x100)
     with pytest.raises(ValueError, match="ID 7"):
@@ -357,7 +361,7 @@ def test_encoders_reject_bad_arguments() -> None:
     with pytest.raises(ValueError, match="too long"):
         p2.encode_status(1, 0, bytes(1100))
     with pytest.raises(ValueError, match="254"):
-        p2.encode_fast_read_status([(0, p2.BROADCAST_ID, b"")])
+        p2.encode_fast_read_status([(0, ct.BROADCAST_ID, b"")])
     with pytest.raises(ValueError, match="at least one"):
         p2.encode_fast_read_status([])
 
@@ -371,49 +375,49 @@ def test_parser_skips_garbage_and_keeps_only_a_header_prefix() -> None:
     assert parser.pending() == 2  # "FF FF" may start a header
     assert parser.feed(h("FD")) == []
     assert parser.pending() == 3
-    assert parser.feed(h("00 01 03 00 01 19 4E")) == [p2.Instruction(1, p2.PING, b"")]
+    assert parser.feed(h("00 01 03 00 01 19 4E")) == [p2.Instruction(1, Opcode.PING, b"")]
     assert parser.pending() == 0
     assert parser.feed(h("0102030405")) == []
     assert parser.pending() == 0
 
 
 def test_parser_reports_crc_error_and_resyncs() -> None:
-    good = p2.encode_instruction(1, p2.READ, p2.make_read_params(132, 4))
-    bad = bytearray(p2.encode_instruction(2, p2.WRITE, p2.make_write_params(116, b"\x00\x02")))
+    good = p2.encode_instruction(1, Opcode.READ, p2.make_read_params(132, 4))
+    bad = bytearray(p2.encode_instruction(2, Opcode.WRITE, p2.make_write_params(116, b"\x00\x02")))
     bad[-1] ^= 0x40
     got = p2.Parser().feed(bytes(bad) + good)
     assert got == [
-        p2.Corrupt("crc", 2, p2.WRITE),
-        p2.Instruction(1, p2.READ, p2.make_read_params(132, 4)),
+        p2.Corrupt("crc", 2, Opcode.WRITE),
+        p2.Instruction(1, Opcode.READ, p2.make_read_params(132, 4)),
     ]
 
 
 def test_parser_oversized_length_is_garbage_not_a_wait() -> None:
-    good = p2.encode_instruction(1, p2.PING)
+    good = p2.encode_instruction(1, Opcode.PING)
     parser = p2.Parser()
     # LEN = 0x0500 > 1024: skipped at once, the following packet is found without waiting.
-    assert parser.feed(h("FFFFFD00 01 0005 02") + good) == [p2.Instruction(1, p2.PING, b"")]
+    assert parser.feed(h("FFFFFD00 01 0005 02") + good) == [p2.Instruction(1, Opcode.PING, b"")]
     small = p2.Parser(max_length=16)
-    long_write = p2.encode_instruction(1, p2.WRITE, p2.make_write_params(0, bytes(20)))
-    assert small.feed(long_write + good) == [p2.Instruction(1, p2.PING, b"")]
+    long_write = p2.encode_instruction(1, Opcode.WRITE, p2.make_write_params(0, bytes(20)))
+    assert small.feed(long_write + good) == [p2.Instruction(1, Opcode.PING, b"")]
     assert small.pending() == 0
 
 
 def test_parser_rejects_reserved_ids_and_short_length() -> None:
-    good = p2.encode_instruction(3, p2.ACTION)
+    good = p2.encode_instruction(3, Opcode.ACTION)
     for junk in (h("FFFFFD00 FD 0300"), h("FFFFFD00 FF 0300"), h("FFFFFD00 01 0200")):
-        assert p2.Parser().feed(junk + good) == [p2.Instruction(3, p2.ACTION, b"")]
+        assert p2.Parser().feed(junk + good) == [p2.Instruction(3, Opcode.ACTION, b"")]
 
 
 def test_parser_malformed_status() -> None:
     frame = p2.HEADER + h("05 0300 55")
     crc = p2.crc16(frame)
     wire = frame + bytes((crc & 0xFF, crc >> 8))
-    assert p2.Parser().feed(wire) == [p2.Corrupt("malformed", 5, p2.STATUS)]
+    assert p2.Parser().feed(wire) == [p2.Corrupt("malformed", 5, Opcode.STATUS)]
 
 
 def test_parser_waits_for_a_damaged_length_then_finds_what_it_swallowed() -> None:
-    damaged = bytearray(p2.encode_instruction(1, p2.PING))
+    damaged = bytearray(p2.encode_instruction(1, Opcode.PING))
     damaged[5] = 0x40  # LEN 3 -> 64: the parser waits for 64 bytes
     good = p2.encode_status(1, 0, h("060426"))
     parser = p2.Parser()
@@ -421,7 +425,7 @@ def test_parser_waits_for_a_damaged_length_then_finds_what_it_swallowed() -> Non
     assert parser.pending() == len(damaged) + len(good)
     # More traffic completes the bogus frame: CRC error, then the swallowed packet.
     got = parser.feed(good * 5)
-    assert got[0] == p2.Corrupt("crc", 1, p2.PING)
+    assert got[0] == p2.Corrupt("crc", 1, Opcode.PING)
     assert got[1:] == [p2.Status(1, 0, h("060426"))] * 6
     # Or: the bus goes idle and the partial frame is abandoned.
     parser.reset()
@@ -432,13 +436,13 @@ def test_parser_waits_for_a_damaged_length_then_finds_what_it_swallowed() -> Non
 
 def test_parser_reset() -> None:
     parser = p2.Parser()
-    wire = p2.encode_instruction(1, p2.PING)
+    wire = p2.encode_instruction(1, Opcode.PING)
     parser.feed(wire[:5])
     assert parser.pending() == 5
     parser.reset()
     assert parser.pending() == 0
     assert parser.feed(wire[5:]) == []
-    assert parser.feed(wire) == [p2.Instruction(1, p2.PING, b"")]
+    assert parser.feed(wire) == [p2.Instruction(1, Opcode.PING, b"")]
 
 
 def test_parser_throughput_is_reasonable() -> None:
@@ -504,9 +508,25 @@ def test_fuzz_damage_never_yields_a_wrong_packet(
     got += parser.idle()
     assert parser.pending() == 0
     valid = [g for g in got if not isinstance(g, p2.Corrupt)]
-    # Every intact packet is found, in order, and nothing else passes as valid: a flipped
-    # or truncated packet is either reported Corrupt or not reported at all.
-    assert valid == intact
+    # Every intact packet is found, in order. Anything else that passes as valid is a frame
+    # that really is on the wire with a matching CRC (the bytes after a truncated packet
+    # may complete it by chance): never a wrong decoding of damaged bytes.
+    rest = iter(valid)
+    assert all(any(g == want for g in rest) for want in intact)
+    for g in valid:
+        assert _wire_of(g) in stream
+
+
+def _wire_of(packet: p2.Packet) -> bytes:
+    """The wire bytes the parser decoded ``packet`` from."""
+    if isinstance(packet, p2.Instruction):
+        return p2.encode_instruction(packet.id, packet.instruction, packet.params)
+    assert isinstance(packet, p2.Status)
+    if packet.id == ct.BROADCAST_ID:  # a fast read reply: no byte stuffing
+        length = len(packet.params) + 4
+        head = p2.HEADER + bytes((packet.id, length & 0xFF, length >> 8, Opcode.STATUS))
+        return head + bytes((packet.error,)) + packet.params
+    return p2.encode_status(packet.id, packet.error, packet.params)
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
@@ -649,25 +669,25 @@ def test_sdk_ping_read_write_agree_with_us() -> None:
     port.rx += p2.encode_status(1, 0, h("060426"))
     model, result, error = ph.ping(port, 1)
     assert (model, result, error) == (1030, COMM_SUCCESS, 0)
-    assert port.tx[-1] == p2.encode_instruction(1, p2.PING)
+    assert port.tx[-1] == p2.encode_instruction(1, Opcode.PING)
 
     port.rx += p2.encode_status(1, 0, (166).to_bytes(4, "little"))
     assert ph.read4ByteTxRx(port, 1, 132) == (166, COMM_SUCCESS, 0)
     assert only(p2.Parser().feed(port.tx[-1])) == p2.Instruction(
-        1, p2.READ, p2.make_read_params(132, 4)
+        1, Opcode.READ, p2.make_read_params(132, 4)
     )
 
-    port.rx += p2.encode_status(1, p2.ERR_DATA_LIMIT | p2.ALERT_BIT)
+    port.rx += p2.encode_status(1, ct.ErrorNumber.DATA_LIMIT | ct.ALERT_BIT)
     assert ph.write4ByteTxRx(port, 1, 116, 512) == (COMM_SUCCESS, 0x86)
     assert port.tx[-1] == p2.encode_instruction(
-        1, p2.WRITE, p2.make_write_params(116, (512).to_bytes(4, "little"))
+        1, Opcode.WRITE, p2.make_write_params(116, (512).to_bytes(4, "little"))
     )
 
     for call, code, params in [
-        (lambda: ph.reboot(port, 1), p2.REBOOT, b""),
-        (lambda: ph.factoryReset(port, 1, 0x01), p2.FACTORY_RESET, h("01")),
-        (lambda: ph.clearMultiTurn(port, 1), p2.CLEAR, h("0144584C22")),
-        (lambda: ph.regWriteTxRx(port, 1, 104, 4, [200, 0, 0, 0]), p2.REG_WRITE, None),
+        (lambda: ph.reboot(port, 1), Opcode.REBOOT, b""),
+        (lambda: ph.factoryReset(port, 1, 0x01), Opcode.FACTORY_RESET, h("01")),
+        (lambda: ph.clearMultiTurn(port, 1), Opcode.CLEAR, h("0144584C22")),
+        (lambda: ph.regWriteTxRx(port, 1, 104, 4, [200, 0, 0, 0]), Opcode.REG_WRITE, None),
     ]:
         port.rx += p2.encode_status(1, 0)
         call()
@@ -699,10 +719,10 @@ def test_sdk_does_not_stuff_what_it_sends() -> None:
     data = (0xFDFFFF00).to_bytes(4, "little")
     ph.write4ByteTxRx(port, 1, 116, 0xFDFFFF00)
     sent = port.tx[-1]
-    assert sent != p2.encode_instruction(1, p2.WRITE, p2.make_write_params(116, data))
+    assert sent != p2.encode_instruction(1, Opcode.WRITE, p2.make_write_params(116, data))
     assert h("FFFFFD") in sent and h("FFFFFDFD") not in sent
     assert only(p2.Parser().feed(sent)) == p2.Instruction(
-        1, p2.WRITE, p2.make_write_params(116, data)
+        1, Opcode.WRITE, p2.make_write_params(116, data)
     )
 
 
@@ -713,7 +733,7 @@ def test_sdk_broadcast_ping_reads_our_statuses() -> None:
     found, result = ph.broadcastPing(port)
     assert result == COMM_SUCCESS
     assert found == {1: [1030, 0x26], 2: [1100, 0x26]}
-    assert port.tx[-1] == p2.encode_instruction(p2.BROADCAST_ID, p2.PING)
+    assert port.tx[-1] == p2.encode_instruction(ct.BROADCAST_ID, Opcode.PING)
 
 
 def test_sdk_fast_sync_read_accepts_our_reply() -> None:
@@ -727,7 +747,7 @@ def test_sdk_fast_sync_read_accepts_our_reply() -> None:
     assert [group.getData(i, 132, 4) for i in (3, 7, 4)] == [166, 2079, 1023]
     sent = only(p2.Parser().feed(port.tx[-1]))
     assert sent == p2.Instruction(
-        p2.BROADCAST_ID, p2.FAST_SYNC_READ, p2.make_sync_read_params(132, 4, [3, 7, 4])
+        ct.BROADCAST_ID, Opcode.FAST_SYNC_READ, p2.make_sync_read_params(132, 4, [3, 7, 4])
     )
     assert port.tx[-1] == GOLDEN_INSTRUCTIONS[12][4]
 
@@ -769,7 +789,7 @@ def test_sdk_fast_bulk_read_accepts_our_reply() -> None:
     assert group.getData(7, 124, 2) == 421
     assert group.getData(4, 146, 1) == 31
     assert port.tx[-1] == p2.encode_instruction(
-        p2.BROADCAST_ID, p2.FAST_BULK_READ, FAST_BULK_PARAMS
+        ct.BROADCAST_ID, Opcode.FAST_BULK_READ, FAST_BULK_PARAMS
     )
 
 
@@ -794,7 +814,7 @@ def test_sdk_group_packets_decode_with_our_parsers() -> None:
     sync_read.txPacket()
     sent = only(p2.Parser().feed(port.tx[-1]))
     assert isinstance(sent, p2.Instruction)
-    assert sent.instruction == p2.SYNC_READ
+    assert sent.instruction == Opcode.SYNC_READ
     assert p2.parse_sync_read(sent.params) == (132, 4, [1, 2])
     # The plain Sync Read replies are one ordinary status per servo.
     port.rx += GOLDEN_STATUSES[2][4] + GOLDEN_STATUSES[4][4]

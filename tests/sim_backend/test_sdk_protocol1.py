@@ -12,7 +12,8 @@ from foveate.drivers import control_tables as ct
 from foveate.sim_backend import protocol1 as p1
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
-from foveate.sim_backend.servo import REBOOT_DURATION_S, HardwareFault
+from foveate.sim_backend.instructions import Opcode
+from foveate.sim_backend.servo import REBOOT_DURATION_S
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
 from .conftest import InProcessPortHandler, Rig, SlackPortHandler
@@ -88,22 +89,24 @@ def test_goal_moves_servo_and_angle_limit_bit(make_rig: MakeRig) -> None:
     assert ph.write2ByteTxRx(port, 1, A("cw_angle_limit"), 300) == (sdk.COMM_SUCCESS, 0)
     result, error = ph.write2ByteTxRx(port, 1, A("goal_position"), 100)
     assert result == sdk.COMM_SUCCESS and error & sdk.protocol1_packet_handler.ERRBIT_ANGLE
-    assert "Goal position" in ph.getRxPacketError(error) or error == p1.ERR_ANGLE_LIMIT
+    assert (
+        "Goal position" in ph.getRxPacketError(error) or error == ct.Protocol1ErrorBit.ANGLE_LIMIT
+    )
 
 
 def test_range_instruction_and_checksum_bits(make_rig: MakeRig) -> None:
     rig = make_rig(("AX-12A", 1))
     ph, port = rig.ph, rig.port
-    assert ph.write1ByteTxRx(port, 1, A("led"), 7)[1] == p1.ERR_RANGE
+    assert ph.write1ByteTxRx(port, 1, A("led"), 7)[1] == ct.Protocol1ErrorBit.RANGE
     assert ph.action(port, 1) == sdk.COMM_SUCCESS
     # the SDK does not return the ACTION error; read the status itself
-    pkt = p1.encode_instruction(1, p1.ACTION)
+    pkt = p1.encode_instruction(1, Opcode.ACTION)
     port.clearPort()
     port.writePort(pkt)
     port.setPacketTimeout(6)
     rx, result = ph.rxPacket(port)
-    assert result == sdk.COMM_SUCCESS and rx[4] == p1.ERR_INSTRUCTION
-    bad = p1.encode_instruction(1, p1.READ, bytes([36, 2]))
+    assert result == sdk.COMM_SUCCESS and rx[4] == ct.Protocol1ErrorBit.INSTRUCTION
+    bad = p1.encode_instruction(1, Opcode.READ, bytes([36, 2]))
     port.clearPort()
     port.writePort(bad[:-1] + bytes([bad[-1] ^ 0x0F]))
     port.setPacketTimeout(6)
@@ -117,14 +120,14 @@ def test_eeprom_lock(make_rig: MakeRig) -> None:
     rdt = A("return_delay_time", MX)
     assert ph.write1ByteTxRx(port, 1, rdt, 10) == (sdk.COMM_SUCCESS, 0)
     assert ph.write1ByteTxRx(port, 1, A("lock", MX), 1) == (sdk.COMM_SUCCESS, 0)
-    assert ph.write1ByteTxRx(port, 1, rdt, 20)[1] == p1.ERR_RANGE
+    assert ph.write1ByteTxRx(port, 1, rdt, 20)[1] == ct.Protocol1ErrorBit.RANGE
     assert ph.read1ByteTxRx(port, 1, rdt)[0] == 10
 
 
 def test_hardware_error_bits_in_status(make_rig: MakeRig) -> None:
     rig = make_rig(("AX-12A", 1))
     ph, port = rig.ph, rig.port
-    rig.bus.servo(1).inject_hardware_fault(HardwareFault.OVERLOAD)
+    rig.bus.servo(1).inject_hardware_fault(ct.HardwareFault.OVERLOAD)
     _, result, error = ph.read1ByteTxRx(port, 1, A("led"))
     assert result == sdk.COMM_SUCCESS
     assert error == sdk.protocol1_packet_handler.ERRBIT_OVERLOAD
@@ -179,7 +182,7 @@ def test_sdk_ping_needs_read_replies(make_rig: MakeRig) -> None:
     ph, port = rig.ph, rig.port
     ph.write1ByteTxOnly(port, 1, A("status_return_level"), 0)
     assert ph.ping(port, 1)[1] == sdk.COMM_RX_TIMEOUT
-    _, result, error = ph.txRxPacket(port, [0, 0, 1, 2, p1.PING, 0])
+    _, result, error = ph.txRxPacket(port, [0, 0, 1, 2, Opcode.PING, 0])
     assert (result, error) == (sdk.COMM_SUCCESS, 0)
     assert ph.broadcastPing(port)[1] == sdk.COMM_NOT_AVAILABLE
 

@@ -20,7 +20,8 @@ from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
 from foveate.sim_backend.clock import SimClock
-from foveate.sim_backend.servo import REBOOT_DURATION_S, HardwareFault
+from foveate.sim_backend.instructions import Opcode
+from foveate.sim_backend.servo import REBOOT_DURATION_S
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
 from .conftest import InProcessPortHandler, Rig, SlackPortHandler
@@ -132,14 +133,14 @@ def test_eeprom_lock_and_limits(make_rig: MakeRig) -> None:
     assert ph.write4ByteTxRx(port, 1, A("max_position_limit"), 3000) == (sdk.COMM_SUCCESS, 0)
     assert ph.write1ByteTxRx(port, 1, A("torque_enable"), 1) == (sdk.COMM_SUCCESS, 0)
     result, error = ph.write1ByteTxRx(port, 1, A("operating_mode"), 4)
-    assert (result, error) == (sdk.COMM_SUCCESS, p2.ERR_ACCESS)
+    assert (result, error) == (sdk.COMM_SUCCESS, ct.ErrorNumber.ACCESS)
     assert "not available" in ph.getRxPacketError(error)
     result, error = ph.write4ByteTxRx(port, 1, A("goal_position"), 3500)
-    assert error == p2.ERR_DATA_LIMIT
+    assert error == ct.ErrorNumber.DATA_LIMIT
     assert ph.read4ByteTxRx(port, 1, A("goal_position"))[0] == 2048  # unchanged (holds)
-    assert ph.write1ByteTxRx(port, 1, A("led"), 9) == (sdk.COMM_SUCCESS, p2.ERR_DATA_RANGE)
+    assert ph.write1ByteTxRx(port, 1, A("led"), 9) == (sdk.COMM_SUCCESS, ct.ErrorNumber.DATA_RANGE)
     result, error = ph.write2ByteTxRx(port, 1, A("goal_position"), 100)
-    assert (result, error) == (sdk.COMM_SUCCESS, p2.ERR_DATA_LENGTH)
+    assert (result, error) == (sdk.COMM_SUCCESS, ct.ErrorNumber.DATA_LENGTH)
     assert ph.write1ByteTxRx(port, 1, A("torque_enable"), 0) == (sdk.COMM_SUCCESS, 0)
     assert ph.write1ByteTxRx(port, 1, A("operating_mode"), 4) == (sdk.COMM_SUCCESS, 0)
 
@@ -178,7 +179,7 @@ def test_watchdog_over_the_wire(make_rig: MakeRig) -> None:
         assert ph.read1ByteTxRx(port, 1, A("bus_watchdog"))[0] == 5
     rig.clock.advance(0.15)
     assert ph.read1ByteTxRx(port, 1, A("bus_watchdog"))[0] == 0xFF  # -1: expired
-    assert ph.write4ByteTxRx(port, 1, A("goal_position"), 2500)[1] == p2.ERR_DATA_RANGE
+    assert ph.write4ByteTxRx(port, 1, A("goal_position"), 2500)[1] == ct.ErrorNumber.DATA_RANGE
     assert ph.write1ByteTxRx(port, 1, A("bus_watchdog"), 0) == (sdk.COMM_SUCCESS, 0)
     assert ph.write4ByteTxRx(port, 1, A("goal_position"), 2500) == (sdk.COMM_SUCCESS, 0)
 
@@ -187,11 +188,11 @@ def test_hardware_fault_alert_and_reboot(make_rig: MakeRig) -> None:
     rig = make_rig(("XM430-W350", 1))
     ph, port = rig.ph, rig.port
     ph.write1ByteTxRx(port, 1, A("torque_enable"), 1)
-    rig.s(1).inject_hardware_fault(HardwareFault.OVERLOAD)
+    rig.s(1).inject_hardware_fault(ct.HardwareFault.OVERLOAD)
     value, result, error = ph.read1ByteTxRx(port, 1, A("hardware_error_status"))
     assert result == sdk.COMM_SUCCESS
     assert error & sdk.ERRBIT_ALERT
-    assert value == HardwareFault.OVERLOAD.value
+    assert value == ct.HardwareFault.OVERLOAD.value
     assert "Hardware error" in ph.getRxPacketError(error)
     assert ph.read1ByteTxRx(port, 1, A("torque_enable"))[0] == 0  # shutdown
     assert ph.reboot(port, 1) == (sdk.COMM_SUCCESS, sdk.ERRBIT_ALERT)
@@ -230,7 +231,7 @@ def test_reg_write_action_factory_reset_clear(make_rig: MakeRig) -> None:
 def test_crc_unknown_instruction_and_length_errors(make_rig: MakeRig) -> None:
     rig = make_rig(("XM430-W350", 1))
     ph, port = rig.ph, rig.port
-    good = p2.encode_instruction(1, p2.READ, p2.make_read_params(132, 4))
+    good = p2.encode_instruction(1, Opcode.READ, p2.make_read_params(132, 4))
     port.clearPort()
     port.writePort(good[:-2] + bytes([good[-2] ^ 0xFF, good[-1]]))
     port.setPacketTimeout(11)
@@ -239,12 +240,12 @@ def test_crc_unknown_instruction_and_length_errors(make_rig: MakeRig) -> None:
     unknown = [0] * 10
     unknown[4], unknown[5], unknown[7] = 1, 3, 0x77
     _, result, error = ph.txRxPacket(port, unknown)
-    assert (result, error) == (sdk.COMM_SUCCESS, p2.ERR_INSTRUCTION)
+    assert (result, error) == (sdk.COMM_SUCCESS, ct.ErrorNumber.INSTRUCTION)
     short_read = [0] * 13
     short_read[4], short_read[5], short_read[7] = 1, 6, sdk.INST_READ
     short_read[8:11] = [132, 0, 4]
     _, result, error = ph.txRxPacket(port, short_read)
-    assert (result, error) == (sdk.COMM_SUCCESS, p2.ERR_DATA_LENGTH)
+    assert (result, error) == (sdk.COMM_SUCCESS, ct.ErrorNumber.DATA_LENGTH)
 
 
 # ------------------------------------------------------------------ group reads / writes
@@ -362,7 +363,7 @@ def test_sdk_ignores_errors_in_group_reads(make_rig: MakeRig) -> None:
     # fast variant does not look at the per-servo error bytes either.
     rig = make_rig(("XM430-W350", 1), ("XL330-M288", 2))
     ph, port = rig.ph, rig.port
-    rig.s(1).inject_hardware_fault(HardwareFault.OVERHEATING)
+    rig.s(1).inject_hardware_fault(ct.HardwareFault.OVERHEATING)
     reader = sdk.GroupSyncRead(port, ph, 132, 4)
     reader.addParam(1)
     reader.addParam(2)
@@ -374,12 +375,14 @@ def test_sdk_ignores_errors_in_group_reads(make_rig: MakeRig) -> None:
     assert beyond.getData(2, 600, 4) == 0
     (status,) = p2.Parser().feed(
         rig.bus.handle(
-            p2.encode_instruction(0xFE, p2.FAST_SYNC_READ, p2.make_sync_read_params(600, 4, [1, 2]))
+            p2.encode_instruction(
+                0xFE, Opcode.FAST_SYNC_READ, p2.make_sync_read_params(600, 4, [1, 2])
+            )
         )[0].data
     )
     assert isinstance(status, p2.Status)
     segments = p2.decode_fast_read_status(status, [4, 4])
-    assert [s.error for s in segments] == [p2.ALERT_BIT, p2.ERR_ACCESS]
+    assert [s.error for s in segments] == [ct.ALERT_BIT, ct.ErrorNumber.ACCESS]
 
 
 def test_wire_model_delays_replies(make_rig: MakeRig) -> None:
@@ -389,7 +392,7 @@ def test_wire_model_delays_replies(make_rig: MakeRig) -> None:
         baud=57_600,
     )
     ph, port = rig.ph, rig.port
-    request = len(p2.encode_instruction(1, p2.PING))
+    request = len(p2.encode_instruction(1, Opcode.PING))
     reply = len(p2.encode_status(1, 0, bytes(3)))
     limit = transaction_time_s(request, [reply], 57_600, return_delay_s=500e-6, usb_latency_s=2e-3)
     samples = []
@@ -401,8 +404,8 @@ def test_wire_model_delays_replies(make_rig: MakeRig) -> None:
     assert min(samples) < limit + 0.05
 
 
-@pytest.mark.parametrize("fault", list(HardwareFault))
-def test_each_hardware_fault_as_the_sdk_sees_it(make_rig: MakeRig, fault: HardwareFault) -> None:
+@pytest.mark.parametrize("fault", list(ct.HardwareFault))
+def test_each_hardware_fault_as_the_sdk_sees_it(make_rig: MakeRig, fault: ct.HardwareFault) -> None:
     rig = make_rig(("XM430-W350", 1))
     ph, port = rig.ph, rig.port
     shutdown, _, _ = ph.read1ByteTxRx(port, 1, A("shutdown"))

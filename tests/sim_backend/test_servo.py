@@ -9,23 +9,22 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from foveate.drivers.control_tables import ModelSpec, get_model
+from foveate.drivers.control_tables import ErrorNumber, HardwareFault, ModelSpec, get_model
 from foveate.sim_backend.clock import SimClock
-from foveate.sim_backend.servo import (
-    COAST_DECELERATION_RAD_S2,
-    OVERLOAD_DETECT_S,
-    REBOOT_DURATION_S,
-    STEP_ACCELERATION_RAD_S2,
-    THERMAL_RISE_AT_STALL_C,
-    THERMAL_TIME_CONSTANT_S,
-    EmulatedServo,
-    ErrorKind,
-    HardwareFault,
-    MotorParams,
+from foveate.sim_backend.firmware_errors import (
     ServoError,
     UnsupportedFaultError,
     protocol1_error_bit,
 )
+from foveate.sim_backend.planning import STEP_ACCELERATION_RAD_S2
+from foveate.sim_backend.plant import (
+    COAST_DECELERATION_RAD_S2,
+    THERMAL_RISE_AT_STALL_C,
+    THERMAL_TIME_CONSTANT_S,
+    MotorParams,
+)
+from foveate.sim_backend.protections import OVERLOAD_DETECT_S
+from foveate.sim_backend.servo import REBOOT_DURATION_S, EmulatedServo
 
 X = "XM430-W350"
 RPM = 2 * math.pi / 60
@@ -62,7 +61,7 @@ class Servo:
             )
         self.s.write(start, bytes(block))
 
-    def kind(self, name: str, value: int) -> ErrorKind:
+    def kind(self, name: str, value: int) -> ErrorNumber:
         with pytest.raises(ServoError) as info:
             self.wr(name, value)
         return info.value.kind
@@ -109,7 +108,7 @@ def test_read_rules() -> None:
     assert len(x.s.read(0, size)) == size  # whole table, gaps included
     with pytest.raises(ServoError) as info:
         x.s.read(size - 1, 2)
-    assert info.value.kind is ErrorKind.ACCESS
+    assert info.value.kind is ErrorNumber.ACCESS
     # One byte of a 4-byte field is the low byte.
     f = x.model.field("present_position")
     assert x.s.read(f.address, 1) == bytes([2048 & 0xFF])
@@ -117,40 +116,40 @@ def test_read_rules() -> None:
 
 def test_write_error_kinds() -> None:
     x = Servo()
-    assert x.kind("present_position", 5) is ErrorKind.ACCESS  # read-only
+    assert x.kind("present_position", 5) is ErrorNumber.ACCESS  # read-only
     gap = next(a for a in range(x.model.table_size) if x.model.covering(a) is None)
     with pytest.raises(ServoError) as info:
         x.s.write(gap, b"\x01")
-    assert info.value.kind is ErrorKind.ACCESS
+    assert info.value.kind is ErrorNumber.ACCESS
     f = x.model.field("goal_position")
     with pytest.raises(ServoError) as info:
         x.s.write(f.address, b"\x00\x08")  # 2 of 4 bytes
-    assert info.value.kind is ErrorKind.DATA_LENGTH
+    assert info.value.kind is ErrorNumber.DATA_LENGTH
     with pytest.raises(ServoError) as info:
         x.s.write(f.address + 1, b"\x00\x08\x00\x00")  # straddles into the next field
-    assert info.value.kind is ErrorKind.DATA_LENGTH
-    assert x.kind("velocity_limit", 5000) is ErrorKind.DATA_RANGE
-    assert x.kind("operating_mode", 2) is ErrorKind.DATA_RANGE
-    assert x.kind("torque_enable", 2) is ErrorKind.DATA_RANGE
-    assert x.kind("bus_watchdog", -1) is ErrorKind.DATA_RANGE
+    assert info.value.kind is ErrorNumber.DATA_LENGTH
+    assert x.kind("velocity_limit", 5000) is ErrorNumber.DATA_RANGE
+    assert x.kind("operating_mode", 2) is ErrorNumber.DATA_RANGE
+    assert x.kind("torque_enable", 2) is ErrorNumber.DATA_RANGE
+    assert x.kind("bus_watchdog", -1) is ErrorNumber.DATA_RANGE
     vlim = x.rd("velocity_limit")
-    assert x.kind("goal_velocity", vlim + 1) is ErrorKind.DATA_LIMIT
-    assert x.kind("goal_velocity", -vlim - 1) is ErrorKind.DATA_LIMIT
+    assert x.kind("goal_velocity", vlim + 1) is ErrorNumber.DATA_LIMIT
+    assert x.kind("goal_velocity", -vlim - 1) is ErrorNumber.DATA_LIMIT
     x.wr("goal_velocity", -vlim)
-    assert x.kind("goal_pwm", x.rd("pwm_limit") + 1) is ErrorKind.DATA_LIMIT
-    assert x.kind("goal_current", -x.rd("current_limit") - 1) is ErrorKind.DATA_LIMIT
+    assert x.kind("goal_pwm", x.rd("pwm_limit") + 1) is ErrorNumber.DATA_LIMIT
+    assert x.kind("goal_current", -x.rd("current_limit") - 1) is ErrorNumber.DATA_LIMIT
     x.wr("max_position_limit", 3000)
     x.wr("min_position_limit", 1000)
-    assert x.kind("goal_position", 3001) is ErrorKind.DATA_LIMIT
-    assert x.kind("goal_position", 999) is ErrorKind.DATA_LIMIT
+    assert x.kind("goal_position", 3001) is ErrorNumber.DATA_LIMIT
+    assert x.kind("goal_position", 999) is ErrorNumber.DATA_LIMIT
     x.wr("goal_position", 3000)
     # Extended position mode: limits do not apply, the documented range does.
     x.wr("operating_mode", 4)
     x.wr("goal_position", 100_000)
-    assert x.kind("goal_position", 2_000_000) is ErrorKind.DATA_RANGE
+    assert x.kind("goal_position", 2_000_000) is ErrorNumber.DATA_RANGE
     with pytest.raises(ServoError) as info:
         x.s.write(x.model.table_size - 1, b"\x00\x00")
-    assert info.value.kind is ErrorKind.ACCESS
+    assert info.value.kind is ErrorNumber.ACCESS
 
 
 def test_block_write_is_atomic() -> None:
@@ -159,7 +158,7 @@ def test_block_write_is_atomic() -> None:
     before = x.s.read(100, 20)
     with pytest.raises(ServoError) as info:
         x.wr_block({"goal_velocity": 150, "profile_acceleration": 10, "profile_velocity": 20})
-    assert info.value.kind is ErrorKind.DATA_LIMIT
+    assert info.value.kind is ErrorNumber.DATA_LIMIT
     assert x.s.read(100, 20) == before
     x.wr_block({"goal_velocity": 50, "profile_acceleration": 10, "profile_velocity": 20})
     assert (x.rd("goal_velocity"), x.rd("profile_acceleration"), x.rd("profile_velocity")) == (
@@ -175,8 +174,8 @@ def test_block_write_is_atomic() -> None:
 def test_eeprom_locked_while_torque_on() -> None:
     x = Servo()
     x.wr("torque_enable", 1)
-    assert x.kind("operating_mode", 1) is ErrorKind.ACCESS
-    assert x.kind("id", 7) is ErrorKind.ACCESS
+    assert x.kind("operating_mode", 1) is ErrorNumber.ACCESS
+    assert x.kind("id", 7) is ErrorNumber.ACCESS
     x.wr("led", 1)  # RAM is fine
     x.wr("torque_enable", 0)
     x.wr("operating_mode", 1)
@@ -199,7 +198,7 @@ def test_indirect_addressing() -> None:
     assert x.rd("goal_position") == 2500
     with pytest.raises(ServoError) as info:
         x.s.write(d1.address + 4, (5000).to_bytes(4, "little"))
-    assert info.value.kind is ErrorKind.DATA_LIMIT
+    assert info.value.kind is ErrorNumber.DATA_LIMIT
 
 
 # --------------------------------------------------------------------- motion
@@ -389,7 +388,7 @@ def test_extended_position_multi_turn_and_clear() -> None:
     assert angle == pytest.approx((3 * 4096 + 100) * X_TICK)
     with pytest.raises(ServoError) as info:
         x.s.clear(b"\x01\x00\x00\x00\x00")
-    assert info.value.kind is ErrorKind.DATA_RANGE
+    assert info.value.kind is ErrorNumber.DATA_RANGE
     x.s.clear(bytes([0x01, 0x44, 0x58, 0x4C, 0x22]))
     assert 0 <= x.rd("present_position") < 4096
     assert x.rd("present_position") == (2048 + 100) % 4096
@@ -400,7 +399,7 @@ def test_extended_position_multi_turn_and_clear() -> None:
     x.at(6.01)
     with pytest.raises(ServoError) as info:
         x.s.clear(bytes([0x01, 0x44, 0x58, 0x4C, 0x22]))
-    assert info.value.kind is ErrorKind.RESULT_FAIL
+    assert info.value.kind is ErrorNumber.RESULT_FAIL
 
 
 def test_current_and_pwm_modes() -> None:
@@ -454,7 +453,7 @@ def test_acceleration_limit_mx28_2() -> None:
     x.wr("acceleration_limit", 100)
     lim = x.rd("acceleration_limit")
     x.wr("profile_acceleration", lim)
-    assert x.kind("profile_acceleration", lim + 1) is ErrorKind.DATA_LIMIT
+    assert x.kind("profile_acceleration", lim + 1) is ErrorNumber.DATA_LIMIT
 
 
 # --------------------------------------------------------------------- watchdog
@@ -483,7 +482,7 @@ def test_bus_watchdog() -> None:
     assert x.s.output_velocity_rad_s() == 0.0
     held = x.s.output_angle_rad()
     for name in ("goal_velocity", "goal_position", "goal_pwm", "goal_current"):
-        assert x.kind(name, 0) is ErrorKind.DATA_RANGE
+        assert x.kind(name, 0) is ErrorNumber.DATA_RANGE
     x.wr("bus_watchdog", 5)  # not 0: stays in error
     assert x.rd("bus_watchdog") == -1
     x.at(t_last + 1.0)
@@ -529,7 +528,7 @@ def test_hardware_fault_latch_and_reboot(fault: HardwareFault, shutdown: int | N
     if shuts_down:
         with pytest.raises(ServoError) as info:
             x.wr("torque_enable", 1)
-        assert info.value.kind is ErrorKind.RESULT_FAIL
+        assert info.value.kind is ErrorNumber.RESULT_FAIL
     x.at(2.0)
     assert x.rd("hardware_error_status") == fault.value  # latched
     x.s.reboot()
@@ -626,7 +625,7 @@ def test_factory_reset_bad_mode() -> None:
     x = Servo()
     with pytest.raises(ServoError) as info:
         x.s.factory_reset(0x03)
-    assert info.value.kind is ErrorKind.DATA_RANGE
+    assert info.value.kind is ErrorNumber.DATA_RANGE
 
 
 def test_reg_write_and_action() -> None:
@@ -645,10 +644,10 @@ def test_reg_write_and_action() -> None:
     assert x.rd("present_position") == 3000
     with pytest.raises(ServoError) as info:
         x.s.action()
-    assert info.value.kind is ErrorKind.INSTRUCTION
+    assert info.value.kind is ErrorNumber.INSTRUCTION
     with pytest.raises(ServoError) as info:
         x.s.reg_write(x.model.field("present_position").address, b"\x00\x00\x00\x00")
-    assert info.value.kind is ErrorKind.ACCESS
+    assert info.value.kind is ErrorNumber.ACCESS
 
 
 def test_startup_configuration_torque_on() -> None:
@@ -714,10 +713,10 @@ def test_ax12_joint_mode() -> None:
     assert x.s.output_angle_rad() == pytest.approx(math.radians(300 * 300 / 1024))
     x.wr("torque_enable", 0)
     x.wr("ccw_angle_limit", 700)
-    assert x.kind("goal_position", 701) is ErrorKind.DATA_LIMIT
-    assert protocol1_error_bit(ErrorKind.DATA_LIMIT) == 0x02
-    assert x.kind("goal_position", 1024) is ErrorKind.DATA_RANGE
-    assert x.kind("moving_speed", 1024) is ErrorKind.DATA_RANGE  # joint mode: 0..1023
+    assert x.kind("goal_position", 701) is ErrorNumber.DATA_LIMIT
+    assert protocol1_error_bit(ErrorNumber.DATA_LIMIT) == 0x02
+    assert x.kind("goal_position", 1024) is ErrorNumber.DATA_RANGE
+    assert x.kind("moving_speed", 1024) is ErrorNumber.DATA_RANGE  # joint mode: 0..1023
 
 
 def test_ax12_wheel_mode() -> None:
@@ -739,8 +738,8 @@ def test_ax12_wheel_mode() -> None:
 def test_ax12_lock_and_errors() -> None:
     x = Servo("AX-12A")
     x.wr("lock", 1)
-    assert x.kind("id", 5) is ErrorKind.ACCESS
-    assert x.kind("lock", 0) is ErrorKind.ACCESS
+    assert x.kind("id", 5) is ErrorNumber.ACCESS
+    assert x.kind("lock", 0) is ErrorNumber.ACCESS
     x.wr("torque_enable", 1)
     x.s.inject_hardware_fault(HardwareFault.OVERLOAD)
     assert x.s.protocol1_error_bits() == 0x20

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from foveate.drivers.control_tables import HardwareFault, get_model
+from foveate.drivers.control_tables import ErrorNumber, HardwareFault, get_model
 from foveate.sim_backend.encoder import Encoder
-from foveate.sim_backend.firmware_errors import ErrorKind, ServoError
+from foveate.sim_backend.firmware_errors import ServoError
 from foveate.sim_backend.framing import Corrupt, CorruptReason
 from foveate.sim_backend.instructions import PROTOCOL1, Opcode, instruction_names
 from foveate.sim_backend.modes import JointMode, protocol1_mode
@@ -57,10 +57,10 @@ def test_register_file_decodes_whole_fields_and_refuses_partial_ones() -> None:
     assert regs.decode_write(f.address, (100).to_bytes(4, "little")) == {"goal_position": 100}
     with pytest.raises(ServoError) as exc:
         regs.decode_write(f.address, b"\x01\x02")
-    assert exc.value.kind is ErrorKind.DATA_LENGTH
+    assert exc.value.kind is ErrorNumber.DATA_LENGTH
     with pytest.raises(ServoError) as exc:
         regs.read(X.table_size - 1, 2)
-    assert exc.value.kind is ErrorKind.ACCESS
+    assert exc.value.kind is ErrorNumber.ACCESS
 
 
 def test_register_file_indirect_data_reads_through_its_address() -> None:
@@ -88,7 +88,7 @@ def test_write_rules_goal_position_against_the_limits_of_the_same_block() -> Non
     regs.set("max_position_limit", 3000)
     with pytest.raises(ServoError) as exc:
         validate_write(regs, {"goal_position": 3500}, _CTX)
-    assert exc.value.kind is ErrorKind.DATA_LIMIT
+    assert exc.value.kind is ErrorNumber.DATA_LIMIT
     validate_write(regs, {"goal_position": 2000}, _CTX)
 
 
@@ -99,7 +99,7 @@ def test_write_rules_goals_refused_after_a_watchdog_error() -> None:
     )
     with pytest.raises(ServoError) as exc:
         validate_write(regs, {"goal_velocity": 0}, ctx)
-    assert exc.value.kind is ErrorKind.DATA_RANGE
+    assert exc.value.kind is ErrorNumber.DATA_RANGE
 
 
 def test_write_rules_protocol1_angle_limits() -> None:
@@ -107,7 +107,7 @@ def test_write_rules_protocol1_angle_limits() -> None:
     regs.set("cw_angle_limit", 100)
     with pytest.raises(ServoError) as exc:
         validate_write(regs, {"goal_position": 50}, _CTX)
-    assert exc.value.kind is ErrorKind.DATA_LIMIT
+    assert exc.value.kind is ErrorNumber.DATA_LIMIT
 
 
 def test_protocol1_mode_from_the_angle_limits() -> None:
