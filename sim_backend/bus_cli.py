@@ -333,6 +333,20 @@ def _add_sim_fault(subparsers: Any) -> None:
     env.add_argument("--voltage", type=float, dest="input_voltage_v")
     env.add_argument("--temperature", type=float, dest="ambient_temperature_c")
     env.add_argument("--load", type=float, dest="load_torque_nm")
+    unplug = sub.add_parser(
+        "unplug-bus", help="(foveate sim) pull the bus adapter out for S seconds"
+    )
+    unplug.add_argument("--for", type=float, dest="for_s", required=True, metavar="S")
+    cam = sub.add_parser(
+        "camera-unplug", help="(foveate sim) no frames and no frame endpoint for S seconds"
+    )
+    cam.add_argument("--for", type=float, dest="for_s", required=True, metavar="S")
+    brown = sub.add_parser("brownout", help="supply voltage of one servo at V for S seconds")
+    brown.add_argument("--id", type=int, required=True)
+    brown.add_argument("--volts", type=float, required=True, metavar="V")
+    brown.add_argument("--for", type=float, dest="for_s", required=True, metavar="S")
+    cyc = sub.add_parser("power-cycle", help="one servo loses power: RAM defaults, EEPROM kept")
+    cyc.add_argument("--id", type=int, required=True)
     p.set_defaults(func=run_sim_fault, _parser=p)
 
 
@@ -447,6 +461,14 @@ def run_sim_fault(args: argparse.Namespace) -> int:
         request = {"cmd": "wire", "fault": fault}
     elif cmd == "clear":
         request = {"cmd": "clear", "id": args.id, "kind": args.kind}
+    elif cmd == "unplug-bus":
+        request = {"cmd": "unplug_bus", "for_s": args.for_s}
+    elif cmd == "camera-unplug":
+        request = {"cmd": "camera_unplug", "for_s": args.for_s}
+    elif cmd == "brownout":
+        request = {"cmd": "brownout", "id": args.id, "volts": args.volts, "for_s": args.for_s}
+    elif cmd == "power-cycle":
+        request = {"cmd": "power_cycle", "id": args.id}
     else:  # set-env
         request = {
             "cmd": "set_env",

@@ -21,6 +21,15 @@ request               reply (``{"ok": true, ...}`` or ``{"ok": false, "error": "
 "set_env", ...}``     ``ambient_temperature_c``, ``load_torque_nm``
 ``{"cmd": "state"}``  ``servos``: ``[{"id", "angle_rad", "velocity_rad_s"}]`` (true
                       output shaft angles)
+``{"cmd":             supply of servo ``id`` at ``volts`` for ``for_s`` seconds, then
+"brownout", ...}``    back (the firmware's Input Voltage Error and Shutdown behaviour)
+``{"cmd":             servo ``id`` loses power: RAM to defaults (torque off, watchdog
+"power_cycle",        0), EEPROM kept, silent while it boots
+"id": 1}``
+``{"cmd":             (``foveate sim`` only) the bus adapter pulled out for ``for_s``:
+"unplug_bus", ...}``  the pty closes, the link reappears on a new pty afterwards
+``{"cmd":             (``foveate sim`` only) no frames and no frame endpoint for
+"camera_unplug",...}`` ``for_s`` seconds
 ``{"cmd": "ping"}``   ``{"ok": true}``
 ====================  ==============================================================
 
@@ -36,7 +45,7 @@ import logging
 import os
 import socket
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +56,14 @@ from foveate.sim_backend.wire_faults import WireFaultError
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["ControlError", "ControlServer", "control_request", "handle_request"]
+__all__ = [
+    "ControlError",
+    "ControlServer",
+    "Handler",
+    "control_request",
+    "handle_request",
+    "request_duration_s",
+]
 
 _MAX_LINE = 65536
 
@@ -78,9 +94,52 @@ def _servos_for(bus: Bus, request: Mapping[str, Any]) -> list[EmulatedServo]:
     return [bus.servo(int(request["id"]))]
 
 
-def handle_request(bus: Bus, request: Mapping[str, Any]) -> dict[str, Any]:
-    """Execute one control request on ``bus``; the reply as a dict (never raises)."""
+#: A control command served outside the bus (``unplug_bus``, ``camera_unplug``): the
+#: request in, the reply out; raises ValueError for a bad request.
+Handler = Callable[[Mapping[str, Any]], dict[str, Any]]
+
+
+def request_duration_s(request: Mapping[str, Any]) -> float:
+    """The request's ``for_s`` (seconds, within [0, 3600]); ValueError otherwise."""
+    value = request.get("for_s")
+    if value is None:
+        raise ValueError(f"{request.get('cmd')} needs 'for_s' (seconds)")
+    for_s = float(value)
+    if not 0.0 <= for_s <= 3600.0:
+        raise ValueError(f"'for_s' must be within [0, 3600] s, got {for_s}")
+    return for_s
+
+
+def _brownout(bus: Bus, request: Mapping[str, Any]) -> dict[str, Any]:
+    """Supply voltage of one servo at ``volts`` for ``for_s`` seconds, then back."""
+    if request.get("id") is None or request.get("volts") is None:
+        raise ValueError("brownout needs the servo 'id', 'volts' and 'for_s'")
+    servo = bus.servo(int(request["id"]))
+    volts, for_s = float(request["volts"]), request_duration_s(request)
+    if not 0.0 <= volts <= 30.0:
+        raise ValueError(f"'volts' must be within [0, 30], got {volts}")
+    before = servo.input_voltage_v
+    servo.set_environment(input_voltage_v=volts)
+
+    def restore() -> None:
+        with bus.lock:
+            servo.set_environment(input_voltage_v=before)
+
+    timer = threading.Timer(for_s, restore)
+    timer.daemon = True
+    timer.start()
+    return {"ok": True, "id": servo.id, "volts": volts, "restore_volts": before}
+
+
+def handle_request(
+    bus: Bus, request: Mapping[str, Any], handlers: Mapping[str, Handler] | None = None
+) -> dict[str, Any]:
+    """Execute one control request on ``bus`` (or by one of ``handlers``, keyed by the
+    command); the reply as a dict (never raises)."""
     try:
+        cmd = request.get("cmd")
+        if handlers and isinstance(cmd, str) and cmd in handlers:
+            return handlers[cmd](request)
         with bus.lock:
             return _handle(bus, request)
     except (KeyError, ValueError, TypeError, WireFaultError) as exc:
@@ -143,6 +202,14 @@ def _handle(bus: Bus, request: Mapping[str, Any]) -> dict[str, Any]:
         for s in _servos_for(bus, request):
             s.set_environment(**env)
         return {"ok": True}
+    if cmd == "brownout":
+        return _brownout(bus, request)
+    if cmd == "power_cycle":
+        if request.get("id") is None:
+            raise ValueError("power_cycle needs the servo 'id'")
+        servo = bus.servo(int(request["id"]))
+        servo.power_cycle()
+        return {"ok": True, "id": servo.id}
     if cmd == "state":
         return {
             "ok": True,
@@ -155,7 +222,20 @@ def _handle(bus: Bus, request: Mapping[str, Any]) -> dict[str, Any]:
                 for s in bus.servos
             ],
         }
-    allowed_cmds = ["list", "inject", "wire", "clear", "faults", "set_env", "state", "ping"]
+    allowed_cmds = [
+        "list",
+        "inject",
+        "wire",
+        "clear",
+        "faults",
+        "set_env",
+        "brownout",
+        "power_cycle",
+        "state",
+        "ping",
+        "unplug_bus",
+        "camera_unplug",
+    ]
     raise ValueError(f"unknown control command {cmd!r}; allowed: {allowed_cmds}")
 
 
@@ -165,8 +245,16 @@ class ControlServer:
     A stale socket file at ``path`` is replaced; any other existing file is an error.
     """
 
-    def __init__(self, bus: Bus, path: str | os.PathLike[str], *, timeout_s: float = 2.0):
+    def __init__(
+        self,
+        bus: Bus,
+        path: str | os.PathLike[str],
+        *,
+        timeout_s: float = 2.0,
+        handlers: Mapping[str, Handler] | None = None,
+    ):
         self.bus = bus
+        self.handlers = dict(handlers or {})
         self.path = Path(path)
         self.timeout_s = timeout_s
         if self.path.exists() or self.path.is_symlink():
@@ -217,7 +305,7 @@ class ControlServer:
                     request = json.loads(line)
                     if not isinstance(request, dict):
                         raise ValueError("a control request must be a JSON object")
-                    reply = handle_request(self.bus, request)
+                    reply = handle_request(self.bus, request, self.handlers)
                 except ValueError as exc:
                     reply = {"ok": False, "error": f"bad request: {exc}"}
                 conn.sendall(json.dumps(reply).encode() + b"\n")

@@ -440,6 +440,23 @@ class EmulatedServo:
                 )
             self._latch(fault)
 
+    @property
+    def input_voltage_v(self) -> float:
+        """The supply voltage at the servo's input."""
+        return float(self._plant.voltage_v)
+
+    def power_cycle(self) -> None:
+        """Power lost and back: like REBOOT, the RAM area to its defaults (torque off, Bus
+        Watchdog 0, latched errors cleared) with the EEPROM kept, silent while it boots."""
+        with self._lock:
+            self._advance()
+            logger.info("servo %d (%s): power cycle", self.id, self.model.name)
+            saved = self._regs.values_in(Area.EEPROM)
+            self._regs.fill_defaults(keep=())
+            for name, value in saved.items():
+                self._set(name, value)
+            self._do_reboot()
+
     def set_environment(
         self,
         *,

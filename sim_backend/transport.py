@@ -6,7 +6,9 @@
     given as ``link=``) and talks to the emulated servos. A background thread waits on the
     master side with :func:`select.select` (no busy wait), feeds the received bytes to the
     bus and writes each reply at its absolute monotonic deadline (the delays of the
-    wire-time model and of ``delay`` wire faults).
+    wire-time model and of ``delay`` wire faults). :meth:`PtyBus.unplug` models a USB
+    adapter pulled out for a while: the pty is closed (a client's descriptor then fails
+    with EIO) and the symlink removed; later a new pty appears and the link points to it.
 
 :class:`SimSerial`
     an in-process, pyserial-compatible port over the same bus core, for fast tests: no
@@ -117,6 +119,10 @@ class PtyBus:
         self.bytes_in = 0
         self.bytes_out = 0
         self._error: BaseException | None = None
+        self._unplug_s: float | None = None  # requested by unplug(), done by the thread
+        self._plugged = threading.Event()
+        self._plugged.set()
+        self.unplugs = 0
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
         logger.info("emulated bus on %s%s", self.path, f" (link {self.link})" if link else "")
@@ -143,6 +149,28 @@ class PtyBus:
     def error(self) -> BaseException | None:
         """The exception that stopped the transport thread, if any."""
         return self._error
+
+    @property
+    def plugged(self) -> bool:
+        """False while an :meth:`unplug` lasts."""
+        return self._plugged.is_set()
+
+    def unplug(self, for_s: float) -> None:
+        """Pull the adapter out for ``for_s`` seconds (returns at once): the pty closes, so
+        a client's descriptor reads EIO, and the link disappears; after ``for_s`` a new
+        pty is opened (another device name) and the link points to it."""
+        if not 0.0 <= for_s <= 3600.0:
+            raise ValueError(f"unplug duration must be within [0, 3600] s, got {for_s}")
+        if not self._plugged.is_set():
+            raise ValueError("the bus is already unplugged")
+        self._plugged.clear()
+        self._unplug_s = float(for_s)
+        with contextlib.suppress(OSError):
+            os.write(self._wake_w, b"u")
+
+    def wait_plugged(self, timeout_s: float) -> bool:
+        """Wait until the bus is plugged in (True) or ``timeout_s`` passes (False)."""
+        return self._plugged.wait(timeout_s)
 
     def close(self) -> None:
         """Stop the thread (joined), remove the symlink, close the pty. Idempotent."""
@@ -182,6 +210,37 @@ class PtyBus:
             with contextlib.suppress(OSError):
                 os.close(fd)
 
+    def _do_unplug(self, for_s: float) -> None:
+        """On the transport thread: close the pty, wait ``for_s``, open a new one."""
+        self.unplugs += 1
+        for fd in (self._master_fd, self._slave_fd):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._master_fd = self._slave_fd = -1
+        if self.link is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self.link.unlink()
+        logger.info("emulated bus unplugged for %.2f s", for_s)
+        deadline = time.monotonic() + for_s
+        while not self._stop.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            readable, _, _ = select.select([self._wake_r], [], [], remaining)
+            if readable:
+                with contextlib.suppress(OSError):
+                    os.read(self._wake_r, 64)
+        if self._stop.is_set():
+            return
+        self._master_fd, self._slave_fd = os.openpty()
+        tty.setraw(self._slave_fd)
+        os.set_blocking(self._master_fd, False)
+        self.path = os.ttyname(self._slave_fd)
+        if self.link is not None:
+            self._make_link(self.link)
+        self._plugged.set()
+        logger.info("emulated bus plugged in again on %s", self.path)
+
     def _update_cpu(self) -> None:
         with self._cpu_lock:
             self._cpu_s = time.thread_time()
@@ -191,6 +250,11 @@ class PtyBus:
         seq = 0
         try:
             while not self._stop.is_set():
+                if self._unplug_s is not None:
+                    for_s, self._unplug_s = self._unplug_s, None
+                    pending.clear()  # replies in flight are lost with the cable
+                    self._do_unplug(for_s)
+                    continue
                 timeout_s: float | None = None
                 if pending:
                     timeout_s = max(0.0, pending[0][0] - time.monotonic())

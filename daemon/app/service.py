@@ -65,7 +65,11 @@ class Daemon:
         try:
             self.curve = CurveServer.from_config(cfg.security, self.context)
             self.publisher = StatusPublisher(
-                cfg.status.endpoint, hwm=cfg.status.hwm, context=self.context, curve=self.curve
+                cfg.status.endpoint,
+                hwm=cfg.status.hwm,
+                context=self.context,
+                curve=self.curve,
+                threaded=cfg.status.send_thread,
             )
         except BaseException:
             self._close_zmq()

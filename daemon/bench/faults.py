@@ -328,14 +328,14 @@ class _Plant:
         assert self.proc.stdout is not None
         self.proc.stdout.readline()
 
-    def daemon(self, status_port: int) -> Any:
+    def daemon(self, status_port: int, *, status_extra: str = "") -> Any:
         import subprocess
 
         cfg = self.tmp / "hw.toml"
         cfg.write_text(
             f"[rig]\nsimulated = false\n[bus]\nport = '{self.link}'\nlatency_ms = 20.0\n"
             f"[camera]\nsource = 'zmq+{self.frames}'\n"
-            f"[status]\nendpoint = 'tcp://127.0.0.1:{status_port}'\n"
+            f"[status]\nendpoint = 'tcp://127.0.0.1:{status_port}'\n{status_extra}"
             f"[commands]\nendpoint = 'ipc://{self.tmp}/commands'\n"
         )
         return subprocess.Popen(
@@ -461,54 +461,74 @@ def _last_status(port: int, seconds: float) -> dict[str, Any]:
         ctx.term()
 
 
-def subscribers(n: int = 100, seconds: float = 6.0) -> dict[str, Any]:
-    """Loop lateness with ``n`` status subscribers and one stalled one, against none."""
+def subscribers(
+    n: int = 100, seconds: float = 6.0, pairs: int = 5, send_thread: bool = True
+) -> dict[str, Any]:
+    """Loop lateness with ``n`` status subscribers and one stalled one, against none.
+
+    ``pairs`` interleaved pairs of runs (alone, loaded, alone, loaded, …), each a fresh
+    daemon process against the same ``foveate sim``; the ratio is the median of the
+    pairs' ratios of lateness p99. ``send_thread`` is the daemon's ``status.send_thread``.
+    """
     import signal
+    import statistics
     import tempfile
     from pathlib import Path
 
     import zmq
 
-    results: dict[str, dict[str, Any]] = {}
+    extra = f"send_thread = {'true' if send_thread else 'false'}\n"
+    runs: list[dict[str, dict[str, Any]]] = []
     with tempfile.TemporaryDirectory(prefix="foveate-fault-") as d:
         plant = _Plant(Path(d))
         try:
-            for label in ("alone", "loaded"):
-                port = _free_port()
-                daemon = plant.daemon(port)
-                ctx = zmq.Context()
-                socks = []
-                try:
-                    _wait_state(port, "PURSUIT", 30.0)
-                    if label == "loaded":
-                        for i in range(n + 1):
-                            s = ctx.socket(zmq.SUB)
-                            s.setsockopt(zmq.LINGER, 0)
-                            s.setsockopt(zmq.RCVHWM, 1)
-                            s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
-                            s.connect(f"tcp://127.0.0.1:{port}")
-                            socks.append(s)  # the last one never reads: stalled
-                    results[label] = _last_status(port, seconds)
-                finally:
-                    for s in socks:
-                        s.close(linger=0)
-                    ctx.term()
-                    daemon.send_signal(signal.SIGTERM)
-                    daemon.wait(timeout=10)
+            for _ in range(pairs):
+                results: dict[str, dict[str, Any]] = {}
+                for label in ("alone", "loaded"):
+                    port = _free_port()
+                    daemon = plant.daemon(port, status_extra=extra)
+                    ctx = zmq.Context()
+                    socks = []
+                    try:
+                        _wait_state(port, "PURSUIT", 30.0)
+                        if label == "loaded":
+                            for i in range(n + 1):
+                                s = ctx.socket(zmq.SUB)
+                                s.setsockopt(zmq.LINGER, 0)
+                                s.setsockopt(zmq.RCVHWM, 1)
+                                s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
+                                s.connect(f"tcp://127.0.0.1:{port}")
+                                socks.append(s)  # the last one never reads: stalled
+                        results[label] = _last_status(port, seconds)
+                    finally:
+                        for s in socks:
+                            s.close(linger=0)
+                        ctx.term()
+                        daemon.send_signal(signal.SIGTERM)
+                        daemon.wait(timeout=10)
+                runs.append(results)
         finally:
             plant.close()
-    p99_alone = float(results["alone"].get("loop", {}).get("lateness_p99_us", math.nan))
-    p99_loaded = float(results["loaded"].get("loop", {}).get("lateness_p99_us", math.nan))
-    ratio = p99_loaded / p99_alone if p99_alone > 0 else math.nan
+
+    def p99(r: dict[str, Any]) -> float:
+        return float(r.get("loop", {}).get("lateness_p99_us", math.nan))
+
+    alone = [p99(r["alone"]) for r in runs]
+    loaded = [p99(r["loaded"]) for r in runs]
+    ratios = [b / a if a > 0 else math.nan for a, b in zip(alone, loaded, strict=True)]
+    ratio = statistics.median(ratios) if ratios else math.nan
     return {
         "name": "subscribers",
         "passed": bool(ratio <= 1.1),
         "subscribers": n,
-        "lateness_p99_us_alone": p99_alone,
-        "lateness_p99_us_loaded": p99_loaded,
+        "pairs": len(runs),
+        "send_thread": send_thread,
+        "lateness_p99_us_alone": statistics.median(alone) if alone else math.nan,
+        "lateness_p99_us_loaded": statistics.median(loaded) if loaded else math.nan,
         "ratio": round(ratio, 3),
-        "status_dropped": results["loaded"].get("status_dropped"),
-        "state_loaded": results["loaded"].get("state"),
+        "ratios": [round(r, 3) for r in ratios],
+        "status_dropped": runs[-1]["loaded"].get("status_dropped") if runs else None,
+        "state_loaded": runs[-1]["loaded"].get("state") if runs else None,
     }
 
 

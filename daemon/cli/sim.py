@@ -5,17 +5,22 @@ bus on a pseudo-terminal (device path printed as the first line of output, stabl
 symlink at ``--link``) and the simulated camera, whose frames are published over ZMQ at
 ``--frames`` — until SIGINT or SIGTERM. A daemon then runs with ``rig.simulated = false``,
 ``bus.port`` set to the link and ``camera.source = "zmq+<endpoint>"``, exactly as it
-would on hardware. ``--control PATH`` serves the emulator's fault-injection socket.
+would on hardware. ``--control PATH`` serves the emulator's fault-injection socket,
+with two more commands only this process can serve: ``unplug_bus`` (the pty closes and
+comes back later on another device, the link following it) and ``camera_unplug`` (no
+frames and no frame endpoint for a while).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from typing import Any
 
 from foveate.daemon.config.schema import EX_CONFIG, ConfigError, load, load_default
@@ -42,6 +47,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from foveate.daemon.app.rig import axis_configs, camera_model, sim_plant
     from foveate.drivers.interfaces import MonotonicClock
     from foveate.drivers.zmq_frames import ZmqFramePublisher
+    from foveate.sim_backend.control_server import request_duration_s
 
     try:
         cfg = load(args.config) if args.config else load_default()
@@ -54,6 +60,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f"foveate: config error: {exc}", file=sys.stderr)
         return EX_CONFIG
     stop = threading.Event()
+    camera_off_until = [-math.inf]  # monotonic time the camera comes back
+
+    def unplug_bus(request: Mapping[str, Any]) -> dict[str, Any]:
+        for_s = request_duration_s(request)
+        plant.pty.unplug(for_s)
+        return {"ok": True, "for_s": for_s}
+
+    def camera_unplug(request: Mapping[str, Any]) -> dict[str, Any]:
+        for_s = request_duration_s(request)
+        camera_off_until[0] = clock.now_s() + for_s
+        return {"ok": True, "for_s": for_s}
+
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     control = None
     publisher = None
@@ -62,7 +80,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if args.control:
             from foveate.sim_backend.control_server import ControlServer
 
-            control = ControlServer(plant.bus, args.control)
+            control = ControlServer(
+                plant.bus,
+                args.control,
+                handlers={"unplug_bus": unplug_bus, "camera_unplug": camera_unplug},
+            )
         print(plant.pty.device, flush=True)
         log.info("bus on %s, frames on %s", plant.pty.device, args.frames)
         period = 0.002  # true-pose sampling and frame polling, absolute deadlines
@@ -74,9 +96,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
             if end is not None and now >= end:
                 break
             plant.true_pose.record(now)
-            frame = plant.camera.latest(0.0)
-            if frame is not None:
-                publisher.send(frame)
+            if now < camera_off_until[0]:
+                if publisher is not None:  # the device is gone: so is its endpoint
+                    publisher.close()
+                    publisher = None
+                    log.info("camera unplugged")
+            else:
+                if publisher is None:
+                    publisher = ZmqFramePublisher(args.frames)
+                    log.info("camera plugged in again")
+                frame = plant.camera.latest(0.0)
+                if frame is not None:
+                    publisher.send(frame)
             k += 1
             deadline = t0 + k * period
             if deadline < clock.now_s():

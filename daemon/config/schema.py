@@ -245,6 +245,9 @@ class StatusSection:
     rate_hz: float = key(20.0, "status messages per second", min=0.1, max=1000)
     snapshot_s: float = key(1.0, "full snapshot period for late joiners", min=0.1, max=60)
     hwm: int = key(100, "send high-water mark (messages beyond it are dropped)", min=1, max=100000)
+    send_thread: bool = key(
+        True, "serialize and send from a publisher thread; the loop thread only queues"
+    )
 
 
 @dataclass(frozen=True)

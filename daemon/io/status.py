@@ -2,8 +2,13 @@
 
 Topics: ``status`` (at ``status.rate_hz``), ``event`` (state changes, faults, config
 reloads) and ``snapshot`` (a full status at least once a second, for late joiners).
-Sending never blocks the loop: the socket has a small high-water mark and sends with
-``NOBLOCK``; a message that does not fit is dropped and counted. The message schema is
+Sending never blocks the loop. With ``threaded=True`` (the daemon's default,
+``status.send_thread``) the loop thread only appends the message to a bounded queue; a
+publisher thread serializes it (once, even when the same message goes out as ``status``
+and ``snapshot``) and hands it to ZMQ, whose PUB socket copies it to every subscriber's
+pipe — work that grows with the number of subscribers and so stays off the loop thread.
+Either way the socket has a small high-water mark and sends with ``NOBLOCK``; a message
+that does not fit the queue or the socket is dropped and counted. The message schema is
 ``status.schema.json`` beside this module.
 """
 
@@ -12,6 +17,8 @@ from __future__ import annotations
 import json
 import logging
 import math
+import threading
+from collections import deque
 from importlib import resources
 from typing import Any
 
@@ -48,7 +55,11 @@ def _jsonable(v: Any) -> Any:
 
 
 class StatusPublisher:
-    """Non-blocking ZMQ PUB socket for the status stream."""
+    """Non-blocking ZMQ PUB socket for the status stream (see the module docstring).
+
+    ``threaded``: send from a publisher thread through a queue of ``queue_len`` messages;
+    otherwise serialize and send on the caller's thread.
+    """
 
     def __init__(
         self,
@@ -57,6 +68,8 @@ class StatusPublisher:
         hwm: int = 100,
         context: zmq.Context[Any] | None = None,
         curve: CurveServer | None = None,
+        threaded: bool = False,
+        queue_len: int = 64,
     ):
 
         check_bind("status.endpoint", endpoint, curve)
@@ -79,19 +92,90 @@ class StatusPublisher:
         self.endpoint = self.socket.getsockopt_string(zmq.LAST_ENDPOINT)
         self.sent = 0
         self.dropped = 0
+        self._queue: deque[tuple[str, dict[str, Any]]] = deque()
+        self._queue_len = queue_len
+        self._wake = threading.Condition(threading.Lock())
+        self._closing = False
+        self._last: tuple[dict[str, Any], bytes] | None = None
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name="foveate-status", daemon=True)
+            self._thread.start()
+
+    @property
+    def threaded(self) -> bool:
+        """Whether a publisher thread sends the messages."""
+        return self._thread is not None
 
     def publish(self, topic: str, payload: dict[str, Any]) -> bool:
-        """Send one message; False (and counted) if it had to be dropped."""
-        data = json.dumps(_jsonable(payload), separators=(",", ":"), allow_nan=False)
+        """Send (or queue) one message; False (and counted) if it had to be dropped.
+
+        A queued payload must not be changed afterwards: the publisher thread reads it.
+        """
+        if self._thread is None:
+            return self._send(topic, payload)
+        with self._wake:
+            if self._closing or len(self._queue) >= self._queue_len:
+                self.dropped += 1
+                return False
+            self._queue.append((topic, payload))
+            self._wake.notify()
+        return True
+
+    def _encode(self, payload: dict[str, Any]) -> bytes:
+        # The same dict sent again (status and snapshot of one tick) is serialized once; the
+        # reference held here keeps its identity from being reused by another dict.
+        if self._last is not None and self._last[0] is payload:
+            return self._last[1]
+        data = json.dumps(_jsonable(payload), separators=(",", ":"), allow_nan=False).encode()
+        self._last = (payload, data)
+        return data
+
+    def _send(self, topic: str, payload: dict[str, Any]) -> bool:
+        data = self._encode(payload)
         try:
-            self.socket.send_multipart([topic.encode(), data.encode()], flags=zmq.NOBLOCK)
+            self.socket.send_multipart([topic.encode(), data], flags=zmq.NOBLOCK)
         except zmq.Again:
             self.dropped += 1
             return False
         self.sent += 1
         return True
 
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while not self._queue and not self._closing:
+                    self._wake.wait(0.5)
+                if not self._queue:  # closing, and everything queued went out
+                    return
+                batch = list(self._queue)
+                self._queue.clear()
+            for topic, payload in batch:
+                try:
+                    self._send(topic, payload)
+                except (TypeError, ValueError, zmq.ZMQError) as exc:
+                    self.dropped += 1
+                    log.warning("status message not sent: %s", exc)
+
+    def flush(self, timeout_s: float = 1.0) -> bool:
+        """Wait until the queue is empty (True) or ``timeout_s`` has passed (False)."""
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        while self._thread is not None and self._queue:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.001)
+        return True
+
     def close(self) -> None:
+        """Send what is queued (briefly), stop the thread, close the socket."""
+        if self._thread is not None:
+            with self._wake:
+                self._closing = True
+                self._wake.notify()
+            self._thread.join(timeout=2.0)
+            self._thread = None
         self.socket.close(linger=0)
         if self._own_context:
             self.context.term()
