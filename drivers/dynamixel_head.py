@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -198,8 +199,9 @@ class DynamixelHead:
 
     # -- connection and setup ----------------------------------------------------------
 
-    def connect(self) -> None:
-        """Open the port, check every servo's model by ping, and configure the servos."""
+    def connect(self, *, torque_on: bool = True, refuse_latched: bool = False) -> None:
+        """Open the port, check every servo's model by ping, and configure the servos
+        (``refuse_latched``: a servo with a latched hardware error is a HeadConfigError)."""
         self.latency_timer_ms = warn_if_slow_latency(self.bus.port)
         port = PortHandler(self.bus.port, latency_ms=self.bus.latency_ms)
         port.setBaudRate(self.bus.baudrate)  # opens the port (raises PortError)
@@ -217,7 +219,15 @@ class DynamixelHead:
                     f"servo id {ax.cfg.id} ({ax.cfg.name}): expected {ax.cfg.model} "
                     f"(model number {expected}), found {found}"
                 )
-        self.configure()
+        if refuse_latched:
+            latched = self.faults()
+            if latched:
+                ids = sorted({sid for sid, _ in latched})
+                what = ", ".join(f"id {sid}: {f.value}" for sid, f in latched)
+                raise HeadConfigError(
+                    f"servo id {ids[0]} has a latched hardware error ({what}): not driven"
+                )
+        self.configure(torque_on=torque_on)
 
     def _ping(self, servo_id: int) -> int:
         ph = self._ph()
@@ -240,10 +250,43 @@ class DynamixelHead:
         try:
             yield
         except PortError as exc:
-            if self.port is not None:
-                self.port.is_using = False
             self.errors[BusErrorKind.PORT_GONE] += 1
+            self.release_port()
             raise BusError(str(exc), BusErrorKind.PORT_GONE, servo_id) from exc
+
+    # -- losing and regaining the port -------------------------------------------------
+
+    @property
+    def connected(self) -> bool:
+        """False once the port failed (its descriptor is then closed) or was closed."""
+        return self.port is not None
+
+    def release_port(self) -> None:
+        """Close the port's descriptor at once (idempotent). A descriptor held on a
+        vanished adapter would make the kernel give the returning one another name."""
+        port, self.port = self.port, None
+        if port is None:
+            return
+        port.is_using = False
+        try:
+            port.closePort()
+        except Exception as exc:  # noqa: BLE001 - the device is gone: closing must not raise
+            log.debug("closing the failed port %s: %s", self.bus.port, exc)
+
+    def device_present(self) -> bool:
+        """Whether the configured device path exists (URLs always count as present)."""
+        return "://" in self.bus.port or os.path.exists(self.bus.port)
+
+    def reconnect(self, torque_on: bool) -> None:
+        """Reopen the port after it vanished: ping every id and check its model, refuse a
+        servo with a latched hardware error, configure as at start-up (torque on only if
+        ``torque_on``). On any failure the port is closed again and the error raised."""
+        self.release_port()
+        try:
+            self.connect(torque_on=torque_on, refuse_latched=True)
+        except BaseException:
+            self.release_port()
+            raise
 
     def _flush_late_replies(self) -> None:
         """Before a retry: let a late reply arrive and discard it, so that it cannot be
@@ -308,9 +351,10 @@ class DynamixelHead:
                 f"servo id {servo_id}: {name} reads back {back} after writing {value}"
             )
 
-    def configure(self, servo_ids: Sequence[int] | None = None) -> None:
-        """Write and read back the setup registers, then enable torque (and the watchdog),
-        on every axis or on the given servos only (the others keep running)."""
+    def configure(self, servo_ids: Sequence[int] | None = None, *, torque_on: bool = True) -> None:
+        """Write and read back the setup registers, then enable torque (unless
+        ``torque_on`` is False) and the watchdog, on every axis or on the given servos
+        only (the others keep running)."""
         fam = self.family
         for ax in self.axes:
             if servo_ids is not None and ax.cfg.id not in servo_ids:
@@ -343,7 +387,7 @@ class DynamixelHead:
                 self._write_verified(sid, "cw_angle_limit", lo)
                 self._write_verified(sid, "ccw_angle_limit", hi)
             self._write_verified(sid, "status_return_level", self.bus.status_return_level)
-            self._write(sid, "torque_enable", 1)
+            self._write(sid, "torque_enable", 1 if torque_on else 0)
         if not fam.bus_watchdog:
             log.warning(
                 "%s servos have no bus watchdog: if the daemon dies they hold their last goal",
@@ -376,6 +420,17 @@ class DynamixelHead:
 
     def read_state(self) -> HeadState:
         """One bus read of every axis; on failure the last values with ``fresh=False``."""
+        if self.port is None:  # the port is gone (counted once, when it failed)
+            pos, v = self._last
+            return HeadState(
+                pos.copy(),
+                v.copy(),
+                self._last_t,
+                False,
+                False,
+                f"bus port {self.bus.port} is not open",
+                BusErrorKind.PORT_GONE,
+            )
         t0 = self.clock.now_s()
         try:
             if self.family.protocol == 2:
@@ -384,8 +439,10 @@ class DynamixelHead:
                 ticks, vel, alert = self._read_p1()
         except BusError as exc:
             self.errors[exc.kind] += 1
+            if exc.kind is BusErrorKind.PORT_GONE:
+                self.release_port()
             pos, v = self._last
-            return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc))
+            return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc), exc.kind)
         t1 = self.clock.now_s()
         pos = np.array([ax.from_ticks(t) for ax, t in zip(self.axes, ticks, strict=True)])
         v = np.array([ax.from_velocity_units(u) for ax, u in zip(self.axes, vel, strict=True)])

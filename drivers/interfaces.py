@@ -145,8 +145,8 @@ class HeadState:
     """Joint state of an N-axis head at monotonic time ``t_s``.
 
     ``fresh`` is False when the bus read failed and the values are the last known ones;
-    ``error`` then says why. ``alert`` is True when a servo reports a latched hardware
-    error (decode it with the head's ``faults()``).
+    ``error`` then says why and ``error_kind`` how. ``alert`` is True when a servo reports
+    a latched hardware error (decode it with the head's ``faults()``).
     """
 
     positions_rad: FloatArray
@@ -155,6 +155,7 @@ class HeadState:
     fresh: bool
     alert: bool = False
     error: str | None = None
+    error_kind: BusErrorKind | None = None
 
 
 @dataclass(frozen=True)
@@ -199,3 +200,18 @@ class Head(Protocol):
 
     def close(self) -> None:
         """Stop and release the bus."""
+
+
+class Reconnectable(Protocol):
+    """A device whose link can vanish and come back (a USB bus adapter)."""
+
+    @property
+    def connected(self) -> bool:
+        """False once the link failed and its descriptor was closed."""
+
+    def device_present(self) -> bool:
+        """Whether the device path exists again (cheap: no I/O on the link)."""
+
+    def reconnect(self, torque_on: bool) -> None:
+        """Open the link again, check what answers and set it up as at start-up; raises
+        ``ConnectionError`` or ``ValueError`` (the link closed again) if it cannot."""

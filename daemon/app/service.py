@@ -50,6 +50,8 @@ class Daemon:
         self.curve: Any = None
         self._torque_off = False
         self._head_stopped = False
+        self.link: Any = None  # the bus reconnect state machine (a Reconnector)
+        self._resume_clears_fault = False
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -92,6 +94,10 @@ class Daemon:
         )
         self.rig.loop.on_tick = self.reporter.on_tick
         self.rig.behaviour.on_event = self.reporter.on_event
+        from foveate.daemon.core.reconnect import Reconnector
+
+        self.link = Reconnector(self.rig.head)
+        self.reporter.link = self.link
 
     def run(
         self,
@@ -103,11 +109,46 @@ class Daemon:
         self._loop_thread = threading.get_ident()
 
         def slack(s: float) -> None:
+            self._link_step()
             self._drain()
             if on_slack is not None:
                 on_slack(s)
 
         self.rig.loop.run(self.stop_event.is_set, duration_s=duration_s, on_slack=slack)
+
+    def _link_step(self) -> None:
+        """Between ticks: lost bus → event; returned bus → reconnected, then back to
+        where it was (``bus.reconnect``) or FAULT until ``resume``."""
+        from foveate.daemon.core.reconnect import LinkEvent
+
+        link, loop = self.link, self.rig.loop
+        if link is None:
+            return
+        link.torque_on = not self._torque_off
+        event = link.step(loop.clock.now_s())
+        if event is None:
+            return
+        if event is LinkEvent.LOST:
+            self._resume_clears_fault = False
+            self._event(event.value, reason=loop.fault_reason, port=self.cfg.bus.port)
+        elif event is LinkEvent.FAILED:
+            loop.fault_reason = f"bus reconnect failed: {link.message}"
+            self._event(event.value, reason=link.message, next_attempt_s=link.backoff_s())
+        else:
+            self._event(event.value, port=self.cfg.bus.port, attempts=link.attempts)
+            if not self.cfg.bus.reconnect:
+                loop.fault_reason = "bus reconnected: send resume to continue"
+                self._resume_clears_fault = True
+                return
+            self._after_reconnect()
+
+    def _after_reconnect(self) -> None:
+        loop = self.rig.loop
+        if loop.behaviour.state is State.FAULT:
+            loop.clear_fault()
+        self._resume_clears_fault = False
+        if self.cfg.bus.home_after_reconnect and not self._torque_off:
+            self.rig.head.command_position(loop.s.home_rad)
 
     def stop_head(self, torque_off: bool = False) -> None:
         """Stop the head (hold, or torque off) and confirm it stands still."""
@@ -190,6 +231,8 @@ class Daemon:
         return {"paused": True}
 
     def resume(self) -> dict[str, Any]:
+        if self._resume_clears_fault and self.link is not None and self.link.link.connected:
+            self._after_reconnect()
         if self._torque_off:
             self.rig.head.torque(True)  # holds where it is (goal = present position)
             self._torque_off = False

@@ -102,6 +102,12 @@ class BusSection:
         0.02, "pursuit goal lead: goal = position + velocity * lead", min=0.001, max=0.2
     )
     wire_model: bool = key(False, "simulated bus only: model wire time at the baud rate")
+    reconnect: bool = key(
+        True,
+        "when a vanished bus port returns, reconnect and resume on its own "
+        "(false: stay in FAULT until the resume command)",
+    )
+    home_after_reconnect: bool = key(False, "home the head after the bus reconnected")
 
 
 @dataclass(frozen=True)

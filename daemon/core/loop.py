@@ -35,7 +35,7 @@ from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
-from foveate.drivers.interfaces import Clock, Head, HeadState
+from foveate.drivers.interfaces import BusErrorKind, Clock, Head, HeadState
 
 log = logging.getLogger(__name__)
 
@@ -168,14 +168,16 @@ class TrackingLoop:
         else:
             self._failures += 1
             self.stats.bus_read_failures += 1
+        port_gone = not state.fresh and state.error_kind is BusErrorKind.PORT_GONE
         if self.behaviour.state is not State.FAULT and (
-            state.alert or self._failures >= self.s.fault_after_failures
+            state.alert or port_gone or self._failures >= self.s.fault_after_failures
         ):
-            reason = (
-                "servo hardware error (alert)"
-                if state.alert
-                else (f"{self._failures} consecutive bus read failures: {state.error}")
-            )
+            if state.alert:
+                reason = "servo hardware error (alert)"
+            elif port_gone:
+                reason = f"bus port gone: {state.error}"
+            else:
+                reason = f"{self._failures} consecutive bus read failures: {state.error}"
             self._enter_fault(t, reason)
 
         res = self.perception.take()

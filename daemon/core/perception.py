@@ -47,6 +47,11 @@ class Perception:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
+    @property
+    def last_capture_s(self) -> float:
+        """Capture time of the newest frame taken so far (``-inf`` before the first)."""
+        return self._last_t
+
     def start(self) -> None:
         self.source.start()
         if self.threaded and self._thread is None:

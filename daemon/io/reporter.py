@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 from typing import Any
@@ -45,6 +46,7 @@ class StatusReporter:
         self._next_status = -math.inf
         self._next_snapshot = -math.inf
         self.last: dict[str, Any] | None = None
+        self.link: Any = None  # the daemon's bus Reconnector, if any
 
     def message(self, rec: TickRecord) -> dict[str, Any]:
         loop = self.loop
@@ -88,12 +90,17 @@ class StatusReporter:
                 "overruns": loop.stats.overruns,
                 "ticks": loop.stats.ticks,
             },
-            "bus": {"errors": int(sum(errors.values())), "by_kind": dict(errors)},
+            "bus": {
+                "errors": int(sum(errors.values())),
+                "by_kind": dict(errors),
+                "link": "connected" if self.link is None else self.link.state.value,
+            },
             "faults": faults,
             "camera": {
                 "frames": loop.perception.frames,
                 "stale_frames": loop.stats.stale_frames,
                 "repeated_frames": loop.perception.repeated + loop.perception.out_of_order,
+                "state": camera_state(loop, rec.t_s).value,
             },
             "status_dropped": 0 if self.publisher is None else self.publisher.dropped,
         }
@@ -123,6 +130,23 @@ class StatusReporter:
     def publish_event(self, kind: str, **fields: Any) -> None:
         if self.publisher is not None:
             self.publisher.publish("event", {"schema": "foveate.event/1", "kind": kind, **fields})
+
+
+class CameraState(enum.StrEnum):
+    """The status's ``camera.state``."""
+
+    OK = "ok"  # frames newer than loop.stale_s
+    STALE = "stale"  # the source is open but its newest frame is too old
+    RECONNECTING = "reconnecting"  # the source is closed and being reopened
+
+
+def camera_state(loop: TrackingLoop, now_s: float) -> CameraState:
+    """How the camera is doing at ``now_s``: see :class:`CameraState`."""
+    if getattr(loop.perception.source, "is_open", True) is False:
+        return CameraState.RECONNECTING
+    if now_s - loop.perception.last_capture_s > loop.s.stale_s:
+        return CameraState.STALE
+    return CameraState.OK
 
 
 def image_error_px(rig: str, target_px: Any, desired_px: Any) -> float:
