@@ -18,6 +18,7 @@ import logging
 import os
 import re
 import socket
+import termios
 import time
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,15 @@ class PortHandler(_SdkPortHandler):
         self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True
+
+    def clearPort(self) -> None:
+        """Discard unread input; a vanished device (``termios.error``) is a PortError."""
+        try:
+            self.ser.reset_input_buffer()
+        except (serial.SerialException, OSError, termios.error) as exc:
+            self.is_open = False
+            self.is_using = False  # the SDK clears it only on a normal return
+            raise PortError(f"serial port {self.port_name!r} failed: {exc}") from exc
 
     def getCFlagBaud(self, baudrate: int) -> int:
         # Any positive rate: pyserial and the emulator take custom rates.
