@@ -20,6 +20,7 @@ import contextlib
 import logging
 import math
 import os
+import termios
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -251,7 +252,7 @@ class DynamixelHead:
             yield
         except PortError as exc:
             self.errors[BusErrorKind.PORT_GONE] += 1
-            self.release_port()
+            self._release_if_gone()
             raise BusError(str(exc), BusErrorKind.PORT_GONE, servo_id) from exc
 
     # -- losing and regaining the port -------------------------------------------------
@@ -272,6 +273,23 @@ class DynamixelHead:
             port.closePort()
         except Exception as exc:  # noqa: BLE001 - the device is gone: closing must not raise
             log.debug("closing the failed port %s: %s", self.bus.port, exc)
+
+    def _release_if_gone(self) -> None:
+        """After a port error: close the port if the device vanished (its path is gone or
+        its descriptor fails, as a hung-up tty does); a transient error keeps it open."""
+        port = self.port
+        if port is None:
+            return
+        port.is_using = False
+        fd = getattr(port.ser, "fd", None)
+        gone = not self.device_present()
+        if not gone and isinstance(fd, int):
+            try:
+                termios.tcgetattr(fd)
+            except (termios.error, OSError):
+                gone = True
+        if gone:
+            self.release_port()
 
     def device_present(self) -> bool:
         """Whether the configured device path exists (URLs always count as present)."""
@@ -439,10 +457,13 @@ class DynamixelHead:
                 ticks, vel, alert = self._read_p1()
         except BusError as exc:
             self.errors[exc.kind] += 1
+            kind: BusErrorKind | None = exc.kind
             if exc.kind is BusErrorKind.PORT_GONE:
-                self.release_port()
+                self._release_if_gone()
+                if self.port is not None:
+                    kind = None  # a transient port error: the port stays open
             pos, v = self._last
-            return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc), exc.kind)
+            return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc), kind)
         t1 = self.clock.now_s()
         pos = np.array([ax.from_ticks(t) for ax, t in zip(self.axes, ticks, strict=True)])
         v = np.array([ax.from_velocity_units(u) for ax, u in zip(self.axes, vel, strict=True)])
@@ -645,6 +666,30 @@ class DynamixelHead:
             for bit, name in table.items():
                 if bits & (1 << bit) and name in Fault._value2member_map_:
                     out.append((sid, Fault(name)))
+        return out
+
+    def lost_ram(self, torque_expected: bool = True) -> list[int]:
+        """Ids of servos that lost their RAM area (a power cycle): Torque Enable reads 0
+        although torque is expected on, or (Protocol 2.0, watchdog configured) the Bus
+        Watchdog reads 0. One or two reads per servo."""
+        out: list[int] = []
+        dog = self.family.bus_watchdog and self.bus.watchdog_ms > 0
+        for sid in self.ids:
+            torque_lost = torque_expected and self._read(sid, "torque_enable") == 0
+            if torque_lost or (dog and self._read(sid, "bus_watchdog") == 0):
+                out.append(sid)
+        return out
+
+    def input_voltages_v(self) -> dict[int, tuple[float, float, float]]:
+        """Per servo id: (present input voltage, min limit, max limit), volts."""
+        name = "present_input_voltage" if self.family.protocol == 2 else "present_voltage"
+        out: dict[int, tuple[float, float, float]] = {}
+        for sid in self.ids:
+            out[sid] = (
+                self._read(sid, name) / 10.0,
+                self._read(sid, "min_voltage_limit") / 10.0,
+                self._read(sid, "max_voltage_limit") / 10.0,
+            )
         return out
 
     def watchdog_expired(self) -> list[int]:

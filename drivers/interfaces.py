@@ -145,7 +145,8 @@ class HeadState:
     """Joint state of an N-axis head at monotonic time ``t_s``.
 
     ``fresh`` is False when the bus read failed and the values are the last known ones;
-    ``error`` then says why and ``error_kind`` how. ``alert`` is True when a servo reports
+    ``error`` then says why, and ``error_kind`` is ``PORT_GONE`` when the port vanished
+    (its descriptor is then closed). ``alert`` is True when a servo reports
     a latched hardware error (decode it with the head's ``faults()``).
     """
 

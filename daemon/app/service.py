@@ -110,6 +110,7 @@ class Daemon:
 
         def slack(s: float) -> None:
             self._link_step()
+            self._servo_step()
             self._drain()
             if on_slack is not None:
                 on_slack(s)
@@ -141,6 +142,70 @@ class Daemon:
                 self._resume_clears_fault = True
                 return
             self._after_reconnect()
+
+    def _servo_step(self) -> None:
+        """Between ticks: a servo that lost its RAM while silent (a power cycle) is
+        reconfigured; a FAULT from a servo's alert gets a reason naming the servo."""
+        from foveate.daemon.core.loop import ALERT_REASON, FaultKind
+
+        loop, head = self.rig.loop, self.rig.head
+        if not getattr(head, "connected", True) or not hasattr(head, "lost_ram"):
+            return
+        if loop.bus_recovered:
+            loop.bus_recovered = False
+            try:
+                ids = head.lost_ram(torque_expected=not self._torque_off)
+                if ids:
+                    self._event("servo_power_cycled", ids=ids)
+                    head.configure(ids, torque_on=not self._torque_off)
+                    if loop.fault_kind is FaultKind.READ_FAILURES:
+                        loop.clear_fault()
+            except (ConnectionError, ValueError) as exc:
+                log.warning("checking the servos after bus failures: %s", exc)
+        if loop.fault_kind is FaultKind.ALERT and loop.fault_reason == ALERT_REASON:
+            try:
+                loop.fault_reason = self._describe_alert()
+            except (ConnectionError, ValueError) as exc:
+                loop.fault_reason = f"{ALERT_REASON}; could not read the servos: {exc}"
+            self._event("fault", reason=loop.fault_reason)
+
+    def _describe_alert(self) -> str:
+        from foveate.daemon.core.loop import ALERT_REASON
+
+        head = self.rig.head
+        faults = head.faults()
+        volts = head.input_voltages_v()
+        parts = []
+        for sid, fault in faults:
+            text = f"servo id {sid}: {fault.value}"
+            if fault.value == "input_voltage" and sid in volts:
+                v, lo, hi = volts[sid]
+                text += f" (input {v:.1f} V, allowed [{lo:.1f}, {hi:.1f}] V)"
+            parts.append(text)
+        return "; ".join(parts) or ALERT_REASON
+
+    def _clear_alert(self) -> None:
+        """On resume after an alert: only input-voltage errors, the voltage back in range:
+        reboot those servos (which clears the latch) and leave FAULT."""
+        head = self.rig.head
+        faults = head.faults()
+        other = [(sid, f) for sid, f in faults if f.value != "input_voltage"]
+        if other:
+            raise CommandError(
+                "; ".join(f"servo id {sid}: {f.value}" for sid, f in other)
+                + ": reboot the servo (reboot_servo) after dealing with the cause"
+            )
+        volts = head.input_voltages_v()
+        for sid in sorted({sid for sid, _ in faults}):
+            v, lo, hi = volts[sid]
+            if not lo <= v <= hi:
+                raise CommandError(
+                    f"servo id {sid}: input voltage {v:.1f} V is still outside "
+                    f"[{lo:.1f}, {hi:.1f}] V"
+                )
+            head.reboot(sid)
+        self.rig.loop.clear_fault()
+        self._event("fault_cleared", ids=sorted({sid for sid, _ in faults}))
 
     def _after_reconnect(self) -> None:
         loop = self.rig.loop
@@ -231,6 +296,10 @@ class Daemon:
         return {"paused": True}
 
     def resume(self) -> dict[str, Any]:
+        from foveate.daemon.core.loop import FaultKind
+
+        if self.rig.loop.fault_kind is FaultKind.ALERT and hasattr(self.rig.head, "faults"):
+            self._clear_alert()
         if self._resume_clears_fault and self.link is not None and self.link.link.connected:
             self._after_reconnect()
         if self._torque_off:

@@ -49,6 +49,20 @@ class CommandMode(enum.StrEnum):
     STOP = "stop"  # stopped by a fault
 
 
+#: The FAULT reason of a servo alert (the daemon then names the servo and the error).
+ALERT_REASON = "servo hardware error (alert)"
+
+
+class FaultKind(enum.StrEnum):
+    """Why the loop entered FAULT."""
+
+    ALERT = "alert"  # a servo reports a latched hardware error
+    PORT_GONE = "port_gone"  # the bus adapter vanished
+    READ_FAILURES = "read_failures"  # consecutive failed bus reads
+    WRITE_FAILED = "write_failed"  # a command could not be written
+    INTERNAL = "internal"  # a tick raised
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """The loop's parameters (radians and seconds; built from the config)."""
@@ -149,7 +163,9 @@ class TrackingLoop:
         self._last_command: dict[str, Any] = {"mode": CommandMode.NONE}
         self._failures = 0
         self.fault_reason: str | None = None
+        self.fault_kind: FaultKind | None = None
         self.last_record: TickRecord | None = None
+        self.bus_recovered = False  # set when reads succeed again after failures
 
     # -- one tick ----------------------------------------------------------------------
 
@@ -164,6 +180,8 @@ class TrackingLoop:
             self.history.add(state.t_s, state.positions_rad, state.velocities_rad_s)
             if self._failures >= self.s.fault_after_failures // 2 + 1:
                 self._rearm()  # long enough silent for the servos' watchdog to expire
+            if self._failures:
+                self.bus_recovered = True  # the daemon checks the servos between ticks
             self._failures = 0
         else:
             self._failures += 1
@@ -173,12 +191,13 @@ class TrackingLoop:
             state.alert or port_gone or self._failures >= self.s.fault_after_failures
         ):
             if state.alert:
-                reason = "servo hardware error (alert)"
+                kind, reason = FaultKind.ALERT, ALERT_REASON
             elif port_gone:
-                reason = f"bus port gone: {state.error}"
+                kind, reason = FaultKind.PORT_GONE, f"bus port gone: {state.error}"
             else:
+                kind = FaultKind.READ_FAILURES
                 reason = f"{self._failures} consecutive bus read failures: {state.error}"
-            self._enter_fault(t, reason)
+            self._enter_fault(t, reason, kind)
 
         res = self.perception.take()
         seen = self._ingest(res, t)
@@ -311,7 +330,7 @@ class TrackingLoop:
             if action is not Action.SEARCH:
                 self._search_t0 = None
         except ConnectionError as exc:  # the bus failed while writing
-            self._enter_fault(inp.t_s, f"bus write failed: {exc}")
+            self._enter_fault(inp.t_s, f"bus write failed: {exc}", FaultKind.WRITE_FAILED)
         except ValueError as exc:  # a singular configuration: hold still
             self.stats.singular += 1
             log.debug("control law refused: %s", exc)
@@ -336,7 +355,7 @@ class TrackingLoop:
 
     # -- faults and stopping -------------------------------------------------------------
 
-    def _enter_fault(self, t: float, reason: str) -> None:
+    def _enter_fault(self, t: float, reason: str, kind: FaultKind = FaultKind.INTERNAL) -> None:
         # Motion stops first, then the state changes and the event goes out.
         try:
             self.head.stop()
@@ -349,6 +368,7 @@ class TrackingLoop:
         self._saccade_goal = None
         self._last_command = {"mode": CommandMode.STOP}
         self.fault_reason = reason
+        self.fault_kind = kind
         self.behaviour.fault(t, reason)
         log.error("FAULT: %s", reason)
 
@@ -356,6 +376,7 @@ class TrackingLoop:
         """Leave FAULT after the cause was dealt with (e.g. a servo rebooted)."""
         self._failures = 0
         self.fault_reason = None
+        self.fault_kind = None
         self.controller.reset()
         self.behaviour.reset(self.clock.now_s(), "fault cleared")
 
@@ -410,7 +431,9 @@ class TrackingLoop:
                 except Exception as exc:  # noqa: BLE001 - never leave the loop moving
                     log.exception("tick failed")
                     if self.behaviour.state is not State.FAULT:
-                        self._enter_fault(self.clock.now_s(), f"internal error: {exc!r}")
+                        self._enter_fault(
+                            self.clock.now_s(), f"internal error: {exc!r}", FaultKind.INTERNAL
+                        )
                 k += 1
                 slack = t0 + k * period - self.clock.now_s()
                 if slack > 0.002 and gc.get_count()[0] > 700:

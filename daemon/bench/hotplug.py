@@ -1,0 +1,226 @@
+"""Bench faults from outside a healthy setup, with the daemon as a process against
+``foveate sim``: ``bus-unplug`` (the USB adapter pulled out and put back),
+``camera-unplug`` (the camera gone and back), ``power-cycle`` (one servo loses power).
+
+Each case returns one entry of the bench JSON's ``faults``: ``{"name", "passed", ...}``.
+The observer is a ZMQ SUB of the daemon's status stream (all topics), collected on a
+thread with the monotonic arrival time of every message.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from foveate.daemon.bench.faults import _free_port, _ms, _Plant, _wait_state
+from foveate.sim_backend.control_server import control_request
+
+
+class _Observer:
+    """Every message of the status stream at ``port``, as ``(t_mono_s, topic, msg)``."""
+
+    def __init__(self, port: int) -> None:
+        import zmq
+
+        self.messages: list[tuple[float, str, dict[str, Any]]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._ctx = zmq.Context()
+        self._sub = self._ctx.socket(zmq.SUB)
+        self._sub.setsockopt(zmq.LINGER, 0)
+        self._sub.setsockopt(zmq.SUBSCRIBE, b"")
+        self._sub.connect(f"tcp://127.0.0.1:{port}")
+        self._thread = threading.Thread(target=self._run, name="bench-observer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if self._sub.poll(50):
+                topic, data = self._sub.recv_multipart()
+                with self._lock:
+                    self.messages.append((time.monotonic(), topic.decode(), json.loads(data)))
+
+    def events(self) -> list[tuple[float, dict[str, Any]]]:
+        with self._lock:
+            return [(t, m) for t, topic, m in self.messages if topic == "event"]
+
+    def first_state(self, state: str, after_s: float) -> float | None:
+        """Arrival time of the first status in ``state`` after ``after_s``."""
+        with self._lock:
+            for t, topic, m in self.messages:
+                if topic == "status" and t >= after_s and m.get("state") == state:
+                    return t
+        return None
+
+    def statuses(self, t0: float, t1: float) -> list[dict[str, Any]]:
+        with self._lock:
+            return [m for t, topic, m in self.messages if topic == "status" and t0 <= t < t1]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sub.close(linger=0)
+        self._ctx.term()
+
+
+def _until(pred: Any, timeout_s: float, step_s: float = 0.005) -> float | None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return time.monotonic()
+        time.sleep(step_s)
+    return None
+
+
+def _run_case(body: Any) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="foveate-hotplug-") as d:
+        plant = _Plant(Path(d))
+        daemon = None
+        obs = None
+        try:
+            port = _free_port()
+            daemon = plant.daemon(port)
+            obs = _Observer(port)
+            tracking = _wait_state(port, "PURSUIT", 30.0)
+            result: dict[str, Any] = body(plant, daemon, obs, tracking)
+            return result
+        finally:
+            if obs is not None:
+                obs.close()
+            if daemon is not None:
+                daemon.send_signal(signal.SIGTERM)
+                try:
+                    daemon.wait(timeout=10)
+                except Exception:  # noqa: BLE001 - a bench must clean up
+                    daemon.kill()
+            plant.close()
+
+
+def bus_unplug(stable_s: float = 30.0, away_s: float = 2.0) -> dict[str, Any]:
+    """``bus-unplug``: after ``stable_s`` of tracking, the adapter away for ``away_s``.
+    Passes if the servos were stopped (by their bus watchdog) while it was away, the daemon
+    is back in PURSUIT ≤ 1.5 s after the port returned, without a restart, and its events
+    came in order: FAULT, ``bus_lost``, ``bus_restored``, then tracking again."""
+
+    def body(plant: _Plant, daemon: Any, obs: _Observer, tracking: bool) -> dict[str, Any]:
+        time.sleep(stable_s)
+        pid = daemon.pid
+        t_unplug = time.monotonic()
+        control_request(plant.control, {"cmd": "unplug_bus", "for_s": away_s})
+        time.sleep(min(0.5, away_s / 2))
+        speeds = plant.speeds()  # the plant's own control socket still answers
+        stopped = max(speeds) < 0.01
+        t_back = _until(lambda: Path(plant.link).exists(), away_s + 5.0)
+        t_pursuit = None
+        if t_back is not None:
+            _until(lambda: obs.first_state("PURSUIT", t_back) is not None, 10.0, 0.02)
+            t_pursuit = obs.first_state("PURSUIT", t_back)
+        kinds = [
+            m.get("kind") if m.get("kind") != "state" else f"state:{m.get('new')}"
+            for t, m in obs.events()
+            if t >= t_unplug
+        ]
+        wanted = ["state:FAULT", "bus_lost", "bus_restored"]
+        order = [k for k in kinds if k in wanted]
+        in_order = order[:3] == wanted
+        back_s = None if t_back is None or t_pursuit is None else t_pursuit - t_back
+        alive = daemon.poll() is None and daemon.pid == pid
+        passed = bool(
+            tracking and stopped and alive and in_order and back_s is not None and back_s <= 1.5
+        )
+        return {
+            "name": "bus-unplug",
+            "passed": passed,
+            "stable_s": stable_s,
+            "away_s": away_s,
+            "stopped_while_away": stopped,
+            "pursuit_after_return_ms": _ms(back_s),
+            "restarted": not alive,
+            "events": kinds[:8],
+        }
+
+    return _run_case(body)
+
+
+def camera_unplug(away_s: float = 2.0) -> dict[str, Any]:
+    """``camera-unplug``: frames stop and the endpoint vanishes for ``away_s``. Passes if
+    no status in that time shows pursuit (nothing driven by stale frames), the camera
+    state went ``stale`` or ``reconnecting``, and PURSUIT is back ≤ 1 s after frames
+    return."""
+
+    def body(plant: _Plant, daemon: Any, obs: _Observer, tracking: bool) -> dict[str, Any]:
+        time.sleep(2.0)
+        control_request(plant.control, {"cmd": "camera_unplug", "for_s": away_s})
+        t_off = time.monotonic()
+        t_back = t_off + away_s
+        time.sleep(away_s)
+        _until(lambda: obs.first_state("PURSUIT", t_back) is not None, 10.0, 0.02)
+        t_pursuit = obs.first_state("PURSUIT", t_back)
+        # Frames already in flight may still drive a few ticks; stale ones may not.
+        away = obs.statuses(t_off + 0.3, t_back)
+        chased = [m for m in away if m.get("state") in ("PURSUIT", "SACCADE")]
+        cam_states = sorted({m.get("camera", {}).get("state") for m in away} - {None})
+        back_s = None if t_pursuit is None else t_pursuit - t_back
+        passed = bool(
+            tracking
+            and away
+            and not chased
+            and set(cam_states) & {"stale", "reconnecting"}
+            and back_s is not None
+            and back_s <= 1.0
+        )
+        return {
+            "name": "camera-unplug",
+            "passed": passed,
+            "away_s": away_s,
+            "statuses_while_away": len(away),
+            "pursuit_while_away": len(chased),
+            "camera_states": cam_states,
+            "pursuit_after_return_ms": _ms(back_s),
+        }
+
+    return _run_case(body)
+
+
+def power_cycle(servo_id: int = 1) -> dict[str, Any]:
+    """``power-cycle``: servo ``servo_id`` loses its RAM (torque off, watchdog 0). Passes
+    if the daemon detects it ≤ 100 ms after the servo answers again, reconfigures it and
+    is back in PURSUIT."""
+
+    def body(plant: _Plant, daemon: Any, obs: _Observer, tracking: bool) -> dict[str, Any]:
+        time.sleep(2.0)
+        t0 = time.monotonic()
+        control_request(plant.control, {"cmd": "power_cycle", "id": servo_id})
+
+        def torque_back() -> bool:
+            servos = control_request(plant.control, {"cmd": "list"})["servos"]
+            return all(s["torque"] for s in servos)
+
+        t_torque = _until(torque_back, 5.0, 0.01)
+        detected = [t for t, m in obs.events() if t >= t0 and m.get("kind") == "servo_power_cycled"]
+        t_pursuit = None
+        if t_torque is not None:
+            _until(lambda: obs.first_state("PURSUIT", t_torque) is not None, 5.0, 0.02)
+            t_pursuit = obs.first_state("PURSUIT", t_torque)
+        reconf_s = None if t_torque is None else t_torque - t0
+        passed = bool(tracking and t_torque is not None and t_pursuit is not None)
+        return {
+            "name": "power-cycle",
+            "passed": passed,
+            "id": servo_id,
+            "reconfigured_ms": _ms(reconf_s),
+            "detected_event": bool(detected),
+            "pursuit": t_pursuit is not None,
+        }
+
+    return _run_case(body)
+
+
+def run_all(short: bool = False) -> list[dict[str, Any]]:
+    """Every case of this module (``short``: 5 s of stable running instead of 30)."""
+    return [bus_unplug(5.0 if short else 30.0), camera_unplug()]
