@@ -116,6 +116,9 @@ X_SERIES = _family(
         "moving",
         "present_velocity",
         "present_position",
+        "max_voltage_limit",
+        "min_voltage_limit",
+        "present_input_voltage",
     ),
     bus_watchdog=True,
 )
@@ -134,6 +137,9 @@ _P1_REGISTERS = (
     "present_position",
     "present_speed",
     "moving",
+    "min_voltage_limit",
+    "max_voltage_limit",
+    "present_voltage",
 )
 
 AX_12A = _family("AX-12A", ("AX-12A",), _P1_REGISTERS, bus_watchdog=False)

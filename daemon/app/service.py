@@ -109,8 +109,11 @@ class Daemon:
         self._loop_thread = threading.get_ident()
 
         def slack(s: float) -> None:
-            self._link_step()
-            self._servo_step()
+            for step in (self._link_step, self._servo_step):
+                try:
+                    step()
+                except Exception:  # noqa: BLE001 - between ticks, never end the loop
+                    log.exception("%s failed", step.__name__)
             self._drain()
             if on_slack is not None:
                 on_slack(s)

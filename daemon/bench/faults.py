@@ -337,6 +337,7 @@ class _Plant:
             f"[camera]\nsource = 'zmq+{self.frames}'\n"
             f"[status]\nendpoint = 'tcp://127.0.0.1:{status_port}'\n{status_extra}"
             f"[commands]\nendpoint = 'ipc://{self.tmp}/commands'\n"
+            "reply_timeout_s = 3.0\n"  # a resume may reboot a servo (0.5 s of boot)
         )
         return subprocess.Popen(
             [self.python, "-m", "foveate.daemon", "run", "--config", str(cfg), "--quiet"],

@@ -19,6 +19,7 @@ from typing import Any
 
 from foveate.daemon.bench.faults import _free_port, _ms, _Plant, _wait_state
 from foveate.sim_backend.control_server import control_request
+from foveate.sim_backend.servo import REBOOT_DURATION_S
 
 
 class _Observer:
@@ -189,8 +190,9 @@ def camera_unplug(away_s: float = 2.0) -> dict[str, Any]:
 
 def power_cycle(servo_id: int = 1) -> dict[str, Any]:
     """``power-cycle``: servo ``servo_id`` loses its RAM (torque off, watchdog 0). Passes
-    if the daemon detects it ≤ 100 ms after the servo answers again, reconfigures it and
-    is back in PURSUIT."""
+    if the daemon has it reconfigured (torque back on, observed by polling the emulator
+    every 10 ms) ≤ 100 ms after the servo answers again (its boot time after the power
+    cycle), reported the event, and is back in PURSUIT."""
 
     def body(plant: _Plant, daemon: Any, obs: _Observer, tracking: bool) -> dict[str, Any]:
         time.sleep(2.0)
@@ -202,18 +204,25 @@ def power_cycle(servo_id: int = 1) -> dict[str, Any]:
             return all(s["torque"] for s in servos)
 
         t_torque = _until(torque_back, 5.0, 0.01)
+        t_answers = t0 + REBOOT_DURATION_S  # the emulated servo is silent while it boots
         detected = [t for t, m in obs.events() if t >= t0 and m.get("kind") == "servo_power_cycled"]
         t_pursuit = None
         if t_torque is not None:
             _until(lambda: obs.first_state("PURSUIT", t_torque) is not None, 5.0, 0.02)
             t_pursuit = obs.first_state("PURSUIT", t_torque)
-        reconf_s = None if t_torque is None else t_torque - t0
-        passed = bool(tracking and t_torque is not None and t_pursuit is not None)
+        reconf_s = None if t_torque is None else t_torque - t_answers
+        passed = bool(
+            tracking
+            and reconf_s is not None
+            and reconf_s <= 0.1
+            and detected
+            and t_pursuit is not None
+        )
         return {
             "name": "power-cycle",
             "passed": passed,
             "id": servo_id,
-            "reconfigured_ms": _ms(reconf_s),
+            "reconfigured_after_answer_ms": _ms(reconf_s),
             "detected_event": bool(detected),
             "pursuit": t_pursuit is not None,
         }
@@ -221,6 +230,77 @@ def power_cycle(servo_id: int = 1) -> dict[str, Any]:
     return _run_case(body)
 
 
+def _command(plant: _Plant, request: dict[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
+    """One request on the daemon's command channel (``ipc://<tmp>/commands``)."""
+    from foveate.daemon.cli.cmd import send_request
+
+    _command.n += 1  # type: ignore[attr-defined]
+    request = {"id": str(_command.n), **request}  # type: ignore[attr-defined]
+    reply = send_request(
+        f"ipc://{plant.tmp}/commands", json.dumps(request).encode(), timeout_s=timeout_s
+    )
+    return reply if reply is not None else {"ok": False, "error": "no reply"}
+
+
+_command.n = 0  # type: ignore[attr-defined]
+
+
+def brownout(servo_id: int = 1, volts: float = 7.0, for_s: float = 1.0) -> dict[str, Any]:
+    """``brownout``: servo ``servo_id``'s supply at ``volts`` for ``for_s``. Passes if the
+    daemon enters FAULT naming the servo and the voltage with the head stopped, refuses
+    ``resume`` while the voltage is low, and resumes tracking on ``resume`` after."""
+
+    def body(plant: _Plant, daemon: Any, obs: _Observer, tracking: bool) -> dict[str, Any]:
+        time.sleep(2.0)
+        t0 = time.monotonic()
+        control_request(
+            plant.control, {"cmd": "brownout", "id": servo_id, "volts": volts, "for_s": for_s}
+        )
+        _until(lambda: obs.first_state("FAULT", t0) is not None, 3.0, 0.01)
+        t_fault = obs.first_state("FAULT", t0)
+        early = _command(plant, {"cmd": "resume"})
+        time.sleep(0.3)
+        stopped = max(plant.speeds()) < 0.01
+        reasons: list[str] = []
+        _until(lambda: bool(obs.statuses(t0, time.monotonic())), 1.0)
+        for m in obs.statuses(t0, time.monotonic()):
+            reasons += m.get("faults", [])
+        named = any(f"servo id {servo_id}" in r and " V" in r for r in reasons)
+        time.sleep(max(0.0, t0 + for_s + 0.2 - time.monotonic()))
+        late = _command(plant, {"cmd": "resume"})
+        t_resume = time.monotonic()
+        _until(lambda: obs.first_state("PURSUIT", t_resume) is not None, 5.0, 0.02)
+        back = obs.first_state("PURSUIT", t_resume) is not None
+        passed = bool(
+            tracking
+            and t_fault is not None
+            and stopped
+            and named
+            and not early.get("ok", False)
+            and late.get("ok", False)
+            and back
+        )
+        return {
+            "name": "brownout",
+            "passed": passed,
+            "id": servo_id,
+            "volts": volts,
+            "fault_ms": _ms(None if t_fault is None else t_fault - t0),
+            "reason": next((r for r in reasons if "servo id" in r), reasons[:1]),
+            "stopped": stopped,
+            "resume_while_low": early,
+            "resume_after": late,
+            "pursuit_after_resume": back,
+        }
+
+    return _run_case(body)
+
+
 def run_all(short: bool = False) -> list[dict[str, Any]]:
     """Every case of this module (``short``: 5 s of stable running instead of 30)."""
-    return [bus_unplug(5.0 if short else 30.0), camera_unplug()]
+    return [
+        bus_unplug(5.0 if short else 30.0),
+        camera_unplug(),
+        brownout(),
+        power_cycle(),
+    ]

@@ -67,6 +67,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from foveate.daemon.bench.faults import run_all
 
         faults = run_all(short=args.short)
+        if not args.short:  # process-level, like the signal cases of run_all
+            from foveate.daemon.bench import hotplug
+
+            faults += hotplug.run_all()
         for f in faults:
             print(f"fault case {f['name']}: {'passed' if f['passed'] else 'FAILED'}  {f}")
     realtime: list[dict[str, Any]] = []
