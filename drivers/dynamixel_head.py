@@ -220,6 +220,7 @@ class DynamixelHead:
                     f"servo id {ax.cfg.id} ({ax.cfg.name}): expected {ax.cfg.model} "
                     f"(model number {expected}), found {found}"
                 )
+        self._stop_if_moving()
         if refuse_latched:
             latched = self.faults()
             if latched:
@@ -229,6 +230,14 @@ class DynamixelHead:
                     f"servo id {ids[0]} has a latched hardware error ({what}): not driven"
                 )
         self.configure(torque_on=torque_on)
+
+    def _stop_if_moving(self) -> None:
+        """Servos still moving when the daemon starts (a killed predecessor's last goal,
+        before their watchdog fires) are held where they are before anything else."""
+        state = self.read_state()
+        if state.fresh and float(np.max(np.abs(state.velocities_rad_s))) > 0.02:
+            log.warning("servos are moving at start-up (a previous daemon?): stopping them")
+            self._hold(state.positions_rad)
 
     def _ping(self, servo_id: int) -> int:
         ph = self._ph()

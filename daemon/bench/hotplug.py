@@ -1,6 +1,8 @@
 """Bench faults from outside a healthy setup, with the daemon as a process against
 ``foveate sim``: ``bus-unplug`` (the USB adapter pulled out and put back),
-``camera-unplug`` (the camera gone and back), ``power-cycle`` (one servo loses power).
+``camera-unplug`` (the camera gone and back), ``brownout`` (one servo's supply sags),
+``power-cycle`` (one servo loses power), ``restart-after-sigkill`` (the daemon killed
+and started again).
 
 Each case returns one entry of the bench JSON's ``faults``: ``{"name", "passed", ...}``.
 The observer is a ZMQ SUB of the daemon's status stream (all topics), collected on a
@@ -296,6 +298,39 @@ def brownout(servo_id: int = 1, volts: float = 7.0, for_s: float = 1.0) -> dict[
     return _run_case(body)
 
 
+def restart_after_sigkill() -> dict[str, Any]:
+    """``restart-after-sigkill``: the daemon killed with SIGKILL while tracking (the plant
+    in its own process survives) and started again, as ``Restart=on-failure`` would.
+    Passes if the new process re-acquires the target (PURSUIT) ≤ 2 s after it starts."""
+
+    def body(plant: _Plant, daemon: Any, obs: _Observer, tracking: bool) -> dict[str, Any]:
+        time.sleep(1.0)
+        daemon.send_signal(signal.SIGKILL)
+        daemon.wait(timeout=10)
+        port = _free_port()
+        obs2 = _Observer(port)
+        t_start = time.monotonic()
+        second = plant.daemon(port)
+        try:
+            _until(lambda: obs2.first_state("PURSUIT", t_start) is not None, 30.0, 0.02)
+            t_pursuit = obs2.first_state("PURSUIT", t_start)
+        finally:
+            second.send_signal(signal.SIGTERM)
+            try:
+                second.wait(timeout=10)
+            except Exception:  # noqa: BLE001 - a bench must clean up
+                second.kill()
+            obs2.close()
+        reacquired_s = None if t_pursuit is None else t_pursuit - t_start
+        return {
+            "name": "restart-after-sigkill",
+            "passed": bool(tracking and reacquired_s is not None and reacquired_s <= 2.0),
+            "reacquired_ms": _ms(reacquired_s),
+        }
+
+    return _run_case(body)
+
+
 def run_all(short: bool = False) -> list[dict[str, Any]]:
     """Every case of this module (``short``: 5 s of stable running instead of 30)."""
     return [
@@ -303,4 +338,5 @@ def run_all(short: bool = False) -> list[dict[str, Any]]:
         camera_unplug(),
         brownout(),
         power_cycle(),
+        restart_after_sigkill(),
     ]
