@@ -210,6 +210,8 @@ def _handle(bus: Bus, request: Mapping[str, Any]) -> dict[str, Any]:
         servo = bus.servo(int(request["id"]))
         servo.power_cycle()
         return {"ok": True, "id": servo.id}
+    if cmd in ("unplug_bus", "camera_unplug"):
+        raise ValueError(f"{cmd} is served by the `foveate sim` process only")
     if cmd == "state":
         return {
             "ok": True,

@@ -149,7 +149,7 @@ class Daemon:
     def _servo_step(self) -> None:
         """Between ticks: a servo that lost its RAM while silent (a power cycle) is
         reconfigured; a FAULT from a servo's alert gets a reason naming the servo."""
-        from foveate.daemon.core.loop import ALERT_REASON, FaultKind
+        from foveate.daemon.core.loop import ALERT_REASON, FaultCause
 
         loop, head = self.rig.loop, self.rig.head
         if not getattr(head, "connected", True) or not hasattr(head, "lost_ram"):
@@ -161,11 +161,11 @@ class Daemon:
                 if ids:
                     self._event("servo_power_cycled", ids=ids)
                     head.configure(ids, torque_on=not self._torque_off)
-                    if loop.fault_kind is FaultKind.READ_FAILURES:
+                    if loop.fault_kind is FaultCause.READ_FAILURES:
                         loop.clear_fault()
             except (ConnectionError, ValueError) as exc:
                 log.warning("checking the servos after bus failures: %s", exc)
-        if loop.fault_kind is FaultKind.ALERT and loop.fault_reason == ALERT_REASON:
+        if loop.fault_kind is FaultCause.ALERT and loop.fault_reason == ALERT_REASON:
             try:
                 loop.fault_reason = self._describe_alert()
             except (ConnectionError, ValueError) as exc:
@@ -299,9 +299,9 @@ class Daemon:
         return {"paused": True}
 
     def resume(self) -> dict[str, Any]:
-        from foveate.daemon.core.loop import FaultKind
+        from foveate.daemon.core.loop import FaultCause
 
-        if self.rig.loop.fault_kind is FaultKind.ALERT and hasattr(self.rig.head, "faults"):
+        if self.rig.loop.fault_kind is FaultCause.ALERT and hasattr(self.rig.head, "faults"):
             self._clear_alert()
         if self._resume_clears_fault and self.link is not None and self.link.link.connected:
             self._after_reconnect()

@@ -293,7 +293,7 @@ def _free_port() -> int:
 class _Plant:
     """`foveate sim` in a subprocess, with its control socket, and a daemon to run on it."""
 
-    def __init__(self, tmp: Any) -> None:
+    def __init__(self, tmp: Any, *, wire_model: bool = False) -> None:
         import subprocess
         import sys
 
@@ -302,7 +302,8 @@ class _Plant:
         self.frames = f"ipc://{tmp}/frames"
         self.control = f"{tmp}/control.sock"
         (tmp / "sim.toml").write_text(
-            "[sim]\ntrajectory = 'sinusoid'\n"
+            ("[bus]\nwire_model = true\n" if wire_model else "")
+            + "[sim]\ntrajectory = 'sinusoid'\n"
             "trajectory_params = {pan_amplitude_deg = 10.0, frequency_hz = 0.2}\n"
         )
         self.python = sys.executable
@@ -462,6 +463,45 @@ def _last_status(port: int, seconds: float) -> dict[str, Any]:
         ctx.term()
 
 
+def subscriber_pair(plant: _Plant, n: int, seconds: float, send_thread: bool) -> dict[str, Any]:
+    """One pair of runs on ``plant``: a fresh daemon alone, then one with ``n`` subscribers
+    and a stalled one; the last status of each (``{"alone": ..., "loaded": ...}``)."""
+    import signal
+
+    import zmq
+
+    extra = f"send_thread = {'true' if send_thread else 'false'}\n"
+    results: dict[str, Any] = {}
+    for label in ("alone", "loaded"):
+        port = _free_port()
+        daemon = plant.daemon(port, status_extra=extra)
+        ctx = zmq.Context()
+        socks = []
+        try:
+            _wait_state(port, "PURSUIT", 30.0)
+            if label == "loaded":
+                for i in range(n + 1):
+                    s = ctx.socket(zmq.SUB)
+                    s.setsockopt(zmq.LINGER, 0)
+                    s.setsockopt(zmq.RCVHWM, 1)
+                    s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
+                    s.connect(f"tcp://127.0.0.1:{port}")
+                    socks.append(s)  # the last one never reads: stalled
+            results[label] = _last_status(port, seconds)
+        finally:
+            for s in socks:
+                s.close(linger=0)
+            ctx.term()
+            daemon.send_signal(signal.SIGTERM)
+            daemon.wait(timeout=10)
+    return results
+
+
+def lateness_p99_us(status: dict[str, Any]) -> float:
+    """The loop's lateness p99 a status message carries (NaN if none)."""
+    return float(status.get("loop", {}).get("lateness_p99_us", math.nan))
+
+
 def subscribers(
     n: int = 100, seconds: float = 6.0, pairs: int = 5, send_thread: bool = True
 ) -> dict[str, Any]:
@@ -471,51 +511,20 @@ def subscribers(
     daemon process against the same ``foveate sim``; the ratio is the median of the
     pairs' ratios of lateness p99. ``send_thread`` is the daemon's ``status.send_thread``.
     """
-    import signal
     import statistics
     import tempfile
     from pathlib import Path
 
-    import zmq
-
-    extra = f"send_thread = {'true' if send_thread else 'false'}\n"
-    runs: list[dict[str, dict[str, Any]]] = []
+    runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="foveate-fault-") as d:
         plant = _Plant(Path(d))
         try:
             for _ in range(pairs):
-                results: dict[str, dict[str, Any]] = {}
-                for label in ("alone", "loaded"):
-                    port = _free_port()
-                    daemon = plant.daemon(port, status_extra=extra)
-                    ctx = zmq.Context()
-                    socks = []
-                    try:
-                        _wait_state(port, "PURSUIT", 30.0)
-                        if label == "loaded":
-                            for i in range(n + 1):
-                                s = ctx.socket(zmq.SUB)
-                                s.setsockopt(zmq.LINGER, 0)
-                                s.setsockopt(zmq.RCVHWM, 1)
-                                s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
-                                s.connect(f"tcp://127.0.0.1:{port}")
-                                socks.append(s)  # the last one never reads: stalled
-                        results[label] = _last_status(port, seconds)
-                    finally:
-                        for s in socks:
-                            s.close(linger=0)
-                        ctx.term()
-                        daemon.send_signal(signal.SIGTERM)
-                        daemon.wait(timeout=10)
-                runs.append(results)
+                runs.append(subscriber_pair(plant, n, seconds, send_thread))
         finally:
             plant.close()
-
-    def p99(r: dict[str, Any]) -> float:
-        return float(r.get("loop", {}).get("lateness_p99_us", math.nan))
-
-    alone = [p99(r["alone"]) for r in runs]
-    loaded = [p99(r["loaded"]) for r in runs]
+    alone = [lateness_p99_us(r["alone"]) for r in runs]
+    loaded = [lateness_p99_us(r["loaded"]) for r in runs]
     ratios = [b / a if a > 0 else math.nan for a, b in zip(alone, loaded, strict=True)]
     ratio = statistics.median(ratios) if ratios else math.nan
     return {

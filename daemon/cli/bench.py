@@ -42,11 +42,22 @@ def add_parser(sub: Any) -> None:
         action="store_true",
         help="the loop on the real clock at 200 and 500 Hz, 1 and 4 Mbps",
     )
+    p.add_argument(
+        "--soak",
+        type=float,
+        metavar="SECONDS",
+        help="the daemon against `foveate sim` for SECONDS with a fault every 5 minutes "
+        "(the JSON's soak object; no scoreboard unless --scenario is given)",
+    )
     p.set_defaults(func=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    scenarios = [] if args.faults_only else (args.scenario or list(SCENARIOS))
+    if args.soak is not None and args.soak <= 0:
+        print("foveate bench: --soak needs a positive number of seconds", file=sys.stderr)
+        return 64
+    soak_only = args.soak is not None and not args.scenario
+    scenarios = [] if args.faults_only or soak_only else (args.scenario or list(SCENARIOS))
     controllers = args.controller or list(CONTROLLERS)
     runs: list[dict[str, Any]] = []
     traces: dict[tuple[str, str], list[RunResult]] = {}
@@ -80,7 +91,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
         realtime = run_realtime(3.0 if args.short else 10.0)
         for r in realtime:
             print(f"realtime {r['loop_hz_target']:.0f} Hz at {r['baud']} baud: {r}")
-    doc = {"schema": "foveate.bench/1", "runs": runs, "realtime": realtime, "faults": faults}
+    doc: dict[str, Any] = {
+        "schema": "foveate.bench/1",
+        "runs": runs,
+        "realtime": realtime,
+        "faults": faults,
+    }
+    if args.soak is not None:
+        from foveate.daemon.bench import soak
+
+        result = soak.run(args.soak)
+        result["goals"] = soak.goals(result)
+        doc["soak"] = result
+        print(f"soak {args.soak:.0f} s: {result}")
     if runs:
         print(table(runs))
     if args.json:

@@ -53,8 +53,8 @@ class CommandMode(enum.StrEnum):
 ALERT_REASON = "servo hardware error (alert)"
 
 
-class FaultKind(enum.StrEnum):
-    """Why the loop entered FAULT."""
+class FaultCause(enum.StrEnum):
+    """Why the loop entered FAULT (its :attr:`TrackingLoop.fault_kind`)."""
 
     ALERT = "alert"  # a servo reports a latched hardware error
     PORT_GONE = "port_gone"  # the bus adapter vanished
@@ -163,7 +163,7 @@ class TrackingLoop:
         self._last_command: dict[str, Any] = {"mode": CommandMode.NONE}
         self._failures = 0
         self.fault_reason: str | None = None
-        self.fault_kind: FaultKind | None = None
+        self.fault_kind: FaultCause | None = None
         self.last_record: TickRecord | None = None
         self.bus_recovered = False  # set when reads succeed again after failures
 
@@ -191,11 +191,11 @@ class TrackingLoop:
             state.alert or port_gone or self._failures >= self.s.fault_after_failures
         ):
             if state.alert:
-                kind, reason = FaultKind.ALERT, ALERT_REASON
+                kind, reason = FaultCause.ALERT, ALERT_REASON
             elif port_gone:
-                kind, reason = FaultKind.PORT_GONE, f"bus port gone: {state.error}"
+                kind, reason = FaultCause.PORT_GONE, f"bus port gone: {state.error}"
             else:
-                kind = FaultKind.READ_FAILURES
+                kind = FaultCause.READ_FAILURES
                 reason = f"{self._failures} consecutive bus read failures: {state.error}"
             self._enter_fault(t, reason, kind)
 
@@ -330,7 +330,7 @@ class TrackingLoop:
             if action is not Action.SEARCH:
                 self._search_t0 = None
         except ConnectionError as exc:  # the bus failed while writing
-            self._enter_fault(inp.t_s, f"bus write failed: {exc}", FaultKind.WRITE_FAILED)
+            self._enter_fault(inp.t_s, f"bus write failed: {exc}", FaultCause.WRITE_FAILED)
         except ValueError as exc:  # a singular configuration: hold still
             self.stats.singular += 1
             log.debug("control law refused: %s", exc)
@@ -355,7 +355,7 @@ class TrackingLoop:
 
     # -- faults and stopping -------------------------------------------------------------
 
-    def _enter_fault(self, t: float, reason: str, kind: FaultKind = FaultKind.INTERNAL) -> None:
+    def _enter_fault(self, t: float, reason: str, kind: FaultCause = FaultCause.INTERNAL) -> None:
         # Motion stops first, then the state changes and the event goes out.
         try:
             self.head.stop()
@@ -432,7 +432,7 @@ class TrackingLoop:
                     log.exception("tick failed")
                     if self.behaviour.state is not State.FAULT:
                         self._enter_fault(
-                            self.clock.now_s(), f"internal error: {exc!r}", FaultKind.INTERNAL
+                            self.clock.now_s(), f"internal error: {exc!r}", FaultCause.INTERNAL
                         )
                 k += 1
                 slack = t0 + k * period - self.clock.now_s()

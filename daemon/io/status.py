@@ -112,6 +112,9 @@ class StatusPublisher:
 
         A queued payload must not be changed afterwards: the publisher thread reads it.
         """
+        if self._closing:
+            self.dropped += 1
+            return False
         if self._thread is None:
             return self._send(topic, payload)
         with self._wake:
@@ -169,11 +172,14 @@ class StatusPublisher:
         return True
 
     def close(self) -> None:
-        """Send what is queued (briefly), stop the thread, close the socket."""
+        """Send what is queued (briefly), stop the thread, close the socket. Idempotent;
+        later messages are dropped."""
+        if self._closing and self._thread is None:
+            return
+        with self._wake:
+            self._closing = True
+            self._wake.notify()
         if self._thread is not None:
-            with self._wake:
-                self._closing = True
-                self._wake.notify()
             self._thread.join(timeout=2.0)
             self._thread = None
         self.socket.close(linger=0)

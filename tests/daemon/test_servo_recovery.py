@@ -8,7 +8,7 @@ import pytest
 from foveate.daemon.app.service import CommandError, Daemon
 from foveate.daemon.bench import hotplug
 from foveate.daemon.core.behaviour import State
-from foveate.daemon.core.loop import FaultKind
+from foveate.daemon.core.loop import FaultCause
 
 from .conftest import sim_config
 
@@ -31,7 +31,7 @@ def test_brownout_faults_naming_the_servo_and_resumes_once_the_voltage_is_back(d
     servo.set_environment(input_voltage_v=7.0)
     daemon.run(duration_s=0.3)
     loop = daemon.rig.loop
-    assert daemon.rig.behaviour.state is State.FAULT and loop.fault_kind is FaultKind.ALERT
+    assert daemon.rig.behaviour.state is State.FAULT and loop.fault_kind is FaultCause.ALERT
     assert "servo id 2" in loop.fault_reason and "7.0 V" in loop.fault_reason
     assert max(abs(daemon.rig.sim.bus.servo(i).output_velocity_rad_s()) for i in (1, 2)) < 0.05
     with pytest.raises(CommandError, match="servo id 2: input voltage 7.0 V"):

@@ -129,3 +129,44 @@ def test_sim_fault_command(
     assert not bus.faults
     code = cli_main(["sim-fault", "--control", str(path) + ".x", "list"])
     assert code == 69 and "control server at" in capsys.readouterr().err
+
+
+def test_brownout_latches_input_voltage_and_restores_the_supply(
+    served: tuple[SimClock, Bus, Path],
+) -> None:
+    import time
+
+    clock, bus, path = served
+    before = bus.servo(1).input_voltage_v
+    reply = control_request(path, {"cmd": "brownout", "id": 1, "volts": 7.0, "for_s": 0.2})
+    assert reply["ok"] and reply["restore_volts"] == pytest.approx(before)
+    assert bus.servo(1).input_voltage_v == pytest.approx(7.0)
+    assert bus.servo(1).hardware_error_bits & HardwareFault.INPUT_VOLTAGE.value
+    deadline = time.monotonic() + 5.0
+    while bus.servo(1).input_voltage_v < 7.5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert bus.servo(1).input_voltage_v == pytest.approx(reply["restore_volts"])
+    # The firmware's latch stays until a reboot, whatever the supply does.
+    assert bus.servo(1).hardware_error_bits & HardwareFault.INPUT_VOLTAGE.value
+    with pytest.raises(ControlError, match="for_s"):
+        control_request(path, {"cmd": "brownout", "id": 1, "volts": 7.0})
+
+
+def test_power_cycle_loses_ram_and_keeps_eeprom(served: tuple[SimClock, Bus, Path]) -> None:
+    clock, bus, path = served
+    s = bus.servo(1)
+    s.write_field("return_delay_time", 3)  # EEPROM
+    s.write_field("torque_enable", 1)  # RAM
+    s.write_field("bus_watchdog", 5)  # RAM
+    assert control_request(path, {"cmd": "power_cycle", "id": 1})["ok"]
+    clock.advance(1.0)
+    assert s.read_field("torque_enable") == 0 and s.read_field("bus_watchdog") == 0
+    assert s.read_field("return_delay_time") == 3
+
+
+def test_unplug_and_camera_commands_need_the_sim_process(
+    served: tuple[SimClock, Bus, Path],
+) -> None:
+    clock, bus, path = served
+    with pytest.raises(ControlError, match="foveate sim"):
+        control_request(path, {"cmd": "unplug_bus", "for_s": 1.0})

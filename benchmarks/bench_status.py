@@ -1,0 +1,59 @@
+"""The status stream's cost to the loop: lateness p99 with 100 subscribers and a stalled
+one over the unloaded run, for each way of publishing (``status.send_thread`` false: the
+loop thread serializes and sends; true: it only queues, a publisher thread sends).
+
+Pairs (alone, loaded) of fresh daemon processes against one ``foveate sim``, interleaved
+across the approaches (A, B, A, B, …); each approach's ratio is the median over its
+pairs. Last line: one JSON object.
+
+    python benchmarks/bench_status.py [--pairs 5] [--seconds 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import tempfile
+from pathlib import Path
+
+from foveate.daemon.bench.faults import _Plant, lateness_p99_us, subscriber_pair
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--pairs", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--subscribers", type=int, default=100)
+    args = ap.parse_args()
+    approaches = {"loop_thread_send": False, "publisher_thread": True}
+    ratios: dict[str, list[float]] = {k: [] for k in approaches}
+    p99: dict[str, dict[str, list[float]]] = {k: {"alone": [], "loaded": []} for k in approaches}
+    with tempfile.TemporaryDirectory(prefix="foveate-bench-status-") as d:
+        plant = _Plant(Path(d))
+        try:
+            for i in range(args.pairs):
+                for name, threaded in approaches.items():
+                    r = subscriber_pair(plant, args.subscribers, args.seconds, threaded)
+                    a, b = lateness_p99_us(r["alone"]), lateness_p99_us(r["loaded"])
+                    p99[name]["alone"].append(a)
+                    p99[name]["loaded"].append(b)
+                    ratios[name].append(b / a if a > 0 else math.nan)
+                    print(f"pair {i + 1} {name}: alone {a:.0f} µs, loaded {b:.0f} µs, {b / a:.3f}")
+        finally:
+            plant.close()
+    out = {
+        name: {
+            "ratio_median": round(statistics.median(ratios[name]), 3),
+            "ratios": [round(x, 3) for x in ratios[name]],
+            "lateness_p99_us_alone_median": round(statistics.median(p99[name]["alone"]), 1),
+            "lateness_p99_us_loaded_median": round(statistics.median(p99[name]["loaded"]), 1),
+        }
+        for name in approaches
+    }
+    print(json.dumps({"bench": "status_subscribers", "pairs": args.pairs, **out}))
+
+
+if __name__ == "__main__":
+    main()
