@@ -150,11 +150,36 @@ def render(c: dict[str, Any], p: dict[str, Any], d: dict[str, Any], b: dict[str,
     for f in b["faults"]:
         figures = ", ".join(f"{k} {v}" for k, v in f.items() if k not in ("name", "passed"))
         lines.append(f"| `{f['name']}` | {'yes' if f['passed'] else '**no**'} | {figures} |")
+    if b.get("soak"):
+        lines += ["", *soak_lines(b["soak"])]
     lines += (
         ["", "## Against the goals", ""] + goals(b) + ["", "## Why, where a goal is missed", ""]
     )
     lines += NOTES
     return "\n".join(lines) + "\n"
+
+
+def soak_lines(soak: dict[str, Any]) -> list[str]:
+    """The soak section, labelled with the run's duration."""
+    minutes = soak["seconds"] / 60.0
+    lines = [
+        f"## Soak (`foveate bench --soak {soak['seconds']:.0f}`: a {minutes:.0f}-minute run)",
+        "",
+        f"RSS growth after the first bucket {soak['rss_growth_mb']} MB; descriptors "
+        f"{soak['fds_start']} → {soak['fds_end']}; threads {soak['threads_start']} → "
+        f"{soak['threads_end']}; status sequence gaps {soak['status_seq_gaps']} of "
+        f"{soak['status_messages']} messages; commands answered {soak['commands_answered']} "
+        f"of {soak['commands_sent']}; faults injected: "
+        + ", ".join(f"{f['name']} at {f['t_s']} s" for f in soak["faults_injected"])
+        + ".",
+        "",
+        f"| bucket ({soak['bucket_s']} s) | lateness p99 µs | fault |",
+        "|---|---|---|",
+    ]
+    for row in soak["lateness_p99_us_per_min"]:
+        fault = "yes" if row["fault"] else ""
+        lines.append(f"| {row['bucket']} | {row['lateness_p99_us']} | {fault} |")
+    return lines
 
 
 NOTES = [
