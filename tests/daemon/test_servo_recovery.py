@@ -68,3 +68,40 @@ def test_camera_unplug_case_short() -> None:
     assert result["statuses_while_away"] > 0 and result["pursuit_while_away"] == 0, result
     assert set(result["camera_states"]) & {"stale", "reconnecting"}, result
     assert result["pursuit_after_return_ms"] is not None, result
+
+
+def _daemon(**bus: object) -> Daemon:
+    cfg = sim_config(
+        status={"endpoint": "tcp://127.0.0.1:*"},
+        commands={"endpoint": "tcp://127.0.0.1:*"},
+        bus=bus,
+    )
+    d = Daemon(cfg)
+    d.start()
+    return d
+
+
+@pytest.mark.parametrize("auto", [True, False])
+def test_a_lost_port_faults_then_reconnects_per_bus_reconnect(auto: bool) -> None:
+    d = _daemon(reconnect=auto)
+    try:
+        d.run(duration_s=1.5)
+        assert d.rig.behaviour.state is State.PURSUIT
+        d.rig.head.release_port()  # as the driver does when the adapter vanished
+        events: list[str] = []
+        d.reporter.publish_event = lambda kind, **f: events.append(kind)  # type: ignore[method-assign]
+        d.run(duration_s=0.05)
+        assert "bus_lost" in events and "bus_restored" in events  # the URL is always there
+        assert events.index("bus_lost") < events.index("bus_restored")
+        d.run(duration_s=2.0)
+        if auto:
+            assert d.rig.behaviour.state is State.PURSUIT
+        else:
+            assert d.rig.behaviour.state is State.FAULT
+            assert "resume" in (d.rig.loop.fault_reason or "")
+            d.resume()
+            d.run(duration_s=2.0)
+            assert d.rig.behaviour.state is State.PURSUIT
+        assert d.link.state.value == "connected" and d.link.losses == 1
+    finally:
+        d.shutdown()
