@@ -165,7 +165,7 @@ class TrackingLoop:
         self.fault_reason: str | None = None
         self.fault_kind: FaultCause | None = None
         self.last_record: TickRecord | None = None
-        self.bus_recovered = False  # set when reads succeed again after failures
+        self.bus_recovered = False  # set when reads succeed again after a silence
 
     # -- one tick ----------------------------------------------------------------------
 
@@ -180,8 +180,7 @@ class TrackingLoop:
             self.history.add(state.t_s, state.positions_rad, state.velocities_rad_s)
             if self._failures >= self.s.fault_after_failures // 2 + 1:
                 self._rearm()  # long enough silent for the servos' watchdog to expire
-            if self._failures:
-                self.bus_recovered = True  # the daemon checks the servos between ticks
+                self.bus_recovered = True  # ... or to have rebooted: checked between ticks
             self._failures = 0
         else:
             self._failures += 1
