@@ -1,5 +1,6 @@
 """The status stream's cost to the loop: lateness p99 with 100 subscribers and a stalled
-one over the unloaded run, for each way of publishing (``status.send_thread`` false: the
+one over the unloaded run, and the CPU share of the daemon's loop thread (less sensitive
+to other load on the machine), for each way of publishing (``status.send_thread`` false: the
 loop thread serializes and sends; true: it only queues, a publisher thread sends).
 
 Pairs (alone, loaded) of fresh daemon processes against one ``foveate sim``, interleaved
@@ -29,6 +30,7 @@ def main() -> None:
     args = ap.parse_args()
     approaches = {"loop_thread_send": False, "publisher_thread": True}
     ratios: dict[str, list[float]] = {k: [] for k in approaches}
+    cpu: dict[str, list[float]] = {k: [] for k in approaches}
     p99: dict[str, dict[str, list[float]]] = {k: {"alone": [], "loaded": []} for k in approaches}
     with tempfile.TemporaryDirectory(prefix="foveate-bench-status-") as d:
         plant = _Plant(Path(d))
@@ -37,18 +39,31 @@ def main() -> None:
                 for name, threaded in approaches.items():
                     r = subscriber_pair(plant, args.subscribers, args.seconds, threaded)
                     a, b = lateness_p99_us(r["alone"]), lateness_p99_us(r["loaded"])
+                    ca = r["alone"].get("loop_thread_cpu_pct", math.nan)
+                    cb = r["loaded"].get("loop_thread_cpu_pct", math.nan)
                     p99[name]["alone"].append(a)
                     p99[name]["loaded"].append(b)
                     ratios[name].append(b / a if a > 0 else math.nan)
-                    print(f"pair {i + 1} {name}: alone {a:.0f} µs, loaded {b:.0f} µs, {b / a:.3f}")
+                    cpu[name].append(cb / ca if ca > 0 else math.nan)
+                    print(
+                        f"pair {i + 1} {name}: lateness p99 alone {a:.0f} µs, loaded {b:.0f} µs,"
+                        f" {b / a:.3f}; loop thread CPU {ca:.1f} % -> {cb:.1f} %",
+                        flush=True,
+                    )
         finally:
             plant.close()
+
+    def median(xs: list[float]) -> float | None:
+        finite = [x for x in xs if math.isfinite(x)]  # a run without a status has no p99
+        return round(statistics.median(finite), 3) if finite else None
+
     out = {
         name: {
-            "ratio_median": round(statistics.median(ratios[name]), 3),
-            "ratios": [round(x, 3) for x in ratios[name]],
-            "lateness_p99_us_alone_median": round(statistics.median(p99[name]["alone"]), 1),
-            "lateness_p99_us_loaded_median": round(statistics.median(p99[name]["loaded"]), 1),
+            "ratio_median": median(ratios[name]),
+            "loop_thread_cpu_ratio_median": median(cpu[name]),
+            "ratios": [round(x, 3) if math.isfinite(x) else None for x in ratios[name]],
+            "lateness_p99_us_alone_median": median(p99[name]["alone"]),
+            "lateness_p99_us_loaded_median": median(p99[name]["loaded"]),
         }
         for name in approaches
     }

@@ -463,10 +463,23 @@ def _last_status(port: int, seconds: float) -> dict[str, Any]:
         ctx.term()
 
 
+def _thread_cpu_s(pid: int, tid: int | None = None) -> float:
+    """CPU time (user + system) of thread ``tid`` (default: the main thread, which runs
+    the daemon's loop) of process ``pid``."""
+    import os
+    from pathlib import Path
+
+    stat = Path(f"/proc/{pid}/task/{tid or pid}/stat").read_text()
+    fields = stat.rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def subscriber_pair(plant: _Plant, n: int, seconds: float, send_thread: bool) -> dict[str, Any]:
     """One pair of runs on ``plant``: a fresh daemon alone, then one with ``n`` subscribers
-    and a stalled one; the last status of each (``{"alone": ..., "loaded": ...}``)."""
+    and a stalled one; the last status of each (``{"alone": ..., "loaded": ...}``), with
+    the CPU share of the daemon's loop thread meanwhile (``loop_thread_cpu_pct``)."""
     import signal
+    import time
 
     import zmq
 
@@ -487,7 +500,10 @@ def subscriber_pair(plant: _Plant, n: int, seconds: float, send_thread: bool) ->
                     s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
                     s.connect(f"tcp://127.0.0.1:{port}")
                     socks.append(s)  # the last one never reads: stalled
+            cpu0, t0 = _thread_cpu_s(daemon.pid), time.monotonic()
             results[label] = _last_status(port, seconds)
+            cpu_s, wall_s = _thread_cpu_s(daemon.pid) - cpu0, time.monotonic() - t0
+            results[label]["loop_thread_cpu_pct"] = round(100.0 * cpu_s / wall_s, 2)
         finally:
             for s in socks:
                 s.close(linger=0)
@@ -526,7 +542,14 @@ def subscribers(
     alone = [lateness_p99_us(r["alone"]) for r in runs]
     loaded = [lateness_p99_us(r["loaded"]) for r in runs]
     ratios = [b / a if a > 0 else math.nan for a, b in zip(alone, loaded, strict=True)]
-    ratio = statistics.median(ratios) if ratios else math.nan
+    valid = [r for r in ratios if math.isfinite(r)]  # a run without a status has no p99
+    ratio = statistics.median(valid) if valid else math.nan
+    cpu = [
+        r["loaded"].get("loop_thread_cpu_pct", math.nan)
+        / r["alone"].get("loop_thread_cpu_pct", math.nan)
+        for r in runs
+        if r["alone"].get("loop_thread_cpu_pct")
+    ]
     return {
         "name": "subscribers",
         "passed": bool(ratio <= 1.1),
@@ -536,7 +559,8 @@ def subscribers(
         "lateness_p99_us_alone": statistics.median(alone) if alone else math.nan,
         "lateness_p99_us_loaded": statistics.median(loaded) if loaded else math.nan,
         "ratio": round(ratio, 3),
-        "ratios": [round(r, 3) for r in ratios],
+        "ratios": [round(r, 3) if math.isfinite(r) else None for r in ratios],
+        "loop_thread_cpu_ratio": round(statistics.median(cpu), 3) if cpu else None,
         "status_dropped": runs[-1]["loaded"].get("status_dropped") if runs else None,
         "state_loaded": runs[-1]["loaded"].get("state") if runs else None,
     }
