@@ -52,6 +52,7 @@ class Daemon:
         self._head_stopped = False
         self.link: Any = None  # the bus reconnect state machine (a Reconnector)
         self._resume_clears_fault = False
+        self._next_ram_check_s = -math.inf
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -154,8 +155,8 @@ class Daemon:
         loop, head = self.rig.loop, self.rig.head
         if not getattr(head, "connected", True) or not hasattr(head, "lost_ram"):
             return
-        if loop.bus_recovered:
-            loop.bus_recovered = False
+        now = loop.clock.now_s()
+        if loop.bus_recovered and now >= self._next_ram_check_s:
             try:
                 ids = head.lost_ram(torque_expected=not self._torque_off)
                 if ids:
@@ -163,7 +164,9 @@ class Daemon:
                     head.configure(ids, torque_on=not self._torque_off)
                     if loop.fault_kind is FaultCause.READ_FAILURES:
                         loop.clear_fault()
+                loop.bus_recovered = False  # checked; a failed check is retried next slack
             except (ConnectionError, ValueError) as exc:
+                self._next_ram_check_s = now + 0.05  # retried, not on every slack
                 log.warning("checking the servos after bus failures: %s", exc)
         if loop.fault_kind is FaultCause.ALERT and loop.fault_reason == ALERT_REASON:
             try:

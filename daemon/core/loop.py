@@ -49,6 +49,11 @@ class CommandMode(enum.StrEnum):
     STOP = "stop"  # stopped by a fault
 
 
+#: A bus silence at least this long may hide a servo's power cycle: the daemon then
+#: reads the servos' Torque Enable and Bus Watchdog back (seconds; a lost reply or two
+#: is shorter, a servo's boot is longer).
+SILENCE_CHECK_S = 0.1
+
 #: The FAULT reason of a servo alert (the daemon then names the servo and the error).
 ALERT_REASON = "servo hardware error (alert)"
 
@@ -166,6 +171,7 @@ class TrackingLoop:
         self.fault_kind: FaultCause | None = None
         self.last_record: TickRecord | None = None
         self.bus_recovered = False  # set when reads succeed again after a silence
+        self._silent_since_s = 0.0
 
     # -- one tick ----------------------------------------------------------------------
 
@@ -180,9 +186,12 @@ class TrackingLoop:
             self.history.add(state.t_s, state.positions_rad, state.velocities_rad_s)
             if self._failures >= self.s.fault_after_failures // 2 + 1:
                 self._rearm()  # long enough silent for the servos' watchdog to expire
-                self.bus_recovered = True  # ... or to have rebooted: checked between ticks
+            if self._failures and t - self._silent_since_s >= SILENCE_CHECK_S:
+                self.bus_recovered = True  # long enough to have rebooted: checked in slack
             self._failures = 0
         else:
+            if not self._failures:
+                self._silent_since_s = t
             self._failures += 1
             self.stats.bus_read_failures += 1
         port_gone = not state.fresh and state.error_kind is BusErrorKind.PORT_GONE
