@@ -1,7 +1,8 @@
 """The status stream's cost to the loop: lateness p99 with 100 subscribers and a stalled
 one over the unloaded run, and the CPU share of the daemon's loop thread (less sensitive
 to other load on the machine), for each way of publishing (``status.send_thread`` false: the
-loop thread serializes and sends; true: it only queues, a publisher thread sends).
+loop thread serializes and sends; true: it only queues, a publisher thread sends; and
+that with ``status.send_nice = 10``: the publisher and ZMQ I/O threads at nice 10).
 
 Pairs (alone, loaded) of fresh daemon processes against one ``foveate sim``, interleaved
 across the approaches (A, B, A, B, …); each approach's ratio is the median over its
@@ -28,7 +29,11 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--subscribers", type=int, default=100)
     args = ap.parse_args()
-    approaches = {"loop_thread_send": False, "publisher_thread": True}
+    approaches = {
+        "loop_thread_send": (False, 0),
+        "publisher_thread": (True, 0),
+        "publisher_thread_nice10": (True, 10),
+    }
     ratios: dict[str, list[float]] = {k: [] for k in approaches}
     cpu: dict[str, list[float]] = {k: [] for k in approaches}
     p99: dict[str, dict[str, list[float]]] = {k: {"alone": [], "loaded": []} for k in approaches}
@@ -36,8 +41,8 @@ def main() -> None:
         plant = _Plant(Path(d))
         try:
             for i in range(args.pairs):
-                for name, threaded in approaches.items():
-                    r = subscriber_pair(plant, args.subscribers, args.seconds, threaded)
+                for name, (threaded, nice) in approaches.items():
+                    r = subscriber_pair(plant, args.subscribers, args.seconds, threaded, nice)
                     a, b = lateness_p99_us(r["alone"]), lateness_p99_us(r["loaded"])
                     ca = r["alone"].get("loop_thread_cpu_pct", math.nan)
                     cb = r["loaded"].get("loop_thread_cpu_pct", math.nan)

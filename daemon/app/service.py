@@ -73,6 +73,7 @@ class Daemon:
                 context=self.context,
                 curve=self.curve,
                 threaded=cfg.status.send_thread,
+                thread_nice=cfg.status.send_nice,
             )
         except BaseException:
             self._close_zmq()

@@ -474,7 +474,9 @@ def _thread_cpu_s(pid: int, tid: int | None = None) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def subscriber_pair(plant: _Plant, n: int, seconds: float, send_thread: bool) -> dict[str, Any]:
+def subscriber_pair(
+    plant: _Plant, n: int, seconds: float, send_thread: bool, send_nice: int = 0
+) -> dict[str, Any]:
     """One pair of runs on ``plant``: a fresh daemon alone, then one with ``n`` subscribers
     and a stalled one; the last status of each (``{"alone": ..., "loaded": ...}``), with
     the CPU share of the daemon's loop thread meanwhile (``loop_thread_cpu_pct``)."""
@@ -483,7 +485,7 @@ def subscriber_pair(plant: _Plant, n: int, seconds: float, send_thread: bool) ->
 
     import zmq
 
-    extra = f"send_thread = {'true' if send_thread else 'false'}\n"
+    extra = f"send_thread = {'true' if send_thread else 'false'}\nsend_nice = {send_nice}\n"
     results: dict[str, Any] = {}
     for label in ("alone", "loaded"):
         port = _free_port()

@@ -254,6 +254,12 @@ class StatusSection:
     send_thread: bool = key(
         True, "serialize and send from a publisher thread; the loop thread only queues"
     )
+    send_nice: int = key(
+        0,
+        "nice value of the publisher thread and the ZMQ I/O threads (0: as the loop)",
+        min=0,
+        max=19,
+    )
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import threading
 from collections import deque
 from importlib import resources
@@ -54,11 +55,38 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
+def _renice(tid: int, nice: int) -> None:
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, nice)
+    except OSError as exc:
+        log.debug("could not renice thread %d: %s", tid, exc)
+
+
+def _renice_zmq_io_threads(nice: int) -> None:
+    """Lower the priority of this process's ZMQ I/O threads (named ``ZMQbg/IO/<n>``)."""
+    tasks = "/proc/self/task"
+    try:
+        tids = os.listdir(tasks)
+    except OSError:
+        return
+    for tid in tids:
+        try:
+            with open(f"{tasks}/{tid}/comm", encoding="ascii", errors="replace") as f:
+                name = f.read().strip()
+        except OSError:
+            continue
+        if name.startswith("ZMQbg/IO"):
+            _renice(int(tid), nice)
+
+
 class StatusPublisher:
     """Non-blocking ZMQ PUB socket for the status stream (see the module docstring).
 
     ``threaded``: send from a publisher thread through a queue of ``queue_len`` messages;
-    otherwise serialize and send on the caller's thread.
+    otherwise serialize and send on the caller's thread. ``thread_nice`` > 0 lowers the
+    scheduling priority of the publisher thread and of the ZMQ I/O threads running when it
+    starts (the daemon creates it before the camera)
+    (Linux per-thread nice), so that they yield the CPU to the loop.
     """
 
     def __init__(
@@ -70,6 +98,7 @@ class StatusPublisher:
         curve: CurveServer | None = None,
         threaded: bool = False,
         queue_len: int = 64,
+        thread_nice: int = 0,
     ):
 
         check_bind("status.endpoint", endpoint, curve)
@@ -98,6 +127,9 @@ class StatusPublisher:
         self._closing = False
         self._last: tuple[dict[str, Any], bytes] | None = None
         self._thread: threading.Thread | None = None
+        self._nice = thread_nice
+        if thread_nice > 0:
+            _renice_zmq_io_threads(thread_nice)
         if threaded:
             self._thread = threading.Thread(target=self._run, name="foveate-status", daemon=True)
             self._thread.start()
@@ -145,6 +177,8 @@ class StatusPublisher:
         return True
 
     def _run(self) -> None:
+        if self._nice > 0:
+            _renice(threading.get_native_id(), self._nice)
         while True:
             with self._wake:
                 while not self._queue and not self._closing:

@@ -107,3 +107,34 @@ def test_close_stops_the_thread() -> None:
     pub.close()
     assert threading.active_count() == before
     assert not pub.publish("status", {"seq": 1})  # after close: dropped, not raised
+
+
+def _nice(tid: int) -> int:
+    from pathlib import Path
+
+    fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[16])
+
+
+def test_thread_nice_lowers_the_publisher_and_zmq_io_threads() -> None:
+    import os
+    from pathlib import Path
+
+    pub = StatusPublisher("tcp://127.0.0.1:*", threaded=True, thread_nice=7)
+    try:
+        pub.publish("status", {"seq": 0})
+        assert pub.flush(2.0)
+        assert pub._thread is not None
+        deadline = time.monotonic() + 2.0
+        while pub._thread.native_id is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert _nice(pub._thread.native_id) == 7
+        io = [
+            int(t)
+            for t in os.listdir("/proc/self/task")
+            if Path(f"/proc/self/task/{t}/comm").read_text().startswith("ZMQbg/IO")
+        ]
+        assert io and any(_nice(t) == 7 for t in io)
+        assert _nice(threading.get_native_id()) == 0  # the caller (the loop) keeps its own
+    finally:
+        pub.close()
