@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import threading
+import time
 from collections import deque
 from importlib import resources
 from typing import Any
@@ -62,13 +63,15 @@ def _renice(tid: int, nice: int) -> None:
         log.debug("could not renice thread %d: %s", tid, exc)
 
 
-def _renice_zmq_io_threads(nice: int) -> None:
-    """Lower the priority of this process's ZMQ I/O threads (named ``ZMQbg/IO/<n>``)."""
+def _renice_zmq_io_threads(nice: int) -> int:
+    """Lower the priority of this process's ZMQ I/O threads (named ``ZMQbg/IO/<n>``);
+    how many were found."""
     tasks = "/proc/self/task"
     try:
         tids = os.listdir(tasks)
     except OSError:
-        return
+        return 0
+    found = 0
     for tid in tids:
         try:
             with open(f"{tasks}/{tid}/comm", encoding="ascii", errors="replace") as f:
@@ -77,6 +80,8 @@ def _renice_zmq_io_threads(nice: int) -> None:
             continue
         if name.startswith("ZMQbg/IO"):
             _renice(int(tid), nice)
+            found += 1
+    return found
 
 
 class StatusPublisher:
@@ -84,9 +89,9 @@ class StatusPublisher:
 
     ``threaded``: send from a publisher thread through a queue of ``queue_len`` messages;
     otherwise serialize and send on the caller's thread. ``thread_nice`` > 0 lowers the
-    scheduling priority of the publisher thread and of the ZMQ I/O threads running when it
-    starts (the daemon creates it before the camera)
-    (Linux per-thread nice), so that they yield the CPU to the loop.
+    scheduling priority (Linux per-thread nice) of the publisher thread and of the ZMQ I/O
+    threads running when it starts (the daemon creates it before the camera), so that
+    they yield the CPU to the loop.
     """
 
     def __init__(
@@ -128,7 +133,7 @@ class StatusPublisher:
         self._last: tuple[dict[str, Any], bytes] | None = None
         self._thread: threading.Thread | None = None
         self._nice = thread_nice
-        if thread_nice > 0:
+        if thread_nice > 0 and not threaded:
             _renice_zmq_io_threads(thread_nice)
         if threaded:
             self._thread = threading.Thread(target=self._run, name="foveate-status", daemon=True)
@@ -179,6 +184,11 @@ class StatusPublisher:
     def _run(self) -> None:
         if self._nice > 0:
             _renice(threading.get_native_id(), self._nice)
+            # An I/O thread names itself once running: look again for a moment if needed.
+            for _ in range(50):
+                if _renice_zmq_io_threads(self._nice) or self._closing:
+                    break
+                time.sleep(0.01)
         while True:
             with self._wake:
                 while not self._queue and not self._closing:
@@ -196,8 +206,6 @@ class StatusPublisher:
 
     def flush(self, timeout_s: float = 1.0) -> bool:
         """Wait until the queue is empty (True) or ``timeout_s`` has passed (False)."""
-        import time
-
         deadline = time.monotonic() + timeout_s
         while self._thread is not None and self._queue:
             if time.monotonic() >= deadline:
