@@ -11,6 +11,7 @@ thread with the monotonic arrival time of every message.
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import tempfile
@@ -232,19 +233,18 @@ def power_cycle(servo_id: int = 1) -> dict[str, Any]:
     return _run_case(body)
 
 
+_ids = itertools.count(1)  # request ids of the command channel
+
+
 def _command(plant: _Plant, request: dict[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
     """One request on the daemon's command channel (``ipc://<tmp>/commands``)."""
     from foveate.daemon.cli.cmd import send_request
 
-    _command.n += 1  # type: ignore[attr-defined]
-    request = {"id": str(_command.n), **request}  # type: ignore[attr-defined]
+    request = {"id": str(next(_ids)), **request}
     reply = send_request(
         f"ipc://{plant.tmp}/commands", json.dumps(request).encode(), timeout_s=timeout_s
     )
     return reply if reply is not None else {"ok": False, "error": "no reply"}
-
-
-_command.n = 0  # type: ignore[attr-defined]
 
 
 def brownout(servo_id: int = 1, volts: float = 7.0, for_s: float = 1.0) -> dict[str, Any]:
