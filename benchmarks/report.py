@@ -191,6 +191,10 @@ NOTES = [
     "  (~80 µs per goal write, ~35 µs per read); both run on the same 2 cores as the loop.",
     "- **exposure → command latency:** the simulated camera delivers a frame 8 ms after its",
     "  exposure starts, and a frame waits up to one frame period for the next tick to use it.",
+    "- **subscribers:** lateness p99 on a shared machine varies from pair to pair far more",
+    "  than 10 %; `benchmarks/bench_status.py` compares the ways of publishing in",
+    "  interleaved pairs (the publisher thread, the default, kept every pair within 1.1× in",
+    "  a run at load average 4.6; sending on the loop thread did not).",
 ]
 
 
