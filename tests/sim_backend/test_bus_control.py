@@ -170,3 +170,16 @@ def test_unplug_and_camera_commands_need_the_sim_process(
     clock, bus, path = served
     with pytest.raises(ControlError, match="foveate sim"):
         control_request(path, {"cmd": "unplug_bus", "for_s": 1.0})
+
+
+def test_sim_fault_power_cycle_and_brownout_commands(
+    served: tuple[SimClock, Bus, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    clock, bus, path = served
+    assert cli_main(["sim-fault", "--control", str(path), "power-cycle", "--id", "2"]) == 0
+    assert json.loads(capsys.readouterr().out) == {"ok": True, "id": 2}
+    argv = ["sim-fault", "--control", str(path), "brownout", "--id", "1", "--volts", "6.5"]
+    assert cli_main([*argv, "--for", "0.1"]) == 0
+    assert json.loads(capsys.readouterr().out)["volts"] == 6.5
+    # Only `foveate sim` can unplug its pty: the emulator refuses, exit 69.
+    assert cli_main(["sim-fault", "--control", str(path), "unplug-bus", "--for", "1"]) == 69
