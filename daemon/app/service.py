@@ -57,6 +57,9 @@ class Daemon:
         self._torque_off = False
         self._head_stopped = False
         self.preview: Any = None
+        self.link: Any = None  # the bus reconnect state machine (a Reconnector)
+        self._resume_clears_fault = False
+        self._next_ram_check_s = -math.inf
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -73,7 +76,12 @@ class Daemon:
         try:
             self.curve = CurveServer.from_config(cfg.security, self.context)
             self.publisher = StatusPublisher(
-                cfg.status.endpoint, hwm=cfg.status.hwm, context=self.context, curve=self.curve
+                cfg.status.endpoint,
+                hwm=cfg.status.hwm,
+                context=self.context,
+                curve=self.curve,
+                threaded=cfg.status.send_thread,
+                thread_nice=cfg.status.send_nice,
             )
         except BaseException:
             self._close_zmq()
@@ -96,6 +104,10 @@ class Daemon:
         )
         self.rig.loop.on_tick = self._on_tick
         self.rig.behaviour.on_event = self.reporter.on_event
+        from foveate.daemon.core.reconnect import Reconnector
+
+        self.link = Reconnector(self.rig.head)
+        self.reporter.link = self.link
         p = cfg.preview
         try:
             self.preview = PreviewPublisher(
@@ -265,12 +277,117 @@ class Daemon:
         self._loop_thread = threading.get_ident()
 
         def slack(s: float) -> None:
+            for step in (self._link_step, self._servo_step):
+                try:
+                    step()
+                except Exception:  # noqa: BLE001 - between ticks, never end the loop
+                    log.exception("%s failed", step.__name__)
             self._drain()
             self._check_recorder()
             if on_slack is not None:
                 on_slack(s)
 
         self.rig.loop.run(self.stop_event.is_set, duration_s=duration_s, on_slack=slack)
+
+    def _link_step(self) -> None:
+        """Between ticks: lost bus → event; returned bus → reconnected, then back to
+        where it was (``bus.reconnect``) or FAULT until ``resume``."""
+        from foveate.daemon.core.reconnect import LinkEvent
+
+        link, loop = self.link, self.rig.loop
+        if link is None:
+            return
+        link.torque_on = not self._torque_off
+        event = link.step(loop.clock.now_s())
+        if event is None:
+            return
+        if event is LinkEvent.LOST:
+            self._resume_clears_fault = False
+            self._event(event.value, reason=loop.fault_reason, port=self.cfg.bus.port)
+        elif event is LinkEvent.FAILED:
+            loop.fault_reason = f"bus reconnect failed: {link.message}"
+            self._event(event.value, reason=link.message, next_attempt_s=link.backoff_s())
+        else:
+            self._event(event.value, port=self.cfg.bus.port, attempts=link.attempts)
+            if not self.cfg.bus.reconnect:
+                loop.fault_reason = "bus reconnected: send resume to continue"
+                self._resume_clears_fault = True
+                return
+            self._after_reconnect()
+
+    def _servo_step(self) -> None:
+        """Between ticks: a servo that lost its RAM while silent (a power cycle) is
+        reconfigured; a FAULT from a servo's alert gets a reason naming the servo."""
+        from foveate.daemon.core.loop import ALERT_REASON, FaultCause
+
+        loop, head = self.rig.loop, self.rig.head
+        if not getattr(head, "connected", True) or not hasattr(head, "lost_ram"):
+            return
+        now = loop.clock.now_s()
+        if loop.bus_recovered and now >= self._next_ram_check_s:
+            try:
+                ids = head.lost_ram(torque_expected=not self._torque_off)
+                if ids:
+                    self._event("servo_power_cycled", ids=ids)
+                    head.configure(ids, torque_on=not self._torque_off)
+                    if loop.fault_kind is FaultCause.READ_FAILURES:
+                        loop.clear_fault()
+                loop.bus_recovered = False  # checked; a failed check is retried next slack
+            except (ConnectionError, ValueError) as exc:
+                self._next_ram_check_s = now + 0.05  # retried, not on every slack
+                log.warning("checking the servos after bus failures: %s", exc)
+        if loop.fault_kind is FaultCause.ALERT and loop.fault_reason == ALERT_REASON:
+            try:
+                loop.fault_reason = self._describe_alert()
+            except (ConnectionError, ValueError) as exc:
+                loop.fault_reason = f"{ALERT_REASON}; could not read the servos: {exc}"
+            self._event("fault", reason=loop.fault_reason)
+
+    def _describe_alert(self) -> str:
+        from foveate.daemon.core.loop import ALERT_REASON
+
+        head = self.rig.head
+        faults = head.faults()
+        volts = head.input_voltages_v()
+        parts = []
+        for sid, fault in faults:
+            text = f"servo id {sid}: {fault.value}"
+            if fault.value == "input_voltage" and sid in volts:
+                v, lo, hi = volts[sid]
+                text += f" (input {v:.1f} V, allowed [{lo:.1f}, {hi:.1f}] V)"
+            parts.append(text)
+        return "; ".join(parts) or ALERT_REASON
+
+    def _clear_alert(self) -> None:
+        """On resume after an alert: only input-voltage errors, the voltage back in range:
+        reboot those servos (which clears the latch) and leave FAULT."""
+        head = self.rig.head
+        faults = head.faults()
+        other = [(sid, f) for sid, f in faults if f.value != "input_voltage"]
+        if other:
+            raise CommandError(
+                "; ".join(f"servo id {sid}: {f.value}" for sid, f in other)
+                + ": reboot the servo (reboot_servo) after dealing with the cause"
+            )
+        volts = head.input_voltages_v()
+        for sid in sorted({sid for sid, _ in faults}):
+            v, lo, hi = volts[sid]
+            if not lo <= v <= hi:
+                raise CommandError(
+                    f"servo id {sid}: input voltage {v:.1f} V is still outside "
+                    f"[{lo:.1f}, {hi:.1f}] V"
+                )
+            head.reboot(sid)
+        self.rig.loop.clear_fault()
+        self._event("fault_cleared", ids=sorted({sid for sid, _ in faults}))
+
+    def _after_reconnect(self) -> None:
+        loop = self.rig.loop
+        if loop.behaviour.state is State.FAULT:
+            loop.clear_fault()
+        self._resume_clears_fault = False
+        if self.cfg.bus.home_after_reconnect and not self._torque_off:
+            self.rig.head.command_position(loop.s.home_rad)
 
     def stop_head(self, torque_off: bool = False) -> None:
         """Stop the head (hold, or torque off) and confirm it stands still."""
@@ -362,6 +479,12 @@ class Daemon:
         return {"paused": True}
 
     def resume(self) -> dict[str, Any]:
+        from foveate.daemon.core.loop import FaultCause
+
+        if self.rig.loop.fault_kind is FaultCause.ALERT and hasattr(self.rig.head, "faults"):
+            self._clear_alert()
+        if self._resume_clears_fault and self.link is not None and self.link.link.connected:
+            self._after_reconnect()
         if self._torque_off:
             self.rig.head.torque(True)  # holds where it is (goal = present position)
             self._torque_off = False

@@ -294,7 +294,7 @@ def _free_port() -> int:
 class _Plant:
     """`foveate sim` in a subprocess, with its control socket, and a daemon to run on it."""
 
-    def __init__(self, tmp: Any) -> None:
+    def __init__(self, tmp: Any, *, wire_model: bool = False) -> None:
         import subprocess
         import sys
 
@@ -303,7 +303,8 @@ class _Plant:
         self.frames = f"ipc://{tmp}/frames"
         self.control = f"{tmp}/control.sock"
         (tmp / "sim.toml").write_text(
-            "[sim]\ntrajectory = 'sinusoid'\n"
+            ("[bus]\nwire_model = true\n" if wire_model else "")
+            + "[sim]\ntrajectory = 'sinusoid'\n"
             "trajectory_params = {pan_amplitude_deg = 10.0, frequency_hz = 0.2}\n"
         )
         self.python = sys.executable
@@ -329,15 +330,16 @@ class _Plant:
         assert self.proc.stdout is not None
         self.proc.stdout.readline()
 
-    def daemon(self, status_port: int) -> Any:
+    def daemon(self, status_port: int, *, status_extra: str = "") -> Any:
         import subprocess
 
         cfg = self.tmp / "hw.toml"
         cfg.write_text(
             f"[rig]\nsimulated = false\n[bus]\nport = '{self.link}'\nlatency_ms = 20.0\n"
             f"[camera]\nsource = 'zmq+{self.frames}'\n"
-            f"[status]\nendpoint = 'tcp://127.0.0.1:{status_port}'\n"
+            f"[status]\nendpoint = 'tcp://127.0.0.1:{status_port}'\n{status_extra}"
             f"[commands]\nendpoint = 'ipc://{self.tmp}/commands'\n"
+            "reply_timeout_s = 3.0\n"  # a resume may reboot a servo (0.5 s of boot)
         )
         return subprocess.Popen(
             [self.python, "-m", "foveate.daemon", "run", "--config", str(cfg), "--quiet"],
@@ -462,54 +464,108 @@ def _last_status(port: int, seconds: float) -> dict[str, Any]:
         ctx.term()
 
 
-def subscribers(n: int = 100, seconds: float = 6.0) -> dict[str, Any]:
-    """Loop lateness with ``n`` status subscribers and one stalled one, against none."""
-    import signal
-    import tempfile
+def _thread_cpu_s(pid: int, tid: int | None = None) -> float:
+    """CPU time (user + system) of thread ``tid`` (default: the main thread, which runs
+    the daemon's loop) of process ``pid``."""
+    import os
     from pathlib import Path
+
+    stat = Path(f"/proc/{pid}/task/{tid or pid}/stat").read_text()
+    fields = stat.rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def subscriber_pair(
+    plant: _Plant, n: int, seconds: float, send_thread: bool, send_nice: int = 0
+) -> dict[str, Any]:
+    """One pair of runs on ``plant``: a fresh daemon alone, then one with ``n`` subscribers
+    and a stalled one; the last status of each (``{"alone": ..., "loaded": ...}``), with
+    the CPU share of the daemon's loop thread meanwhile (``loop_thread_cpu_pct``)."""
+    import signal
+    import time
 
     import zmq
 
-    results: dict[str, dict[str, Any]] = {}
+    extra = f"send_thread = {'true' if send_thread else 'false'}\nsend_nice = {send_nice}\n"
+    results: dict[str, Any] = {}
+    for label in ("alone", "loaded"):
+        port = _free_port()
+        daemon = plant.daemon(port, status_extra=extra)
+        ctx = zmq.Context()
+        socks = []
+        try:
+            _wait_state(port, "PURSUIT", 30.0)
+            if label == "loaded":
+                for i in range(n + 1):
+                    s = ctx.socket(zmq.SUB)
+                    s.setsockopt(zmq.LINGER, 0)
+                    s.setsockopt(zmq.RCVHWM, 1)
+                    s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
+                    s.connect(f"tcp://127.0.0.1:{port}")
+                    socks.append(s)  # the last one never reads: stalled
+            cpu0, t0 = _thread_cpu_s(daemon.pid), time.monotonic()
+            results[label] = _last_status(port, seconds)
+            cpu_s, wall_s = _thread_cpu_s(daemon.pid) - cpu0, time.monotonic() - t0
+            results[label]["loop_thread_cpu_pct"] = round(100.0 * cpu_s / wall_s, 2)
+        finally:
+            for s in socks:
+                s.close(linger=0)
+            ctx.term()
+            daemon.send_signal(signal.SIGTERM)
+            daemon.wait(timeout=10)
+    return results
+
+
+def lateness_p99_us(status: dict[str, Any]) -> float:
+    """The loop's lateness p99 a status message carries (NaN if none)."""
+    return float(status.get("loop", {}).get("lateness_p99_us", math.nan))
+
+
+def subscribers(
+    n: int = 100, seconds: float = 6.0, pairs: int = 5, send_thread: bool = True
+) -> dict[str, Any]:
+    """Loop lateness with ``n`` status subscribers and one stalled one, against none.
+
+    ``pairs`` interleaved pairs of runs (alone, loaded, alone, loaded, …), each a fresh
+    daemon process against the same ``foveate sim``; the ratio is the median of the
+    pairs' ratios of lateness p99. ``send_thread`` is the daemon's ``status.send_thread``.
+    """
+    import statistics
+    import tempfile
+    from pathlib import Path
+
+    runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="foveate-fault-") as d:
         plant = _Plant(Path(d))
         try:
-            for label in ("alone", "loaded"):
-                port = _free_port()
-                daemon = plant.daemon(port)
-                ctx = zmq.Context()
-                socks = []
-                try:
-                    _wait_state(port, "PURSUIT", 30.0)
-                    if label == "loaded":
-                        for i in range(n + 1):
-                            s = ctx.socket(zmq.SUB)
-                            s.setsockopt(zmq.LINGER, 0)
-                            s.setsockopt(zmq.RCVHWM, 1)
-                            s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
-                            s.connect(f"tcp://127.0.0.1:{port}")
-                            socks.append(s)  # the last one never reads: stalled
-                    results[label] = _last_status(port, seconds)
-                finally:
-                    for s in socks:
-                        s.close(linger=0)
-                    ctx.term()
-                    daemon.send_signal(signal.SIGTERM)
-                    daemon.wait(timeout=10)
+            for _ in range(pairs):
+                runs.append(subscriber_pair(plant, n, seconds, send_thread))
         finally:
             plant.close()
-    p99_alone = float(results["alone"].get("loop", {}).get("lateness_p99_us", math.nan))
-    p99_loaded = float(results["loaded"].get("loop", {}).get("lateness_p99_us", math.nan))
-    ratio = p99_loaded / p99_alone if p99_alone > 0 else math.nan
+    alone = [lateness_p99_us(r["alone"]) for r in runs]
+    loaded = [lateness_p99_us(r["loaded"]) for r in runs]
+    ratios = [b / a if a > 0 else math.nan for a, b in zip(alone, loaded, strict=True)]
+    valid = [r for r in ratios if math.isfinite(r)]  # a run without a status has no p99
+    ratio = statistics.median(valid) if valid else math.nan
+    cpu = [
+        r["loaded"].get("loop_thread_cpu_pct", math.nan)
+        / r["alone"].get("loop_thread_cpu_pct", math.nan)
+        for r in runs
+        if r["alone"].get("loop_thread_cpu_pct")
+    ]
     return {
         "name": "subscribers",
         "passed": bool(ratio <= 1.1),
         "subscribers": n,
-        "lateness_p99_us_alone": p99_alone,
-        "lateness_p99_us_loaded": p99_loaded,
+        "pairs": len(runs),
+        "send_thread": send_thread,
+        "lateness_p99_us_alone": statistics.median(alone) if alone else math.nan,
+        "lateness_p99_us_loaded": statistics.median(loaded) if loaded else math.nan,
         "ratio": round(ratio, 3),
-        "status_dropped": results["loaded"].get("status_dropped"),
-        "state_loaded": results["loaded"].get("state"),
+        "ratios": [round(r, 3) if math.isfinite(r) else None for r in ratios],
+        "loop_thread_cpu_ratio": round(statistics.median(cpu), 3) if cpu else None,
+        "status_dropped": runs[-1]["loaded"].get("status_dropped") if runs else None,
+        "state_loaded": runs[-1]["loaded"].get("state") if runs else None,
     }
 
 

@@ -113,6 +113,12 @@ class BusSection:
         0.02, "pursuit goal lead: goal = position + velocity * lead", min=0.001, max=0.2
     )
     wire_model: bool = key(False, "simulated bus only: model wire time at the baud rate")
+    reconnect: bool = key(
+        True,
+        "when a vanished bus port returns, reconnect and resume on its own "
+        "(false: stay in FAULT until the resume command)",
+    )
+    home_after_reconnect: bool = key(False, "home the head after the bus reconnected")
 
 
 @dataclass(frozen=True)
@@ -256,6 +262,15 @@ class StatusSection:
     rate_hz: float = key(20.0, "status messages per second", min=0.1, max=1000)
     snapshot_s: float = key(1.0, "full snapshot period for late joiners", min=0.1, max=60)
     hwm: int = key(100, "send high-water mark (messages beyond it are dropped)", min=1, max=100000)
+    send_thread: bool = key(
+        True, "serialize and send from a publisher thread; the loop thread only queues"
+    )
+    send_nice: int = key(
+        0,
+        "nice value of the publisher thread and the ZMQ I/O threads (0: as the loop)",
+        min=0,
+        max=19,
+    )
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
-from foveate.drivers.interfaces import Clock, Head, HeadState
+from foveate.drivers.interfaces import BusErrorKind, Clock, Head, HeadState
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +47,25 @@ class CommandMode(enum.StrEnum):
     POSITION = "position"  # a saccade or home goal
     VELOCITY = "velocity"  # pursuit, coast, hold or search
     STOP = "stop"  # stopped by a fault
+
+
+#: A bus silence at least this long may hide a servo's power cycle: the daemon then
+#: reads the servos' Torque Enable and Bus Watchdog back (seconds; a lost reply or two
+#: is shorter, a servo's boot is longer).
+SILENCE_CHECK_S = 0.1
+
+#: The FAULT reason of a servo alert (the daemon then names the servo and the error).
+ALERT_REASON = "servo hardware error (alert)"
+
+
+class FaultCause(enum.StrEnum):
+    """Why the loop entered FAULT (its :attr:`TrackingLoop.fault_kind`)."""
+
+    ALERT = "alert"  # a servo reports a latched hardware error
+    PORT_GONE = "port_gone"  # the bus adapter vanished
+    READ_FAILURES = "read_failures"  # consecutive failed bus reads
+    WRITE_FAILED = "write_failed"  # a command could not be written
+    INTERNAL = "internal"  # a tick raised
 
 
 @dataclass(frozen=True)
@@ -153,9 +172,12 @@ class TrackingLoop:
         self._last_command: dict[str, Any] = {"mode": CommandMode.NONE}
         self._failures = 0
         self.fault_reason: str | None = None
+        self.fault_kind: FaultCause | None = None
         self.last_record: TickRecord | None = None
         self._lateness_s = 0.0
         self._look_t0: float | None = None
+        self.bus_recovered = False  # set when reads succeed again after a silence
+        self._silent_since_s = 0.0
 
     # -- one tick ----------------------------------------------------------------------
 
@@ -170,19 +192,26 @@ class TrackingLoop:
             self.history.add(state.t_s, state.positions_rad, state.velocities_rad_s)
             if self._failures >= self.s.fault_after_failures // 2 + 1:
                 self._rearm()  # long enough silent for the servos' watchdog to expire
+            if self._failures and t - self._silent_since_s >= SILENCE_CHECK_S:
+                self.bus_recovered = True  # long enough to have rebooted: checked in slack
             self._failures = 0
         else:
+            if not self._failures:
+                self._silent_since_s = t
             self._failures += 1
             self.stats.bus_read_failures += 1
+        port_gone = not state.fresh and state.error_kind is BusErrorKind.PORT_GONE
         if self.behaviour.state is not State.FAULT and (
-            state.alert or self._failures >= self.s.fault_after_failures
+            state.alert or port_gone or self._failures >= self.s.fault_after_failures
         ):
-            reason = (
-                "servo hardware error (alert)"
-                if state.alert
-                else (f"{self._failures} consecutive bus read failures: {state.error}")
-            )
-            self._enter_fault(t, reason)
+            if state.alert:
+                kind, reason = FaultCause.ALERT, ALERT_REASON
+            elif port_gone:
+                kind, reason = FaultCause.PORT_GONE, f"bus port gone: {state.error}"
+            else:
+                kind = FaultCause.READ_FAILURES
+                reason = f"{self._failures} consecutive bus read failures: {state.error}"
+            self._enter_fault(t, reason, kind)
 
         res = self.perception.take()
         seen = self._ingest(res, t)
@@ -322,7 +351,7 @@ class TrackingLoop:
             if action is not Action.SEARCH:
                 self._search_t0 = None
         except ConnectionError as exc:  # the bus failed while writing
-            self._enter_fault(inp.t_s, f"bus write failed: {exc}")
+            self._enter_fault(inp.t_s, f"bus write failed: {exc}", FaultCause.WRITE_FAILED)
         except ValueError as exc:  # a singular configuration: hold still
             self.stats.singular += 1
             log.debug("control law refused: %s", exc)
@@ -376,7 +405,7 @@ class TrackingLoop:
 
     # -- faults and stopping -------------------------------------------------------------
 
-    def _enter_fault(self, t: float, reason: str) -> None:
+    def _enter_fault(self, t: float, reason: str, kind: FaultCause = FaultCause.INTERNAL) -> None:
         # Motion stops first, then the state changes and the event goes out.
         try:
             self.head.stop()
@@ -389,6 +418,7 @@ class TrackingLoop:
         self._saccade_goal = None
         self._last_command = {"mode": CommandMode.STOP}
         self.fault_reason = reason
+        self.fault_kind = kind
         self.behaviour.fault(t, reason)
         log.error("FAULT: %s", reason)
 
@@ -396,6 +426,7 @@ class TrackingLoop:
         """Leave FAULT after the cause was dealt with (e.g. a servo rebooted)."""
         self._failures = 0
         self.fault_reason = None
+        self.fault_kind = None
         self.controller.reset()
         self.behaviour.reset(self.clock.now_s(), "fault cleared")
 
@@ -451,7 +482,9 @@ class TrackingLoop:
                 except Exception as exc:  # noqa: BLE001 - never leave the loop moving
                     log.exception("tick failed")
                     if self.behaviour.state is not State.FAULT:
-                        self._enter_fault(self.clock.now_s(), f"internal error: {exc!r}")
+                        self._enter_fault(
+                            self.clock.now_s(), f"internal error: {exc!r}", FaultCause.INTERNAL
+                        )
                 k += 1
                 slack = t0 + k * period - self.clock.now_s()
                 if slack > 0.002 and gc.get_count()[0] > 700:

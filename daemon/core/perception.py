@@ -74,6 +74,11 @@ class Perception:
                 return None
             return self._recent[0][0], self._recent[-1][0]
 
+    @property
+    def last_capture_s(self) -> float:
+        """Capture time of the newest frame taken so far (``-inf`` before the first)."""
+        return self._last_t
+
     def start(self) -> None:
         self.source.start()
         if self.threaded and self._thread is None:
