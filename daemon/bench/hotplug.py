@@ -238,7 +238,7 @@ _ids = itertools.count(1)  # request ids of the command channel
 
 def _command(plant: _Plant, request: dict[str, Any], timeout_s: float = 3.0) -> dict[str, Any]:
     """One request on the daemon's command channel (``ipc://<tmp>/commands``)."""
-    from foveate.daemon.cli.cmd import send_request
+    from foveate.daemon.io.commands import send_request
 
     request = {"id": str(next(_ids)), **request}
     reply = send_request(

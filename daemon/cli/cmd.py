@@ -25,13 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 import uuid
 from typing import Any
 
 import zmq
 
 from foveate.daemon.config.schema import EX_CONFIG, ConfigError, load
+from foveate.daemon.io.commands import send_request
 
 #: The default ``commands.endpoint``.
 DEFAULT_ENDPOINT = "tcp://127.0.0.1:7711"
@@ -84,41 +84,6 @@ def build_request(command: str, pairs: list[str]) -> dict[str, Any]:
             raise ValueError(f"argument {k!r} is reserved")
         request[k] = parse_value(v)
     return request
-
-
-def send_request(
-    endpoint: str,
-    payload: bytes,
-    *,
-    expect_id: Any = None,
-    timeout_s: float = 2.0,
-    context: zmq.Context[Any] | None = None,
-) -> dict[str, Any] | None:
-    """Send one request frame over a DEALER socket; the reply, or None on timeout.
-
-    With ``expect_id`` set, replies with another id (stale ones) are skipped."""
-    ctx = context or zmq.Context.instance()
-    sock = ctx.socket(zmq.DEALER)
-    try:
-        sock.setsockopt(zmq.LINGER, 0)
-        sock.connect(endpoint)
-        sock.send(payload)
-        deadline = time.monotonic() + timeout_s
-        while True:
-            left_ms = int((deadline - time.monotonic()) * 1000)
-            if left_ms <= 0 or not sock.poll(left_ms, zmq.POLLIN):
-                return None
-            frames = sock.recv_multipart(flags=zmq.NOBLOCK)
-            try:
-                reply = json.loads(frames[-1].decode("utf-8"))
-            except ValueError:
-                continue
-            if not isinstance(reply, dict):
-                continue
-            if expect_id is None or reply.get("id") in (expect_id, None):
-                return reply
-    finally:
-        sock.close(linger=0)
 
 
 def _err(message: str) -> None:

@@ -142,6 +142,7 @@ import json
 import logging
 import math
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any, Protocol
@@ -724,3 +725,41 @@ class CommandServer:
         except zmq.ZMQError as exc:
             self.stats["send_errors"] += 1
             log.warning("reply could not be sent: %s", exc)
+
+
+# --- the client side -------------------------------------------------------------------
+
+
+def send_request(
+    endpoint: str,
+    payload: bytes,
+    *,
+    expect_id: Any = None,
+    timeout_s: float = 2.0,
+    context: zmq.Context[Any] | None = None,
+) -> dict[str, Any] | None:
+    """Send one request frame over a DEALER socket; the reply, or None on timeout.
+
+    With ``expect_id`` set, replies with another id (stale ones) are skipped."""
+    ctx = context or zmq.Context.instance()
+    sock = ctx.socket(zmq.DEALER)
+    try:
+        sock.setsockopt(zmq.LINGER, 0)
+        sock.connect(endpoint)
+        sock.send(payload)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left_ms = int((deadline - time.monotonic()) * 1000)
+            if left_ms <= 0 or not sock.poll(left_ms, zmq.POLLIN):
+                return None
+            frames = sock.recv_multipart(flags=zmq.NOBLOCK)
+            try:
+                reply = json.loads(frames[-1].decode("utf-8"))
+            except ValueError:
+                continue
+            if not isinstance(reply, dict):
+                continue
+            if expect_id is None or reply.get("id") in (expect_id, None):
+                return reply
+    finally:
+        sock.close(linger=0)
