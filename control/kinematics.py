@@ -15,6 +15,7 @@ import numpy as np
 
 from foveate.control import omni, pan_tilt
 from foveate.control.cameras import Catadioptric
+from foveate.control.mount import CameraMount
 from foveate.control.types import FloatArray
 
 
@@ -29,6 +30,7 @@ class Kinematics(Protocol):
     """What the loop needs to know about a rig."""
 
     n_axes: int
+    range_m: float | None  # the target's distance from the axes' intersection, if known
 
     def target_angles(self, x: FloatArray, q: FloatArray) -> FloatArray:
         """World angles of a target seen at ``x`` (normalized) from joint pose ``q``."""
@@ -50,20 +52,41 @@ class Kinematics(Protocol):
 
 
 class PanTiltKinematics:
-    """Fick pan-tilt head with a perspective camera (Sec. 3.4–3.5)."""
+    """Fick pan-tilt head with a perspective camera (Sec. 3.4–3.5).
+
+    With a :class:`~foveate.control.mount.CameraMount` the camera is rotated (and offset)
+    from the tilt link: image points are mapped to the ideal link camera of the paper
+    (:meth:`CameraMount.camera_to_link`) before the laws are applied, and back for
+    :meth:`image_point`, so the laws stay exact. ``range_m`` (the target's distance from
+    the axes' intersection, or None) removes the parallax of an offset optical centre; the
+    loop updates it when the range comes from the target's size. Pursuit rates need no
+    mapping: a target still in the link camera is still in the camera rigidly fixed to it.
+    """
 
     n_axes = 2
 
+    def __init__(self, mount: CameraMount | None = None, range_m: float | None = None) -> None:
+        self.mount = None if mount is None or mount.is_identity else mount
+        self.range_m = range_m
+
+    def _to_link(self, x: FloatArray) -> FloatArray:
+        if self.mount is None:
+            return x
+        return self.mount.camera_to_link(x, self.range_m)
+
     def target_angles(self, x: FloatArray, q: FloatArray) -> FloatArray:
-        return pan_tilt.target_angles(x, q)
+        return pan_tilt.target_angles(self._to_link(x), q)
 
     def image_point(self, omega: FloatArray, q: FloatArray) -> FloatArray:
-        return pan_tilt.image_point(omega, q)
+        x = pan_tilt.image_point(omega, q)
+        if self.mount is None:
+            return x
+        return self.mount.link_to_camera(x, self.range_m)
 
     def pose_for(self, omega: FloatArray, q: FloatArray, x_d: FloatArray) -> FloatArray:
-        if not np.any(x_d):
+        if self.mount is None and not np.any(x_d):
             return pan_tilt.pose_for_target(omega, q)
-        return pan_tilt.pose_for_target(omega, q, x_d)
+        return pan_tilt.pose_for_target(omega, q, self._to_link(x_d))
 
     def pursuit(self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray) -> FloatArray:
         x = pan_tilt.image_point(omega, q)
@@ -72,6 +95,7 @@ class PanTiltKinematics:
         return pan_tilt.pursuit_velocity(x, q, omega_dot)
 
     def decoupled_error(self, x: FloatArray, x_d: FloatArray, q: FloatArray) -> FloatArray:
+        x, x_d = self._to_link(x), self._to_link(x_d)
         return np.array(
             [math.atan(x[0]) - math.atan(x_d[0]), -(math.atan(x[1]) - math.atan(x_d[1]))]
         )
@@ -91,6 +115,7 @@ class OmniKinematics:
 
     def __init__(self, camera: Catadioptric) -> None:
         self.camera = camera
+        self.range_m: float | None = None  # the laws of a rotation need no range
 
     def target_angles(self, x: FloatArray, q: FloatArray) -> FloatArray:
         phi = float(q[0]) + float(omni.angular_error(x))

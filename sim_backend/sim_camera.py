@@ -47,6 +47,7 @@ from numpy.typing import ArrayLike
 
 from foveate.control.cameras import Catadioptric, Perspective
 from foveate.control.errors import FoveateError
+from foveate.control.mount import CameraMount
 from foveate.control.pose_history import PoseHistory
 from foveate.control.rotations import Rz, fick_rotation
 from foveate.control.types import FloatArray
@@ -110,7 +111,9 @@ class SimCameraConfig:
     sphere of radius ``disc_radius_m`` drawn in ``disc_bgr``) or ``"marker"`` (marker
     ``marker_id`` of ``dictionary``, side ``marker_size_m``, its black border included);
     ``dropout_probability`` is the chance that a frame shows no target (seeded per frame);
-    ``background_contrast`` the peak-to-peak amplitude of the texture in grey levels.
+    ``background_contrast`` the peak-to-peak amplitude of the texture in grey levels;
+    ``mount_rpy_rad`` / ``mount_offset_m`` the camera's true mount on the tilt link
+    (:class:`~foveate.control.mount.CameraMount`; pan-tilt rig only).
     """
 
     width_px: int = 640
@@ -131,6 +134,8 @@ class SimCameraConfig:
     blur_samples: int = 5
     background_contrast: float = 40.0
     marker_quiet_zone_modules: float = 1.0
+    mount_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mount_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         for name in ("width_px", "height_px"):
@@ -184,6 +189,12 @@ class SimCameraConfig:
         q = self.marker_quiet_zone_modules
         if not _is_number(q) or not 0 <= q <= 8:
             raise _bad("marker_quiet_zone_modules", q, "a number of marker cells in [0, 8]")
+        for name in ("mount_rpy_rad", "mount_offset_m"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(_is_number(c) and math.isfinite(c) for c in v):
+                raise _bad(name, v, "three finite numbers")
+        if any(abs(a) >= math.pi / 4 for a in self.mount_rpy_rad):
+            raise _bad("mount_rpy_rad", self.mount_rpy_rad, "angles within ±45° (in radians)")
 
 
 @dataclass(frozen=True)
@@ -317,6 +328,9 @@ class SimCamera:
         if not isinstance(self.config, SimCameraConfig):
             raise _bad("config", config, "a SimCameraConfig")
         cfg = self.config
+        self._mount = CameraMount(np.array(cfg.mount_rpy_rad), np.array(cfg.mount_offset_m))
+        # p_cam = R_cl (R(Θ) p - o) = (R_cl R(Θ)) p + t_cam
+        self._t_cam = -self._mount.R_cl @ self._mount.offset_m
         self._shape = (cfg.height_px, cfg.width_px)
         self._background = _texture(
             cfg.height_px, cfg.width_px, cfg.background_seed, cfg.background_contrast
@@ -374,8 +388,15 @@ class SimCamera:
         """The world → camera rotation of the rig at joint angles ``pose``."""
         p = np.asarray(pose, dtype=float).ravel()
         if self.rig == "pan_tilt":
-            return fick_rotation(p[:2])
+            return self._mount.R_cl @ fick_rotation(p[:2])
         return Rz(-p[0])
+
+    def to_camera(self, pose: ArrayLike, p_world: ArrayLike) -> FloatArray:
+        """A world point in the camera frame at joint angles ``pose`` (mount included)."""
+        p = np.asarray(p_world, dtype=float)
+        if self.rig != "pan_tilt":
+            return self.world_to_camera(pose) @ p
+        return self.world_to_camera(pose) @ p + self._t_cam
 
     def _pixel(self, p_cam: FloatArray) -> tuple[FloatArray, FloatArray] | None:
         """``(pixels, normalized)`` of a camera-frame point, or None if it does not project."""
@@ -429,10 +450,11 @@ class SimCamera:
         ex /= np.linalg.norm(ex)
         ey = np.cross(n, ex)
         half = 0.5 * self.config.marker_size_m
+        t = self._t_cam if self.rig == "pan_tilt" else np.zeros(3)
         for sign in (1.0, -1.0):  # the second pass mirrors a marker that reads mirrored
             corners = []
             for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
-                q = self._pixel(R @ (p_world + half * (sign * a * ex + b * ey)))
+                q = self._pixel(R @ (p_world + half * (sign * a * ex + b * ey)) + t)
                 if q is None:
                     return None
                 corners.append(q[0])
@@ -451,7 +473,7 @@ class SimCamera:
             return None
         p_world = np.asarray(self.trajectory.position(tw), dtype=float)
         R = self.world_to_camera(self._pose(t_s))
-        p_cam = R @ p_world
+        p_cam = self.to_camera(self._pose(t_s), p_world)
         projected = self._pixel(p_cam)
         if projected is None:
             return None
@@ -709,7 +731,7 @@ class SimCamera:
         tw = t_s - self.world_t0_s
         p_world = np.asarray(self.trajectory.position(tw), dtype=float)
         theta = self._pose(t_s)
-        p_cam = self.world_to_camera(theta) @ p_world
+        p_cam = self.to_camera(theta, p_world)
         projected = self._pixel(p_cam)
         omega = self._omega(p_world)
         if self.rig == "pan_tilt":

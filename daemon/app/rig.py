@@ -21,6 +21,7 @@ import numpy as np
 from foveate.control.cameras import CameraModel, Catadioptric, Perspective
 from foveate.control.estimators import ConstantVelocityKalman
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
+from foveate.control.mount import CameraMount, MountError, RangeSource, SizeRange
 from foveate.control.types import FloatArray
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
@@ -151,6 +152,8 @@ class Rig:
         self.loop.x_d = d.x_d
         self.loop.kf.q = cfg.estimator.accel_psd
         self.loop.kf.r = d.meas_sigma_rad
+        if d.range_source is RangeSource.CONFIG:
+            self.kinematics.range_m = d.range_m
         self.loop.s = dataclasses.replace(self.loop.s, meas_sigma_rad=d.meas_sigma_rad)
 
     def close(self, torque_off: bool = False) -> None:
@@ -162,6 +165,30 @@ class Rig:
             finally:
                 if self.sim is not None:
                     self.sim.pty.close()
+
+
+def sim_lens(cfg: Config, cam: Camera) -> Camera:
+    """The simulated camera's true lens: ``[sim.lens]`` over the camera section's nominal
+    values (the daemon knows it only through calibration). A catadioptric camera, or a
+    config that sets none of ``[sim.lens]``, is rendered with the camera section's model
+    (as the daemon sees it without a calibration file)."""
+    lens, c = cfg.sim.lens, cfg.camera
+    if c.model is not CameraModel.PERSPECTIVE:
+        return cam
+    nominal = camera_model(dataclasses.replace(cfg, camera=dataclasses.replace(c, calibration="")))
+    if lens == type(lens)():
+        return nominal
+    f = lens.focal_px or c.focal_px
+    K = np.array(
+        [
+            [f, 0.0, lens.cx_px or (c.width_px - 1) / 2.0],
+            [0.0, f, lens.cy_px or (c.height_px - 1) / 2.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    coeffs = [lens.k1, lens.k2, lens.p1, lens.p2]
+    dist = [*coeffs, 0.0] if any(coeffs) else list(c.distortion)
+    return Perspective(K, dist)
 
 
 def sim_plant(
@@ -177,10 +204,13 @@ def sim_plant(
     bus = Bus(cfg.bus.protocol, clock, timing=timing)
     servos = [bus.add(a.model, a.id, seed=cfg.sim.seed + a.id) for a in axes]
 
+    m = cfg.sim.mount
+    true_zero = {"pan": m.pan_zero_deg, "tilt": m.tilt_zero_deg, "rotation": 0.0}
+
     def sample() -> FloatArray:
         return np.array(
             [
-                a.zero_offset_rad + a.direction * s.output_angle_rad() / a.gear_ratio
+                math.radians(true_zero[a.name]) + a.direction * s.output_angle_rad() / a.gear_ratio
                 for a, s in zip(axes, servos, strict=True)
             ]
         )
@@ -204,8 +234,10 @@ def sim_plant(
         marker_id=cfg.detector.marker_id,
         dictionary=cfg.detector.dictionary,
         background_seed=cfg.sim.seed,
+        mount_rpy_rad=tuple(math.radians(v) for v in m.camera_rpy_deg),  # type: ignore[arg-type]
+        mount_offset_m=tuple(v / 1000.0 for v in m.camera_offset_mm),  # type: ignore[arg-type]
     )
-    camera = SimCamera(cam, cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg)
+    camera = SimCamera(sim_lens(cfg, cam), cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg)
     pty = PtyBus(bus, link=link)
     return SimParts(bus, pty, camera, trajectory, true_pose)
 
@@ -240,6 +272,9 @@ class Derived:
     meas_sigma_rad: float
     desired_px: FloatArray
     x_d: FloatArray
+    mount: CameraMount | None = None
+    range_m: float | None = None
+    range_source: RangeSource = RangeSource.NONE
 
 
 def derive(cfg: Config, cam: Camera) -> Derived:
@@ -252,12 +287,32 @@ def derive(cfg: Config, cam: Camera) -> Derived:
         if t.desired_px
         else np.array([cam.K[0, 2], cam.K[1, 2]], dtype=float)
     )
+    m = cfg.camera.mount
+    try:
+        mount = CameraMount(np.radians(m.rpy_deg), np.asarray(m.offset_mm, dtype=float) / 1000.0)
+    except MountError as exc:
+        raise ConfigError("camera.mount.rpy_deg", str(exc)) from exc
+    if t.target_distance_m > 0:
+        offset = float(np.linalg.norm(mount.offset_m))
+        if t.target_distance_m <= offset:
+            raise ConfigError(
+                "tracking.target_distance_m",
+                f"{t.target_distance_m} m is inside the camera offset ({offset:.3f} m)",
+            )
+        source = RangeSource.CONFIG
+    elif cfg.detector.target_size_m > 0:
+        source = RangeSource.SIZE
+    else:
+        source = RangeSource.NONE
     return Derived(
         px_per_rad=px_per_rad,
         deadband_rad=t.deadband_px / px_per_rad,
         meas_sigma_rad=cfg.estimator.meas_sigma_px / px_per_rad,
         desired_px=desired_px,
         x_d=np.asarray(cam.to_normalized(desired_px), dtype=float),
+        mount=None if mount.is_identity else mount,
+        range_m=t.target_distance_m if source is RangeSource.CONFIG else None,
+        range_source=source,
     )
 
 
@@ -326,15 +381,15 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         axes,
         clock=clock,
     )
+    d = derive(cfg, cam)
     kin: Kinematics
     if cfg.rig.kind is RigKind.PAN_TILT:
-        kin = PanTiltKinematics()
+        kin = PanTiltKinematics(d.mount, d.range_m)
     else:
         if not isinstance(cam, Catadioptric):
             raise ConfigError("camera.model", "the omni rig needs a catadioptric camera")
         kin = OmniKinematics(cam)
     truth = sim_truth(sim.camera) if sim is not None else None
-    d = derive(cfg, cam)
     controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
     events: list[Event] = []
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
@@ -362,6 +417,12 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         clock=clock,
         settings=settings,
         before_tick=sim.true_pose.record if sim is not None else None,
+        size_range=(
+            SizeRange(cfg.detector.target_size_m, d.px_per_rad, d.mount)
+            if d.range_source is RangeSource.SIZE
+            else None
+        ),
+        range_source=d.range_source,
     )
     rig = Rig(
         cfg,

@@ -165,12 +165,44 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 
-def _config(scen: Scenario, variant: dict[str, Any], controller: str, seed: int) -> Config:
+#: Keys the bench sets for every run, whatever a ``--config`` file says.
+BENCH_KEYS = {"tracking": {"controller"}, "sim": {"realtime", "seed"}}
+
+
+def file_keys(path: Path) -> dict[str, Any]:
+    """The keys a config file sets (its parsed TOML), to let them win over a scenario's."""
+    import tomllib
+
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise config_mod.ConfigError(str(path), f"cannot read the config file: {exc}") from exc
+
+
+def _config(
+    scen: Scenario,
+    variant: dict[str, Any],
+    controller: str,
+    seed: int,
+    rig_file: Path | None = None,
+) -> Config:
+    """The config of one run: the scenario's overrides on its base (or on ``rig_file``,
+    whose own keys win over the scenario's, except :data:`BENCH_KEYS`)."""
     root = Path(__file__).resolve().parents[1] / "config"
-    cfg = config_mod.load(root / scen.base) if scen.base else config_mod.load_default()
+    if rig_file is not None:
+        cfg = config_mod.load(rig_file)
+        fixed = file_keys(rig_file)
+    else:
+        cfg = config_mod.load(root / scen.base) if scen.base else config_mod.load_default()
+        fixed = {}
     merged: dict[str, dict[str, Any]] = {k: dict(v) for k, v in scen.sections.items()}
     for k, v in variant.items():
         merged.setdefault(k, {}).update(v)
+    for name, values in merged.items():
+        own = fixed.get(name, {})
+        if isinstance(own, dict):
+            for k in [k for k in values if k in own and k not in BENCH_KEYS.get(name, set())]:
+                del values[k]
     home = merged.pop("axes_home", None)
     merged.setdefault("sim", {}).update({"realtime": False, "seed": seed})
     merged.setdefault("tracking", {})["controller"] = controller
@@ -181,16 +213,19 @@ def _config(scen: Scenario, variant: dict[str, Any], controller: str, seed: int)
     for name, values in merged.items():
         cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **values)})
     if home:
-        axes = tuple(
-            dataclasses.replace(
-                a,
-                home_deg=home.get(a.name, a.home_deg),
-                min_deg=-89.0 if a.name == "tilt" else a.min_deg,
-                max_deg=89.0 if a.name == "tilt" else a.max_deg,
+        own_axes = fixed.get("axes", [])
+        axes = []
+        for i, a in enumerate(cfg.axes):
+            own = own_axes[i] if i < len(own_axes) and isinstance(own_axes[i], dict) else {}
+            scen_axis = {
+                "home_deg": home.get(a.name, a.home_deg),
+                "min_deg": -89.0 if a.name == "tilt" else a.min_deg,
+                "max_deg": 89.0 if a.name == "tilt" else a.max_deg,
+            }
+            axes.append(
+                dataclasses.replace(a, **{k: v for k, v in scen_axis.items() if k not in own})
             )
-            for a in cfg.axes
-        )
-        cfg = dataclasses.replace(cfg, axes=axes)
+        cfg = dataclasses.replace(cfg, axes=tuple(axes))
     return cfg
 
 
@@ -260,8 +295,14 @@ def run_once(cfg: Config, duration_s: float) -> RunResult:
     return out
 
 
-def score(scen: Scenario, controller: str, seed: int) -> tuple[dict[str, Any], list[RunResult]]:
-    results = [run_once(_config(scen, v, controller, seed), scen.duration_s) for v in scen.variants]
+def score(
+    scen: Scenario, controller: str, seed: int, rig_file: Path | None = None
+) -> tuple[dict[str, Any], list[RunResult]]:
+    """One scenario × controller (on ``rig_file``'s rig when given): the run's metrics."""
+    results = [
+        run_once(_config(scen, v, controller, seed, rig_file), scen.duration_s)
+        for v in scen.variants
+    ]
     errs = np.array([e for r in results for e in r.errors_px])
     residuals = [r.saccade_residual_px for r in results if r.saccade_residual_px is not None]
     settles = [r.settle_ms for r in results if r.settle_ms is not None]

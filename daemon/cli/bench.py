@@ -21,6 +21,7 @@ from foveate.daemon.bench.scoreboard import (
     table,
     write_report,
 )
+from foveate.daemon.config import schema as config_mod
 
 
 def add_parser(sub: Any) -> None:
@@ -28,6 +29,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--scenario", action="append", choices=sorted(SCENARIOS), default=None)
     p.add_argument("--controller", action="append", choices=CONTROLLERS, default=None)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="run the scenarios on this rig config (its keys win over a scenario's)",
+    )
     p.add_argument("--json", metavar="FILE", help="write the results as foveate.bench/1 JSON")
     p.add_argument("--report", metavar="DIR", help="write a Markdown report with plots")
     p.add_argument("--faults", action="store_true", help="run the fault-injection suite too")
@@ -52,13 +58,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
     traces: dict[tuple[str, str], list[RunResult]] = {}
     total = len(scenarios) * len(controllers)
     t_start = time.monotonic()
+    rig_file = Path(args.config) if args.config else None
+    rig_kind = None
+    if rig_file is not None:
+        try:
+            rig_kind = config_mod.load(rig_file).rig.kind
+        except config_mod.ConfigError as exc:
+            print(f"foveate bench: {exc}", file=sys.stderr)
+            return config_mod.EX_CONFIG
     for i, (name, ctrl) in enumerate((s, c) for s in scenarios for c in controllers):
         scen = SCENARIOS[name]
         if ctrl == "decoupled" and scen.rig == "omni":
             continue  # the decoupled approximation is the pan-tilt one (Eq. 56)
+        if rig_kind is not None and scen.rig != rig_kind:
+            sys.stderr.write(f"\rskipping {name}: a {scen.rig} scenario on a {rig_kind} rig\n")
+            continue
         sys.stderr.write(f"\r[{i + 1}/{total}] {name} × {ctrl} ...\033[K")
         sys.stderr.flush()
-        run, results = score(scen, ctrl, args.seed)
+        run, results = score(scen, ctrl, args.seed, rig_file)
         runs.append(run)
         traces[(name, ctrl)] = results
     sys.stderr.write(f"\rdone in {time.monotonic() - t_start:.0f} s\033[K\n")

@@ -134,6 +134,26 @@ class AxisSection:
 
 
 @dataclass(frozen=True)
+class CameraMountSection:
+    rpy_deg: list[float] = key(
+        [0.0, 0.0, 0.0],
+        "camera rotation relative to the tilt link: roll, pitch, yaw about the camera's z, x, "
+        "y axes in that order (written by `foveate calibrate head`)",
+        length=3,
+        min=-45,
+        max=45,
+    )
+    offset_mm: list[float] = key(
+        [0.0, 0.0, 0.0],
+        "optical centre relative to the axes' intersection, in the tilt link's frame "
+        "(x right, y down, z forward)",
+        length=3,
+        min=-1000,
+        max=1000,
+    )
+
+
+@dataclass(frozen=True)
 class CameraSection:
     source: str = key(
         "sim",
@@ -168,6 +188,7 @@ class CameraSection:
     marker_size_m: float = key(
         0.15, "simulated camera: side of the target marker", min=0.001, max=10
     )
+    mount: CameraMountSection = field(default_factory=CameraMountSection)
 
 
 @dataclass(frozen=True)
@@ -180,6 +201,12 @@ class DetectorSection:
     min_circularity: float = key(0.5, "blob: minimum circularity (1 = disc)", min=0, max=1)
     dictionary: str = key("DICT_4X4_50", "marker: ArUco/AprilTag dictionary")
     marker_id: int = key(0, "marker: id of the target marker", min=0, max=100000)
+    target_size_m: float = key(
+        0.0,
+        "the target's true size (disc diameter or marker side) for its range; 0 = unknown",
+        min=0,
+        max=100,
+    )
 
 
 @dataclass(frozen=True)
@@ -231,6 +258,13 @@ class TrackingSection:
     )
     pid_ki: float = key(4.8, "pixel-pid: integral gain, per second", min=0, max=1000)
     pid_kd: float = key(0.167, "pixel-pid: derivative gain, seconds", min=0, max=1000)
+    target_distance_m: float = key(
+        0.0,
+        "the target's fixed distance from the axes' intersection, for the parallax of an "
+        "offset camera; 0 = unknown (then detector.target_size_m, if set)",
+        min=0,
+        max=1e6,
+    )
 
 
 @dataclass(frozen=True)
@@ -280,11 +314,63 @@ class ServiceSection:
 
 
 @dataclass(frozen=True)
+class SimMountSection:
+    pan_zero_deg: float = key(
+        0.0,
+        "the pan servo's true zero offset (convention of axes.zero_offset_deg)",
+        min=-30,
+        max=30,
+    )
+    tilt_zero_deg: float = key(0.0, "the tilt servo's true zero offset", min=-30, max=30)
+    camera_rpy_deg: list[float] = key(
+        [0.0, 0.0, 0.0],
+        "the camera's true rotation on the tilt link (as camera.mount.rpy_deg)",
+        length=3,
+        min=-30,
+        max=30,
+    )
+    camera_offset_mm: list[float] = key(
+        [0.0, 0.0, 0.0],
+        "the optical centre's true offset from the axes' intersection (link frame)",
+        length=3,
+        min=-500,
+        max=500,
+    )
+
+
+@dataclass(frozen=True)
+class SimLensSection:
+    focal_px: float = key(0.0, "the true focal length; 0 = camera.focal_px", min=0, max=100000)
+    cx_px: float = key(0.0, "the true principal point x; 0 = the image centre", min=0, max=8192)
+    cy_px: float = key(0.0, "the true principal point y; 0 = the image centre", min=0, max=8192)
+    k1: float = key(0.0, "true radial distortion k1 (all four 0: camera.distortion)", min=-2, max=2)
+    k2: float = key(0.0, "true radial distortion k2", min=-2, max=2)
+    p1: float = key(0.0, "true tangential distortion p1", min=-0.1, max=0.1)
+    p2: float = key(0.0, "true tangential distortion p2", min=-0.1, max=0.1)
+
+
+@dataclass(frozen=True)
+class BoardSection:
+    squares_x: int = key(7, "ChArUco board: squares across", min=3, max=40)
+    squares_y: int = key(5, "ChArUco board: squares down", min=3, max=40)
+    square_mm: float = key(40.0, "side of a chessboard square", min=1, max=1000)
+    marker_mm: float = key(30.0, "side of an ArUco marker (less than square_mm)", min=0.5, max=1000)
+    dictionary: str = key("DICT_4X4_50", "ArUco dictionary of the board's markers")
+
+
+@dataclass(frozen=True)
+class CalibrationSection:
+    board: BoardSection = field(default_factory=BoardSection)
+
+
+@dataclass(frozen=True)
 class SimSection:
     trajectory: str = key("figure_eight", "simulated target trajectory (sim_backend.world kinds)")
     trajectory_params: dict[str, Any] = key({}, "parameters of the trajectory")
     seed: int = key(1, "random seed of the simulation", min=0, max=2**63 - 1)
     realtime: bool = key(True, "run on the real clock (False: simulated time, as fast as possible)")
+    mount: SimMountSection = field(default_factory=SimMountSection)
+    lens: SimLensSection = field(default_factory=SimLensSection)
 
 
 @dataclass(frozen=True)
@@ -309,6 +395,7 @@ class Config:
     security: SecuritySection = field(default_factory=SecuritySection)
     service: ServiceSection = field(default_factory=ServiceSection)
     sim: SimSection = field(default_factory=SimSection)
+    calibration: CalibrationSection = field(default_factory=CalibrationSection)
 
 
 SECTIONS: dict[str, type] = {
@@ -324,6 +411,7 @@ SECTIONS: dict[str, type] = {
     "security": SecuritySection,
     "service": ServiceSection,
     "sim": SimSection,
+    "calibration": CalibrationSection,
 }
 
 T = TypeVar("T")
@@ -419,6 +507,9 @@ def _build(cls: type[T], data: Any, path: str) -> T:
         )
     values = {}
     for name, value in data.items():
+        if dataclasses.is_dataclass(hints[name]):
+            values[name] = _build(hints[name], value, f"{path}.{name}")
+            continue
         values[name] = _check_value(f"{path}.{name}", value, hints[name], fields[name].metadata)
     return cls(**values)
 
@@ -519,10 +610,16 @@ def load_default() -> Config:
 
 def reference() -> list[tuple[str, str, Any, str]]:
     """Every key as ``(key, allowed, default, doc)``, for the documentation."""
-    rows = []
-    for section, cls in [*SECTIONS.items(), ("axes[]", AxisSection)]:
+    rows: list[tuple[str, str, Any, str]] = []
+    todo: list[tuple[str, Any]] = [*SECTIONS.items(), ("axes[]", AxisSection)]
+    while todo:
+        section, cls = todo.pop(0)
         hints = get_type_hints(cls)
+        nested = []
         for f in dataclasses.fields(cls):
+            if dataclasses.is_dataclass(hints[f.name]):
+                nested.append((f"{section}.{f.name}", hints[f.name]))
+                continue
             if f.default is not dataclasses.MISSING:
                 default: Any = f.default.value if isinstance(f.default, enum.Enum) else f.default
             else:
@@ -535,6 +632,7 @@ def reference() -> list[tuple[str, str, Any, str]]:
                     f.metadata["doc"],
                 )
             )
+        todo[0:0] = nested
     return rows
 
 
@@ -557,7 +655,7 @@ def reference_markdown() -> str:
     ]
     section = None
     for key_name, allowed, default, doc in reference():
-        sec = key_name.split(".")[0]
+        sec = key_name.rsplit(".", 1)[0]
         if sec != section:
             section = sec
             title = "[[axes]]" if sec == "axes[]" else f"[{sec}]"
@@ -573,6 +671,6 @@ def reference_markdown() -> str:
             + (repr(default) if isinstance(default, str) else str(default)).replace("|", "\\|")
             + "`"
         )
-        name = key_name.split(".", 1)[1]
+        name = key_name.rsplit(".", 1)[1]
         lines.append(f"| `{name}` | {allowed} | {shown} | {doc} |")
     return "\n".join(lines) + "\n"

@@ -30,6 +30,7 @@ import numpy as np
 
 from foveate.control.estimators import ConstantVelocityKalman, Estimate
 from foveate.control.kinematics import Kinematics
+from foveate.control.mount import RangeSource, SizeRange
 from foveate.control.pose_history import PoseHistory
 from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
@@ -121,6 +122,8 @@ class TrackingLoop:
         settings: LoopSettings,
         on_tick: Callable[[TickRecord], None] | None = None,
         before_tick: Callable[[float], None] | None = None,
+        size_range: SizeRange | None = None,
+        range_source: RangeSource = RangeSource.NONE,
     ) -> None:
         self.head = head
         self.perception = perception
@@ -132,6 +135,8 @@ class TrackingLoop:
         self.s = settings
         self.on_tick = on_tick
         self.before_tick = before_tick
+        self.size_range = size_range
+        self.range_source = range_source
         self.history = PoseHistory()
         self.stats = LoopStats()
         self.period_s = 1.0 / settings.rate_hz
@@ -236,6 +241,8 @@ class TrackingLoop:
             return False
         q_exp = pose[0]
         x = np.asarray(obs.x_norm, dtype=float)
+        if self.size_range is not None:
+            self.kin.range_m = self.size_range.update(x, obs.size_px)
         try:
             omega = self.kin.target_angles(x, q_exp)
         except ValueError:

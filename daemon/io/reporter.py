@@ -96,6 +96,8 @@ class StatusReporter:
                 "repeated_frames": loop.perception.repeated + loop.perception.out_of_order,
             },
             "status_dropped": 0 if self.publisher is None else self.publisher.dropped,
+            "range_m": None if loop.kin.range_m is None else round(float(loop.kin.range_m), 4),
+            "range_source": loop.range_source.value,
         }
 
     def on_tick(self, rec: TickRecord) -> None:
