@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike
 from foveate.control.types import FloatArray
 
 _UNDISTORT_ITERATIONS = 20
+_NEWTON_ITERATIONS = 12
 
 
 def _intrinsics(K: ArrayLike | None) -> FloatArray:
@@ -123,7 +124,13 @@ class Perspective:
         return np.stack((u * radial + du, v * radial + dv), axis=-1)
 
     def undistort(self, xd: ArrayLike) -> FloatArray:
-        """Invert :meth:`distort` (fixed-point iteration, as OpenCV's undistortPoints)."""
+        """Invert :meth:`distort`.
+
+        Fixed-point iteration, as OpenCV's undistortPoints, then damped Newton steps on
+        ``distort(x) = xd`` from the better of that result and ``xd`` itself: the fixed
+        point alone diverges where a strong barrel distortion flattens the image (a wide
+        lens's periphery), Newton converges wherever the distortion is invertible.
+        """
         xd = np.asarray(xd, dtype=float)
         if not np.any(self.dist):
             return xd.copy()
@@ -136,7 +143,52 @@ class Perspective:
             dv = p1 * (r2 + 2.0 * v * v) + 2.0 * p2 * u * v
             u = (xd[..., 0] - du) / radial
             v = (xd[..., 1] - dv) / radial
-        return np.stack((u, v), axis=-1)
+        return self._newton(xd, np.stack((u, v), axis=-1))
+
+    def _newton(self, xd: FloatArray, x: FloatArray) -> FloatArray:
+        def residual(p: FloatArray) -> FloatArray:
+            e = self.distort(p) - xd
+            return np.where(np.isfinite(e), e, np.inf)
+
+        def norm(e: FloatArray) -> FloatArray:
+            return np.asarray(np.hypot(e[..., 0], e[..., 1]))
+
+        e_fp, e_id = residual(x), residual(xd)
+        better = (norm(e_id) < norm(e_fp))[..., None]
+        x = np.where(better, xd, x)
+        e = np.where(better, e_id, e_fp)
+        k1, k2, p1, p2, k3 = self.dist
+        for _ in range(_NEWTON_ITERATIONS):
+            n = norm(e)
+            if not np.any(n > 1e-13):
+                break
+            u, v = x[..., 0], x[..., 1]
+            r2 = u * u + v * v
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dradial = k1 + r2 * (2.0 * k2 + 3.0 * r2 * k3)  # d radial / d r2
+            a = radial + 2.0 * u * u * dradial + 2.0 * p1 * v + 6.0 * p2 * u
+            b = 2.0 * u * v * dradial + 2.0 * p1 * u + 2.0 * p2 * v
+            c = 2.0 * u * v * dradial + 2.0 * p1 * u + 2.0 * p2 * v
+            d = radial + 2.0 * v * v * dradial + 6.0 * p1 * v + 2.0 * p2 * u
+            det = a * d - b * c
+            safe = np.where(np.abs(det) > 1e-12, det, np.nan)
+            step = np.stack(
+                ((d * e[..., 0] - b * e[..., 1]) / safe, (a * e[..., 1] - c * e[..., 0]) / safe),
+                axis=-1,
+            )
+            step = np.where(np.isfinite(step), step, 0.0)
+            scale = np.ones(n.shape)
+            for _ in range(8):  # halve the step until the residual falls
+                trial = x - scale[..., None] * step
+                e_trial = residual(trial)
+                worse = norm(e_trial) > n
+                if not np.any(worse):
+                    break
+                scale = np.where(worse, 0.5 * scale, scale)
+            ok = (norm(e_trial) <= n)[..., None]
+            x = np.where(ok, trial, x)
+            e = np.where(ok, e_trial, e)
+        return x
 
     def to_pixels(self, x: ArrayLike) -> FloatArray:
         """Pixels ``(u, v)`` of ideal normalized image points (distortion applied)."""
