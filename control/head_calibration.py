@@ -81,8 +81,8 @@ class HeadFit:
     std: dict[str, float]
     solved: list[str]
     fixed: dict[str, str]
-    board_R: FloatArray
-    board_t: FloatArray
+    board_rotation: FloatArray
+    board_translation: FloatArray
     views: int
     residuals_px: FloatArray = field(repr=False, default_factory=lambda: np.zeros(0))
 
@@ -193,10 +193,10 @@ def solve_head(
     """Solve for the tilt offset, roll, yaw (and offset, when observable).
 
     ``board_in_camera``: the board's pose ``(R, t)`` in the camera frame in the first view
-    (e.g. from ``solvePnP``): the starting point, taking the mount as perfect. ``solve_offset`` None decides
-    by observability. With ``directions_checked`` the fit is repeated with each axis turned
-    the other way and the calibration is refused when that explains the views much
-    better (the axis's ``direction`` is wrong).
+    (e.g. from ``solvePnP``): the starting point, taking the mount as perfect.
+    ``solve_offset`` None decides by observability. With ``directions_checked`` the fit
+    is repeated with each axis turned the other way and the calibration is refused when
+    that explains the views much better (the axis's ``direction`` is wrong).
     """
     check_views(views)
     R_cb, t_cb = (np.asarray(a, dtype=float) for a in board_in_camera)
@@ -264,8 +264,8 @@ def solve_head(
         },
         solved=solved,
         fixed=fixed,
-        board_R=rotvec_to_matrix(p[0:3]),
-        board_t=p[3:6].copy(),
+        board_rotation=rotvec_to_matrix(p[0:3]),
+        board_translation=p[3:6].copy(),
         views=len(views),
         residuals_px=err,
     )
