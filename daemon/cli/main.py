@@ -24,6 +24,7 @@ SUBCOMMANDS: tuple[tuple[str, str], ...] = (
     ("monitor", "foveate.daemon.cli.monitor"),
     ("scan", "foveate.daemon.cli.scan"),
     ("figures", "foveate.daemon.cli.figures"),
+    ("calibrate", "foveate.daemon.cli.calibrate"),
     ("sim-bus", "foveate.sim_backend.bus_cli"),
 )
 

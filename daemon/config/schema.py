@@ -576,6 +576,12 @@ def _cross_check(cfg: Config) -> None:
                 f"{cam.latency_s} is shorter than the exposure ({cam.exposure_s}); latency "
                 "runs from the start of exposure",
             )
+    b = cfg.calibration.board
+    if not b.marker_mm < b.square_mm:
+        raise ConfigError(
+            "calibration.board.marker_mm",
+            f"{b.marker_mm} must be below square_mm ({b.square_mm})",
+        )
     if cfg.rig.kind is RigKind.OMNI and cfg.camera.model is CameraModel.PERSPECTIVE:
         raise ConfigError("camera.model", "the omni rig needs a catadioptric camera model")
     if cfg.tracking.controller is ControllerKind.ORACLE and not cfg.rig.simulated:
