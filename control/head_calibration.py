@@ -49,6 +49,8 @@ MIN_VIEWS = 6
 MIN_SPREAD_RAD = math.radians(10.0)
 #: A flipped axis explains the views this much better before the tool calls it reversed.
 FLIP_RATIO = 3.0
+#: Zero and mount errors larger than this are not errors but a reversed axis.
+MAX_ANGLE_RAD = math.radians(30.0)
 
 
 class HeadCalibrationError(FoveateError, ValueError):
@@ -165,6 +167,12 @@ def _lm(
     return p, r, J
 
 
+def _plausible(p: FloatArray) -> bool:
+    """Small tilt offset, roll and yaw (within :data:`MAX_ANGLE_RAD`) and a small offset."""
+    angles = np.abs(np.remainder(p[6:9] + math.pi, 2 * math.pi) - math.pi)
+    return bool(np.all(angles < MAX_ANGLE_RAD) and np.all(np.abs(p[9:12]) < 0.5))
+
+
 def check_views(views: Sequence[HeadView]) -> None:
     """Refuse views that cannot calibrate: too few, or without a spread of pan and tilt."""
     if len(views) < MIN_VIEWS:
@@ -210,20 +218,30 @@ def solve_head(
     free[9:12] = solve_offset is not False
     p, r, J = _lm(lambda q: _residuals(q, views, camera, one), start(one), free)
     if directions_checked:
+        # A reversed pan is a 180° turn of the link about the tilt axis (a tilt offset near
+        # 180°), a reversed tilt one about the pan axis (a yaw near 180°): a fit is a head
+        # only with small offsets. The flipped fits say which axis is reversed.
         rms = math.sqrt(float(r @ r) / r.size)
+        plausible = _plausible(p)
         for i, name in enumerate(("pan", "tilt")):
             sign = one.copy()
             sign[i] = -1
-            _, r_f, _ = _lm(
-                lambda q, s=sign: _residuals(q, views, camera, s), start(sign), free, 25
+            p_f, r_f, _ = _lm(
+                lambda q, s=sign: _residuals(q, views, camera, s), start(sign), free, 30
             )
             rms_f = math.sqrt(float(r_f @ r_f) / r_f.size)
-            if rms_f * FLIP_RATIO < rms:
+            if _plausible(p_f) and (not plausible or rms_f * FLIP_RATIO < rms):
                 raise HeadCalibrationError(
-                    f"the {name} axis turns the wrong way: the views fit {rms / rms_f:.0f}× "
-                    f"better with it reversed; set direction = -(its current value) in the "
+                    f"the {name} axis turns the wrong way (the views fit a head with it "
+                    f"reversed: {rms_f:.2f} px RMS); flip the sign of direction in the "
                     f"[[axes]] table named {name!r} and run again"
                 )
+        if not plausible:
+            raise HeadCalibrationError(
+                "the views fit no head with small zero and mount errors (tilt offset "
+                f"{math.degrees(p[6]):.1f}°, roll {math.degrees(p[7]):.1f}°, yaw "
+                f"{math.degrees(p[8]):.1f}°): check the axes' ids, direction and the board"
+            )
     dof = max(1, r.size - int(free.sum()))
     sigma2 = float(r @ r) / dof
     try:

@@ -28,6 +28,8 @@ from foveate.control.types import FloatArray
 __all__ = ["BoardScene", "facing_board_pose"]
 
 _WALL_GREY = 140.0
+#: The lens's blur, in pixels of the board's image.
+BLUR_SIGMA_BOARD_PX = 0.7
 
 
 def facing_board_pose(
@@ -62,7 +64,12 @@ class BoardScene:
     ) -> None:
         self.camera = camera
         self.image_size = image_size
-        self.board = np.asarray(board_image, dtype=np.float32)
+        # a lens does not image a step as a step: blur the board slightly (about one pixel
+        # where the board's image matches the camera's resolution), which also keeps the
+        # bilinear sampling free of aliasing
+        self.board = cv2.GaussianBlur(
+            np.asarray(board_image, dtype=np.float32), (0, 0), BLUR_SIGMA_BOARD_PX
+        )
         self.size_m = size_m
         self.R_wb = np.asarray(R_wb, dtype=float)
         self.t_wb = np.asarray(t_wb, dtype=float)
