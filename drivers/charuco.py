@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 BLUR_MIN_LAPLACIAN_VAR = 15.0
 #: A view duplicates an earlier one when its corners moved less than this fraction of the
 #: image diagonal on average.
-DUPLICATE_FRACTION = 0.02
+DUPLICATE_FRACTION = 0.01
 #: Corners a view needs to count.
 MIN_CORNERS = 8
 
