@@ -226,9 +226,11 @@ def solve_head(
         for i, name in enumerate(("pan", "tilt")):
             sign = one.copy()
             sign[i] = -1
-            p_f, r_f, _ = _lm(
-                lambda q, s=sign: _residuals(q, views, camera, s), start(sign), free, 30
-            )
+
+            def flipped(q: FloatArray, s: FloatArray = sign) -> FloatArray:
+                return _residuals(q, views, camera, s)
+
+            p_f, r_f, _ = _lm(flipped, start(sign), free, 30)
             rms_f = math.sqrt(float(r_f @ r_f) / r_f.size)
             if _plausible(p_f) and (not plausible or rms_f * FLIP_RATIO < rms):
                 raise HeadCalibrationError(

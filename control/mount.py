@@ -118,7 +118,7 @@ class CameraMount:
     @property
     def R_cl(self) -> FloatArray:
         """Link → camera rotation."""
-        return self._R  # type: ignore[attr-defined,no-any-return]
+        return self._R  # type: ignore[attr-defined]
 
     @property
     def is_identity(self) -> bool:

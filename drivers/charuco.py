@@ -283,4 +283,4 @@ def board_pose(view: BoardView, camera: Perspective) -> tuple[FloatArray, FloatA
     )
     if not ok:
         return None
-    return rvec.ravel(), tvec.ravel()
+    return np.asarray(rvec, dtype=float).ravel(), np.asarray(tvec, dtype=float).ravel()

@@ -110,6 +110,6 @@ class BoardScene:
         )
         if self.noise_sigma > 0:
             rng = np.random.default_rng([self.seed, self._views])
-            img = img + rng.normal(0.0, self.noise_sigma, img.shape).astype(np.float32)
+            img = img + np.asarray(rng.normal(0.0, self.noise_sigma, img.shape), np.float32)
         self._views += 1
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)

@@ -49,7 +49,7 @@ MOVE_SPEED_RAD_S = math.radians(60.0)
 SETTLE_TOLERANCE_RAD = math.radians(0.3)
 SETTLE_TIMEOUT_S = 4.0
 #: Where the simulated board stands for each calibration (distance, pan, tilt).
-SIM_BOARD_CAMERA = (0.4, 0.0, 0.0)
+SIM_BOARD_CAMERA = (0.33, 0.0, 0.0)
 SIM_BOARD_HEAD = (0.45, math.radians(10.0), math.radians(5.0))
 
 Progress = Callable[[str], None]
@@ -213,14 +213,14 @@ def _fit(selector: ViewSelector, spec: BoardSpec) -> CameraFit:
 
 
 def camera_live(
-    cfg: Config, spec: BoardSpec, progress: Progress = log.info, grid: int = 6
+    cfg: Config, spec: BoardSpec, progress: Progress = log.info, grid: int = 7
 ) -> tuple[CameraFit, ViewSelector]:
     """Calibrate the configured (or simulated) camera, the head sweeping the board across
     the image."""
     require_perspective(cfg)
     station = open_station(cfg, spec, SIM_BOARD_CAMERA)
     selector = ViewSelector((cfg.camera.width_px, cfg.camera.height_px))
-    poses = pose_grid(cfg, (0.0, 0.0), (math.radians(50), math.radians(45)), grid)
+    poses = pose_grid(cfg, (0.0, 0.0), (math.radians(55), math.radians(50)), grid)
     try:
         for i, (_q, image) in enumerate(station.views(poses)):
             view = None if image is None else detect_board(image, spec)
@@ -265,7 +265,7 @@ def head_live(
     first = board_pose(views[0][1], cam)
     if first is None:
         raise BoardError("solvePnP failed on the first view of the board")
-    R_cb = cv2.Rodrigues(first[0])[0]
+    R_cb = np.asarray(cv2.Rodrigues(first[0])[0], dtype=float)
     hv = [HeadView(q, v.object_m, v.corners_px) for q, v in views]
     return solve_head(hv, cam, (R_cb, first[1]))
 

@@ -228,13 +228,25 @@ def command_fuzz(n: int = 10_000, seed: int = 1) -> dict[str, Any]:
 
 
 def bad_documents() -> Iterator[tuple[str, Any, dict[str, Any]]]:
-    """``(key, value, document)`` for every invalid value of every key (tables aside)."""
-    for section, cls in [*config_mod.SECTIONS.items(), ("axes", config_mod.AxisSection)]:
+    """``(key, value, document)`` for every invalid value of every key (tables aside),
+    nested sections (``[camera.mount]``, ``[sim.lens]``, …) included."""
+
+    def keys(cls: Any, path: list[str]) -> Iterator[tuple[list[str], dataclasses.Field[Any], Any]]:
         hints = typing.get_type_hints(cls)
         for f in dataclasses.fields(cls):
             typ = hints[f.name]
-            if typing.get_origin(typ) is dict:
-                continue
+            if dataclasses.is_dataclass(typ):
+                yield from keys(typ, [*path, f.name])
+            elif typing.get_origin(typ) is not dict:
+                yield path, f, typ
+
+    def nest(path: list[str], leaf: dict[str, Any]) -> dict[str, Any]:
+        for name in reversed(path):
+            leaf = {name: leaf}
+        return leaf
+
+    for section, cls in [*config_mod.SECTIONS.items(), ("axes", config_mod.AxisSection)]:
+        for path, f, typ in keys(cls, []):
             for value in bad_values(f, typ):
                 if section == "axes":
                     doc: dict[str, Any] = {
@@ -242,7 +254,8 @@ def bad_documents() -> Iterator[tuple[str, Any, dict[str, Any]]]:
                     }
                     yield f"axes[0].{f.name}", value, doc
                 else:
-                    yield f"{section}.{f.name}", value, {section: {f.name: value}}
+                    dotted = ".".join([section, *path, f.name])
+                    yield dotted, value, {section: nest(path, {f.name: value})}
 
 
 def config_fuzz() -> dict[str, Any]:
