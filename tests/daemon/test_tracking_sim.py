@@ -175,3 +175,56 @@ def test_marker_target_with_the_aruco_detector(sim_rig) -> None:
     t_end = _first_after_saccade(rig, rec)
     err = rec.error_px(since_s=t_end)
     assert err[0] < 1.0 and err[-1] < 1.0
+
+
+def test_the_loop_tracks_exactly_through_a_known_camera_mount(sim_rig) -> None:
+    """An askew, offset camera and a tilt zero error in the plant; the daemon told their
+    exact equivalent (pitch folded into the tilt zero) and the target's size: the head
+    centres the target as on a perfect rig, and the status says where the range came from."""
+    import dataclasses
+    import math
+
+    from foveate.control.mount import absorb_pitch, camera_axes
+    from foveate.daemon.config.schema import CameraMountSection, SimMountSection
+    from foveate.daemon.io.reporter import StatusReporter
+
+    rpy = [1.5, 2.0, -2.5]
+    offset = np.array([15.0, -20.0, 25.0])
+    rpy_eq, tau = absorb_pitch(np.radians(rpy))
+    offset_eq = camera_axes(rpy_eq) @ camera_axes(np.radians(rpy)).T @ offset
+    base = sim_config()
+    cfg = sim_config(
+        sim={**STILL, "mount": SimMountSection(0.0, -1.5, rpy, offset.tolist())},
+        camera={
+            "mount": CameraMountSection(
+                [float(v) for v in np.degrees(rpy_eq)], [float(v) for v in offset_eq]
+            )
+        },
+        detector={"target_size_m": 2 * base.camera.disc_radius_m},
+    )
+    tilt = dataclasses.replace(cfg.axes[1], zero_offset_deg=-1.5 + math.degrees(tau))
+    cfg = dataclasses.replace(cfg, axes=(cfg.axes[0], tilt))
+    rig, rec = sim_rig(cfg)
+    reporter = StatusReporter(
+        rig.loop,
+        None,
+        controller="exact",
+        rig="pan_tilt",
+        desired_px=rig.desired_px,
+        focal_px=400.0,
+        rate_hz=50.0,
+        snapshot_s=1.0,
+    )
+
+    def on_tick(r):
+        rec(r)
+        reporter.on_tick(r)
+
+    rig.loop.on_tick = on_tick
+    rig.loop.run(lambda: False, duration_s=1.2)
+    msg = reporter.last
+    assert msg is not None and msg["range_source"] == "size"
+    distance = rig.sim.camera.truth(rig.clock.now_s()).distance_m
+    assert msg["range_m"] == pytest.approx(distance, rel=0.05)
+    truth = rig.sim.camera.truth(rig.clock.now_s())
+    assert np.linalg.norm(truth.target_px - rig.desired_px) < 1.0
