@@ -44,12 +44,21 @@ def camera_model(cfg: Config) -> Camera:
     """The camera model of the config (calibration file, or focal length + distortion)."""
     c = cfg.camera
     if c.calibration:
-        from foveate.drivers.calibration import load_camera
+        from foveate.drivers.calibration import load_calibration
 
         try:
-            return load_camera(c.calibration)
+            loaded = load_calibration(c.calibration)
         except ValueError as exc:
             raise ConfigError("camera.calibration", str(exc)) from exc
+        if loaded.image_size is not None and tuple(loaded.image_size) != (c.width_px, c.height_px):
+            w, h = loaded.image_size
+            raise ConfigError(
+                "camera.calibration",
+                f"{c.calibration}: calibrated for {w}x{h} px images, but the camera is "
+                f"{c.width_px}x{c.height_px} (camera.width_px, camera.height_px); "
+                "recalibrate at this resolution",
+            )
+        return loaded.camera
     K = np.array(
         [
             [c.focal_px, 0.0, (c.width_px - 1) / 2.0],

@@ -160,3 +160,16 @@ def test_bench_config_file_keys_win_over_the_scenario(tmp_path: Path) -> None:
     assert cfg.axes[1].home_deg == 23.0 and cfg.axes[1].max_deg == 89.0
     p = _write(tmp_path, rig.read_text().replace("disc_radius_m = 0.08", "disc_radius_m = 0.1"))
     assert _config(scen, scen.variants[0], "exact", 1, p).camera.disc_radius_m == 0.1
+
+
+def test_a_calibration_file_of_another_size_is_refused(tmp_path: Path) -> None:
+    from foveate.control.cameras import Perspective
+    from foveate.daemon.app.rig import camera_model
+    from foveate.drivers.calibration import save_camera
+
+    f = tmp_path / "camera.yaml"
+    save_camera(f, Perspective.from_focal(400.0, 319.5, 239.5), (1280, 720))
+    cfg = schema.load(_write(tmp_path, f'[camera]\ncalibration = "{f}"\n'))
+    with pytest.raises(ConfigError, match="calibrated for 1280x720 px images") as err:
+        camera_model(cfg)
+    assert err.value.key == "camera.calibration" and str(f) in str(err.value)
