@@ -33,7 +33,11 @@ MIN_CORNERS = 8
 
 
 class BoardError(FoveateError, ValueError):
-    """A bad board spec, or a board that cannot be found in the views."""
+    """A bad board spec (a config error)."""
+
+
+class BoardNotFoundError(FoveateError, LookupError):
+    """No view showed the board (not in view, or a board of another spec)."""
 
 
 class CameraCalibrationError(FoveateError, RuntimeError):

@@ -31,6 +31,7 @@ from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.config.toml_out import dumps
 from foveate.drivers.charuco import (
     BoardError,
+    BoardNotFoundError,
     BoardSpec,
     BoardView,
     CameraFit,
@@ -205,7 +206,7 @@ def camera_from_images(
 
 def _fit(selector: ViewSelector, spec: BoardSpec) -> CameraFit:
     if not selector.views:
-        raise BoardError(
+        raise BoardNotFoundError(
             f"no view showed the board ({spec.describe()}); check the board in view and "
             "its spec ([calibration.board] or --board)"
         )
@@ -259,12 +260,12 @@ def head_live(
     finally:
         station.close()
     if not views:
-        raise BoardError(
+        raise BoardNotFoundError(
             f"no pose saw the board ({spec.describe()}); check it is in view and its spec"
         )
     first = board_pose(views[0][1], cam)
     if first is None:
-        raise BoardError("solvePnP failed on the first view of the board")
+        raise BoardNotFoundError("solvePnP failed on the first view of the board")
     R_cb = np.asarray(cv2.Rodrigues(first[0])[0], dtype=float)
     hv = [HeadView(q, v.object_m, v.corners_px) for q, v in views]
     return solve_head(hv, cam, (R_cb, first[1]))

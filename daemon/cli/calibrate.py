@@ -54,7 +54,7 @@ def _say(text: str) -> None:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from foveate.daemon.app import calibration as cal
-    from foveate.drivers.charuco import BoardError, CameraCalibrationError
+    from foveate.drivers.charuco import BoardError, BoardNotFoundError, CameraCalibrationError
 
     try:
         cfg = _load(args.config)
@@ -69,8 +69,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         return EX_CONFIG
     except BoardError as exc:
         print(f"foveate calibrate: {exc}", file=sys.stderr)
-        return EX_CONFIG if "--board" in str(exc) or "board:" in str(exc) else EX_DATAERR
-    except CameraCalibrationError as exc:
+        return EX_CONFIG
+    except (BoardNotFoundError, CameraCalibrationError) as exc:
         print(f"foveate calibrate: {exc}", file=sys.stderr)
         return EX_DATAERR
     except KeyboardInterrupt:

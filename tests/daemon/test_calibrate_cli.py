@@ -173,3 +173,43 @@ def test_a_calibration_file_of_another_size_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="calibrated for 1280x720 px images") as err:
         camera_model(cfg)
     assert err.value.key == "camera.calibration" and str(f) in str(err.value)
+
+
+def test_camera_from_a_folder_of_images(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from foveate.control.cameras import Perspective
+    from foveate.control.rotations import Rx, Ry
+    from foveate.drivers.calibration import load_calibration
+    from foveate.drivers.charuco import BoardSpec, board_image
+    from foveate.sim_backend.board_view import BoardScene, facing_board_pose
+
+    spec = BoardSpec(7, 5, 0.03, 0.022)
+    true = Perspective(np.array([[330.0, 0, 205.0], [0, 330.0, 148.0], [0, 0, 1]]))
+    folder = tmp_path / "views"
+    folder.mkdir()
+    R, t = facing_board_pose(0.28, 0.0, 0.0, spec.size_m)
+    centre = R @ np.array([0.105, 0.075, 0.0]) + t
+    n = 0
+    for turn in (np.eye(3), Ry(0.6), Rx(-0.6), Ry(-0.6)):
+        R2 = turn @ R
+        t2 = centre - R2 @ np.array([0.105, 0.075, 0.0])
+        img = board_image(spec, 330.0 / 0.28)
+        scene = BoardScene(true, (400, 300), img, spec.size_m, R2, t2, noise_sigma=1.0)
+        for p in np.radians([-15, 15]):
+            cv2.imwrite(str(folder / f"v{n:02d}.png"), scene.render((p, 0.1)))
+            n += 1
+    (folder / "notes.txt").write_text("not an image")
+    out = tmp_path / "camera.yaml"
+    board = "squares_x=7,squares_y=5,square_mm=30,marker_mm=22"
+    argv = ["calibrate", "camera", "--images", str(folder), "--board", board, "--out", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "RMS reprojection error" in text and "fx = " in text
+    loaded = load_calibration(out)
+    assert loaded.image_size == (400, 300)
+    assert loaded.camera.K[0, 0] == pytest.approx(330.0, rel=0.05)
+    # the same views with a board of another spec: nothing found, nothing written
+    other = tmp_path / "other.yaml"
+    argv = ["calibrate", "camera", "--images", str(folder), "--board", "dictionary=DICT_5X5_50"]
+    assert main([*argv, "--out", str(other)]) == 65
+    assert "no view showed the board" in capsys.readouterr().err
+    assert not other.exists()
