@@ -596,3 +596,32 @@ def test_every_produced_frame_is_returned_or_dropped(
     if returned:
         assert sc.dropped + len(returned) == returned[-1] + 1
     assert sc.dropped + len(returned) <= produced
+
+
+def test_a_mounted_camera_sees_through_its_rotation_and_offset() -> None:
+    """The truth and the rendered disc follow ``C.T (R(Θ) P − o)`` (rotation matrices)."""
+    from foveate.control.mount import camera_axes
+    from foveate.control.rotations import fick_rotation
+
+    rpy, offset = np.radians([2.0, -1.5, 3.0]), np.array([0.03, -0.02, 0.05])
+    target = Still(8.0, 4.0, 1.5)
+    theta = np.array([0.1, 0.05])
+    sc = SimCamera(
+        Perspective(K_PERSPECTIVE, DIST),
+        "pan_tilt",
+        fixed_pose(*theta),
+        target,
+        SimClock(),
+        SimCameraConfig(mount_rpy_rad=tuple(rpy), mount_offset_m=tuple(offset)),
+    )
+    P = target.position(0.0)
+    p_cam = camera_axes(rpy).T @ (fick_rotation(theta) @ P - offset)
+    truth = sc.truth(0.0)
+    np.testing.assert_allclose(truth.x_norm, p_cam[:2] / p_cam[2], atol=1e-12)
+    obs = ColorBlobDetector(sc.camera, RED_LOW, RED_HIGH).detect(sc.render(0.0, 0))
+    assert obs is not None and np.linalg.norm(obs.centroid_px - truth.target_px) < 0.3
+    # without the mount the target is elsewhere: the mount is really applied
+    plain = perspective_camera(target, (0.1, 0.05)).truth(0.0)
+    assert np.linalg.norm(plain.target_px - truth.target_px) > 20
+    with pytest.raises(SimCameraError, match="mount_rpy_rad"):
+        SimCameraConfig(mount_rpy_rad=(1.0, 0.0, 0.0))
