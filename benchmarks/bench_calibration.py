@@ -7,7 +7,8 @@ grid and the least squares of :mod:`foveate.control.head_calibration` solves the
 offset, the camera's roll and yaw (and its offset); the calibrated config is written as
 `foveate calibrate head` writes it. Then the scoreboard's saccade-grid scenario (exact
 controller) runs on the rig: uncalibrated, calibrated with the target's range known to the
-loop (`tracking.target_distance_m`, the trajectory's 3 m), and calibrated without range.
+loop (`tracking.target_distance_m`, the trajectory's 3 m), calibrated without range, and
+calibrated with the range estimated from the target's size (`detector.target_size_m`).
 
 Errors are against the simulator's truth. The head's are against the rig's exact
 equivalent parameters: the true mount written with pitch 0 and the pitch folded into the
@@ -103,9 +104,16 @@ def main(argv: list[str] | None = None) -> int:
         c2.read_text().replace("[tracking]\n", "[tracking]\ntarget_distance_m = 3.0\n", 1)
     )
     assert schema.load(ranged).tracking.target_distance_m == 3.0
+    sized = out / "rig-calibrated-size.toml"
+    diameter = 2 * cfg.camera.disc_radius_m  # the detector's knowledge of the target
+    sized.write_text(
+        c2.read_text().replace("[detector]\n", f"[detector]\ntarget_size_m = {diameter}\n", 1)
+    )
+    assert schema.load(sized).detector.target_size_m == diameter
     sac_u = _saccades(RIG)
     sac_r = _saccades(ranged)
     sac_n = _saccades(c2)
+    sac_s = _saccades(sized)
 
     nominal_roll = round(math.degrees(abs(fit_h.roll_rad - rpy_true[0])), 4)
     nominal_yaw = round(math.degrees(abs(fit_h.yaw_rad - rpy_true[2])), 4)
@@ -124,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         ("saccade residual uncalibrated median / max, px", _pair(sac_u)),
         ("saccade residual calibrated + range median / max", _pair(sac_r)),
         ("saccade residual calibrated, no range median / max", _pair(sac_n)),
-        ("visible saccade variants", (sac_u[2], sac_r[2], sac_n[2])),
+        ("saccade residual calibrated, range from size", _pair(sac_s)),
+        ("visible saccade variants", (sac_u[2], sac_r[2], sac_n[2], sac_s[2])),
         ("camera / head calibration time, s", (round(t_camera, 1), round(t_head, 1))),
     ]
     print(f"calibration benchmark on {RIG.name} (files in {out})")
@@ -143,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
         "saccade_residual_calibrated_max_px": round(sac_r[1], 3),
         "saccade_residual_calibrated_no_range_px": round(sac_n[0], 3),
         "saccade_residual_calibrated_no_range_max_px": round(sac_n[1], 3),
+        "saccade_residual_calibrated_size_range_px": round(sac_s[0], 3),
+        "saccade_residual_calibrated_size_range_max_px": round(sac_s[1], 3),
         "offset_err_mm": round(offset_err_mm, 2),
         "head_rms_px": round(fit_h.rms_px, 3),
     }

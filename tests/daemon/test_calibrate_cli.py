@@ -213,3 +213,9 @@ def test_camera_from_a_folder_of_images(tmp_path: Path, capsys: pytest.CaptureFi
     assert main([*argv, "--out", str(other)]) == 65
     assert "no view showed the board" in capsys.readouterr().err
     assert not other.exists()
+
+
+def test_bench_refuses_a_bad_rig_config(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    p = _write(tmp_path, "[camera.mount]\nrpy_deg = [1.0, 2.0]\n")
+    assert main(["bench", "--config", str(p), "--scenario", "saccade-grid"]) == EX_CONFIG
+    assert "camera.mount.rpy_deg" in capsys.readouterr().err
