@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from foveate.control.cameras import CameraModel, Perspective
+from foveate.control.errors import FoveateError
 from foveate.control.head_calibration import HeadFit, HeadView, solve_head
 from foveate.control.mount import CameraMount
 from foveate.control.types import FloatArray
@@ -54,6 +55,10 @@ SIM_BOARD_CAMERA = (0.33, 0.0, 0.0)
 SIM_BOARD_HEAD = (0.45, math.radians(10.0), math.radians(5.0))
 
 Progress = Callable[[str], None]
+
+
+class CalibrationMoveError(FoveateError, RuntimeError):
+    """The head stopped answering during a calibration move (it is stopped)."""
 
 
 def board_spec(cfg: Config, text: str | None = None) -> BoardSpec:
@@ -113,7 +118,15 @@ class Station:
                     rig.sim.true_pose.record(rig.clock.now_s())
                 near = np.max(np.abs(state.positions_rad - goal)) < SETTLE_TOLERANCE_RAD
                 slow = np.max(np.abs(state.velocities_rad_s)) < 0.01
-                if state.fresh and ((near and slow) or rig.clock.now_s() > deadline):
+                if state.fresh and near and slow:
+                    break
+                if rig.clock.now_s() > deadline:
+                    if not state.fresh:
+                        raise CalibrationMoveError(
+                            f"the head did not report its position for {SETTLE_TIMEOUT_S} s "
+                            f"({getattr(state, 'error', None)}); stopped"
+                        )
+                    log.warning("pose %s not reached within %s s", goal, SETTLE_TIMEOUT_S)
                     break
             rig.clock.sleep_until(rig.clock.now_s() + 0.1)  # let the image settle
             state = rig.head.read_state()

@@ -219,3 +219,23 @@ def test_bench_refuses_a_bad_rig_config(tmp_path: Path, capsys: pytest.CaptureFi
     p = _write(tmp_path, "[camera.mount]\nrpy_deg = [1.0, 2.0]\n")
     assert main(["bench", "--config", str(p), "--scenario", "saccade-grid"]) == EX_CONFIG
     assert "camera.mount.rpy_deg" in capsys.readouterr().err
+
+
+def test_a_head_that_stops_answering_ends_the_calibration_moves() -> None:
+    from types import SimpleNamespace
+
+    from foveate.daemon.app.calibration import CalibrationMoveError, Station
+    from foveate.drivers.interfaces import HeadState
+    from foveate.sim_backend.clock import SimClock
+
+    clock = SimClock()
+    sent = []
+    head = SimpleNamespace(
+        command_position=lambda q, v: sent.append((q, v)),
+        read_state=lambda: HeadState(np.zeros(2), np.zeros(2), clock.now_s(), fresh=False),
+    )
+    station = Station(SimpleNamespace(head=head, clock=clock, sim=None), lambda: None)
+    with pytest.raises(CalibrationMoveError, match="did not report its position"):
+        list(station.views([np.array([0.2, 0.1])]))
+    # the move was asked at the reduced calibration speed
+    assert sent and sent[0][1] == pytest.approx(math.radians(60.0))
