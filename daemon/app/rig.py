@@ -14,6 +14,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -49,7 +50,13 @@ def camera_model(cfg: Config) -> Camera:
         try:
             loaded = load_calibration(c.calibration)
         except ValueError as exc:
-            raise ConfigError("camera.calibration", str(exc)) from exc
+            hint = ""
+            if not Path(c.calibration).exists():
+                hint = (
+                    "; make it with `foveate calibrate camera --config CONFIG --out "
+                    f"{c.calibration}` (README: Bringing up a new rig)"
+                )
+            raise ConfigError("camera.calibration", f"{exc}{hint}") from exc
         if loaded.image_size is not None and tuple(loaded.image_size) != (c.width_px, c.height_px):
             w, h = loaded.image_size
             raise ConfigError(

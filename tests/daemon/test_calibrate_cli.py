@@ -239,3 +239,12 @@ def test_a_head_that_stops_answering_ends_the_calibration_moves() -> None:
         list(station.views([np.array([0.2, 0.1])]))
     # the move was asked at the reduced calibration speed
     assert sent and sent[0][1] == pytest.approx(math.radians(60.0))
+
+
+def test_a_missing_calibration_file_says_how_to_make_it(tmp_path: Path) -> None:
+    from foveate.daemon.app.rig import camera_model
+
+    missing = tmp_path / "camera.yaml"
+    cfg = schema.load(_write(tmp_path, f'[camera]\ncalibration = "{missing}"\n'))
+    with pytest.raises(ConfigError, match="no such calibration file.*foveate calibrate camera"):
+        camera_model(cfg)
