@@ -14,6 +14,7 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -21,6 +22,7 @@ import numpy as np
 from foveate.control.cameras import CameraModel, Catadioptric, Perspective
 from foveate.control.estimators import ConstantVelocityKalman
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
+from foveate.control.mount import CameraMount, MountError, RangeSource, SizeRange
 from foveate.control.types import FloatArray
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
@@ -43,12 +45,27 @@ def camera_model(cfg: Config) -> Camera:
     """The camera model of the config (calibration file, or focal length + distortion)."""
     c = cfg.camera
     if c.calibration:
-        from foveate.drivers.calibration import load_camera
+        from foveate.drivers.calibration import load_calibration
 
         try:
-            return load_camera(c.calibration)
+            loaded = load_calibration(c.calibration)
         except ValueError as exc:
-            raise ConfigError("camera.calibration", str(exc)) from exc
+            hint = ""
+            if not Path(c.calibration).exists():
+                hint = (
+                    "; make it with `foveate calibrate camera --config CONFIG --out "
+                    f"{c.calibration}` (README: Bringing up a new rig)"
+                )
+            raise ConfigError("camera.calibration", f"{exc}{hint}") from exc
+        if loaded.image_size is not None and tuple(loaded.image_size) != (c.width_px, c.height_px):
+            w, h = loaded.image_size
+            raise ConfigError(
+                "camera.calibration",
+                f"{c.calibration}: calibrated for {w}x{h} px images, but the camera is "
+                f"{c.width_px}x{c.height_px} (camera.width_px, camera.height_px); "
+                "recalibrate at this resolution",
+            )
+        return loaded.camera
     K = np.array(
         [
             [c.focal_px, 0.0, (c.width_px - 1) / 2.0],
@@ -151,6 +168,8 @@ class Rig:
         self.loop.x_d = d.x_d
         self.loop.kf.q = cfg.estimator.accel_psd
         self.loop.kf.r = d.meas_sigma_rad
+        if d.range_source is RangeSource.CONFIG:
+            self.kinematics.range_m = d.range_m
         self.loop.s = dataclasses.replace(self.loop.s, meas_sigma_rad=d.meas_sigma_rad)
 
     def close(self, torque_off: bool = False) -> None:
@@ -162,6 +181,30 @@ class Rig:
             finally:
                 if self.sim is not None:
                     self.sim.pty.close()
+
+
+def sim_lens(cfg: Config, cam: Camera) -> Camera:
+    """The simulated camera's true lens: ``[sim.lens]`` over the camera section's nominal
+    values (the daemon knows it only through calibration). A catadioptric camera, or a
+    config that sets none of ``[sim.lens]``, is rendered with the camera section's model
+    (as the daemon sees it without a calibration file)."""
+    lens, c = cfg.sim.lens, cfg.camera
+    if c.model is not CameraModel.PERSPECTIVE:
+        return cam
+    nominal = camera_model(dataclasses.replace(cfg, camera=dataclasses.replace(c, calibration="")))
+    if lens == type(lens)():
+        return nominal
+    f = lens.focal_px or c.focal_px
+    K = np.array(
+        [
+            [f, 0.0, lens.cx_px or (c.width_px - 1) / 2.0],
+            [0.0, f, lens.cy_px or (c.height_px - 1) / 2.0],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    coeffs = [lens.k1, lens.k2, lens.p1, lens.p2]
+    dist = [*coeffs, 0.0] if any(coeffs) else list(c.distortion)
+    return Perspective(K, dist)
 
 
 def sim_plant(
@@ -177,10 +220,13 @@ def sim_plant(
     bus = Bus(cfg.bus.protocol, clock, timing=timing)
     servos = [bus.add(a.model, a.id, seed=cfg.sim.seed + a.id) for a in axes]
 
+    m = cfg.sim.mount
+    true_zero = {"pan": m.pan_zero_deg, "tilt": m.tilt_zero_deg, "rotation": 0.0}
+
     def sample() -> FloatArray:
         return np.array(
             [
-                a.zero_offset_rad + a.direction * s.output_angle_rad() / a.gear_ratio
+                math.radians(true_zero[a.name]) + a.direction * s.output_angle_rad() / a.gear_ratio
                 for a, s in zip(axes, servos, strict=True)
             ]
         )
@@ -204,8 +250,10 @@ def sim_plant(
         marker_id=cfg.detector.marker_id,
         dictionary=cfg.detector.dictionary,
         background_seed=cfg.sim.seed,
+        mount_rpy_rad=tuple(math.radians(v) for v in m.camera_rpy_deg),  # type: ignore[arg-type]
+        mount_offset_m=tuple(v / 1000.0 for v in m.camera_offset_mm),  # type: ignore[arg-type]
     )
-    camera = SimCamera(cam, cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg)
+    camera = SimCamera(sim_lens(cfg, cam), cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg)
     pty = PtyBus(bus, link=link)
     return SimParts(bus, pty, camera, trajectory, true_pose)
 
@@ -243,6 +291,9 @@ class Derived:
     home_rad: FloatArray
     stale_s: float
     rearm_after_late_s: float
+    mount: CameraMount | None = None
+    range_m: float | None = None
+    range_source: RangeSource = RangeSource.NONE
 
 
 def derive(cfg: Config, cam: Camera) -> Derived:
@@ -271,6 +322,23 @@ def derive(cfg: Config, cam: Camera) -> Derived:
         raise ConfigError(
             "tracking.desired_px", f"{desired_px.tolist()} is not a point the camera images"
         )
+    m = cfg.camera.mount
+    try:
+        mount = CameraMount(np.radians(m.rpy_deg), np.asarray(m.offset_mm, dtype=float) / 1000.0)
+    except MountError as exc:
+        raise ConfigError("camera.mount.rpy_deg", str(exc)) from exc
+    if t.target_distance_m > 0:
+        offset = float(np.linalg.norm(mount.offset_m))
+        if t.target_distance_m <= offset:
+            raise ConfigError(
+                "tracking.target_distance_m",
+                f"{t.target_distance_m} m is inside the camera offset ({offset:.3f} m)",
+            )
+        source = RangeSource.CONFIG
+    elif cfg.detector.target_size_m > 0:
+        source = RangeSource.SIZE
+    else:
+        source = RangeSource.NONE
     return Derived(
         px_per_rad=px_per_rad,
         deadband_rad=t.deadband_px / px_per_rad,
@@ -280,6 +348,9 @@ def derive(cfg: Config, cam: Camera) -> Derived:
         home_rad=np.array([math.radians(a.home_deg) for a in cfg.axes]),
         stale_s=cfg.loop.stale_frame_periods / cfg.camera.fps,
         rearm_after_late_s=max(0.005, cfg.bus.watchdog_ms / 2000.0),
+        mount=None if mount.is_identity else mount,
+        range_m=t.target_distance_m if source is RangeSource.CONFIG else None,
+        range_source=source,
     )
 
 
@@ -297,10 +368,12 @@ def loop_settings(cfg: Config, d: Derived) -> LoopSettings:
     )
 
 
-def kinematics_for(cfg: Config, cam: Camera) -> Kinematics:
-    """The rig adapter of ``cfg`` (the omni rig needs a catadioptric camera)."""
+def kinematics_for(cfg: Config, cam: Camera, d: Derived | None = None) -> Kinematics:
+    """The rig adapter of ``cfg`` (the omni rig needs a catadioptric camera); the pan-tilt
+    head with the camera's mount and the target's range of ``d`` (default: derived)."""
     if cfg.rig.kind is RigKind.PAN_TILT:
-        return PanTiltKinematics()
+        d = d if d is not None else derive(cfg, cam)
+        return PanTiltKinematics(d.mount, d.range_m)
     if not isinstance(cam, Catadioptric):
         raise ConfigError("camera.model", "the omni rig needs a catadioptric camera")
     return OmniKinematics(cam)
@@ -371,9 +444,9 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         axes,
         clock=clock,
     )
-    kin = kinematics_for(cfg, cam)
-    truth = sim_truth(sim.camera) if sim is not None else None
     d = derive(cfg, cam)
+    kin = kinematics_for(cfg, cam, d)
+    truth = sim_truth(sim.camera) if sim is not None else None
     controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
     events: list[Event] = []
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
@@ -392,6 +465,12 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         clock=clock,
         settings=settings,
         before_tick=sim.true_pose.record if sim is not None else None,
+        size_range=(
+            SizeRange(cfg.detector.target_size_m, d.px_per_rad, d.mount)
+            if d.range_source is RangeSource.SIZE
+            else None
+        ),
+        range_source=d.range_source,
     )
     rig = Rig(
         cfg,

@@ -27,6 +27,7 @@ SUBCOMMANDS: tuple[tuple[str, str], ...] = (
     ("figures", "foveate.daemon.cli.figures"),
     ("replay", "foveate.daemon.cli.replay"),
     ("report", "foveate.daemon.cli.report"),
+    ("calibrate", "foveate.daemon.cli.calibrate"),
     ("sim-bus", "foveate.sim_backend.bus_cli"),
 )
 

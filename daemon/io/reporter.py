@@ -113,6 +113,8 @@ class StatusReporter:
             },
             "status_dropped": 0 if self.publisher is None else self.publisher.dropped,
             "record": None if self.record_status is None else self.record_status(),
+            "range_m": None if loop.kin.range_m is None else round(float(loop.kin.range_m), 4),
+            "range_source": loop.range_source.value,
         }
 
     def on_tick(self, rec: TickRecord) -> None:
