@@ -4,6 +4,7 @@ and the preview stream encodes only while someone subscribes."""
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import time
 import urllib.error
@@ -157,8 +158,10 @@ def _frame(seq: int) -> Frame:
 
 def test_preview_encodes_only_while_subscribed_and_drops_instead_of_queueing() -> None:
     ctx = zmq.Context()
+    ticks = itertools.count()
+    # a clock that moves 2 ms per look: every offer of the burst is due (fps = 1000)
     pub = PreviewPublisher("tcp://127.0.0.1:*", fps=1000, jpeg_quality=70, max_width_px=320,
-                           context=ctx)  # fmt: skip
+                           context=ctx, clock=lambda: 0.002 * next(ticks))  # fmt: skip
     try:
         for i in range(20):
             pub.offer(_frame(i), None)
@@ -188,4 +191,4 @@ def test_preview_encodes_only_while_subscribed_and_drops_instead_of_queueing() -
         assert pub.subscribers == 0
     finally:
         pub.close()
-        ctx.term()
+        ctx.destroy(linger=0)  # closes a socket a failed assertion left open
