@@ -209,9 +209,8 @@ def test_the_loop_tracks_exactly_through_a_known_camera_mount(sim_rig) -> None:
         rig.loop,
         None,
         controller="exact",
-        rig="pan_tilt",
+        rig=RigKind.PAN_TILT,
         desired_px=rig.desired_px,
-        focal_px=400.0,
         rate_hz=50.0,
         snapshot_s=1.0,
     )
