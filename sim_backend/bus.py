@@ -46,6 +46,8 @@ from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.firmware_errors import ErrorKind, ServoError, protocol1_error_bit
 from foveate.sim_backend.framing import Corrupt, Instruction
 from foveate.sim_backend.instructions import READ_CLASS, Opcode
+from foveate.sim_backend.payload import Payload
+from foveate.sim_backend.plant import Dynamics
 from foveate.sim_backend.servo import EmulatedServo
 from foveate.sim_backend.wire_faults import Reply, WireFaults
 
@@ -209,8 +211,19 @@ class Bus:
             self._servos.append(servo)
             return servo
 
-    def add(self, model: str | ct.ModelSpec, servo_id: int, *, seed: int = 0) -> EmulatedServo:
-        """Create an :class:`EmulatedServo` of ``model`` with ``servo_id`` and add it."""
+    def add(
+        self,
+        model: str | ct.ModelSpec,
+        servo_id: int,
+        *,
+        seed: int = 0,
+        dynamics: Dynamics = Dynamics.IDEAL,
+        payload: Payload | None = None,
+    ) -> EmulatedServo:
+        """Create an :class:`EmulatedServo` of ``model`` with ``servo_id`` and add it.
+
+        ``dynamics`` and ``payload`` choose its plant (see :class:`EmulatedServo`).
+        """
         spec = ct.get_model(model) if isinstance(model, str) else model
         if not 0 <= servo_id <= MAX_ID:
             raise BusSetupError(f"servo id {servo_id} not in 0..{MAX_ID}")
@@ -219,7 +232,9 @@ class Bus:
                 f"model {spec.name} speaks protocol {spec.protocol}, "
                 f"the bus protocol {self.protocol} (servo id {servo_id})"
             )
-        return self.add_servo(EmulatedServo(spec, servo_id, self.clock, seed=seed))
+        return self.add_servo(
+            EmulatedServo(spec, servo_id, self.clock, seed=seed, dynamics=dynamics, payload=payload)
+        )
 
     def remove_servo(self, servo_id: int) -> EmulatedServo:
         """Take the servo with ``servo_id`` off the bus and return it."""

@@ -31,6 +31,8 @@ from typing import Any
 
 from foveate.control.errors import FoveateError
 from foveate.drivers import control_tables as ct
+from foveate.sim_backend.payload import Payload, PayloadError
+from foveate.sim_backend.plant import Dynamics
 
 logger = logging.getLogger(__name__)
 
@@ -49,6 +51,8 @@ __all__ = [
 EX_CONFIG = 78
 EX_UNAVAILABLE = 69
 MAX_ID = 252
+#: Supply voltages sim-bus accepts (``--volts``, ``volts``).
+VOLTS_RANGE = (0.0, 30.0)
 VALID_BAUDS = (
     9600,
     57600,
@@ -86,6 +90,9 @@ class BusConfig:
     usb_latency_ms: float = 0.0
     control: str | None = None
     seed: int = 0
+    dynamics: Dynamics = Dynamics.PHYSICAL
+    volts: float | None = None
+    payloads: dict[int, Payload] = field(default_factory=dict)
 
     def validate(self) -> int:
         """Check models, ids and protocol; return the bus protocol. Raises SimBusConfigError."""
@@ -123,7 +130,43 @@ class BusConfig:
             )
         if self.usb_latency_ms < 0:
             raise SimBusConfigError(f"usb_latency_ms {self.usb_latency_ms} must be >= 0")
+        if self.volts is not None:
+            check_volts(self.volts, "volts")
+        for sid in self.payloads:
+            if sid not in seen:
+                raise SimBusConfigError(f"payload for servo id {sid}, which is not on the bus")
         return self.protocol if self.protocol is not None else protocols.pop()
+
+
+def check_volts(volts: float, name: str) -> float:
+    """``volts`` if it is a supply voltage in :data:`VOLTS_RANGE` (0 excluded), else an error."""
+    lo, hi = VOLTS_RANGE
+    if not lo < volts <= hi:
+        raise SimBusConfigError(f"{name} {volts!r} not allowed: a supply voltage in ({lo}, {hi}] V")
+    return volts
+
+
+def parse_payload(text: str, name: str = "--payload") -> tuple[int, Payload]:
+    """``ID:MASS_KG:ARM_M`` → (id, pendulum payload); :class:`SimBusConfigError` names it."""
+    parts = text.split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        sid, mass, arm = int(parts[0]), float(parts[1]), float(parts[2])
+    except ValueError:
+        raise SimBusConfigError(
+            f"{name} {text!r} not allowed: use ID:MASS_KG:ARM_M, e.g. 1:0.49:0.1"
+        ) from None
+    return sid, _payload(sid, mass, arm, f"{name} {text!r}")
+
+
+def _payload(sid: int, mass: float, arm: float, what: str) -> Payload:
+    if not 0 <= sid <= MAX_ID:
+        raise SimBusConfigError(f"{what}: servo id {sid} not allowed: ids are 0..{MAX_ID}")
+    try:
+        return Payload.pendulum(mass, arm)
+    except PayloadError as exc:
+        raise SimBusConfigError(f"{what} not allowed: {exc} (mass >= 0 kg, arm > 0 m)") from None
 
 
 def _models_of(protocol: int) -> list[str]:
@@ -185,6 +228,9 @@ _CONFIG_KEYS = {
     "usb_latency_ms",
     "control",
     "seed",
+    "dynamics",
+    "volts",
+    "payload",
 }
 
 
@@ -247,6 +293,25 @@ def config_from_mapping(data: Mapping[str, Any], *, source: str = "config") -> B
         cfg.control = typed("control", str)
     if "seed" in data:
         cfg.seed = typed("seed", int)
+    if "dynamics" in data:
+        name = typed("dynamics", str)
+        allowed = [d.value for d in Dynamics]
+        if name not in allowed:
+            raise SimBusConfigError(f"{source}: dynamics {name!r} not allowed; allowed: {allowed}")
+        cfg.dynamics = Dynamics(name)
+    if "volts" in data:
+        cfg.volts = check_volts(float(typed("volts", (int, float))), f"{source}: volts")
+    payloads = data.get("payload", [])
+    if not isinstance(payloads, list):
+        raise SimBusConfigError(f"{source}: 'payload' must be an array of tables ([[payload]])")
+    for i, entry in enumerate(payloads):
+        keys = {"id", "mass_kg", "arm_m"}
+        if not isinstance(entry, Mapping) or set(entry) != keys:
+            raise SimBusConfigError(f"{source}: payload[{i}] needs exactly the keys {sorted(keys)}")
+        sid, mass, arm = entry["id"], entry["mass_kg"], entry["arm_m"]
+        if not isinstance(sid, int) or not all(isinstance(x, int | float) for x in (mass, arm)):
+            raise SimBusConfigError(f"{source}: payload[{i}] needs an integer id and numbers")
+        cfg.payloads[sid] = _payload(sid, float(mass), float(arm), f"{source}: payload[{i}]")
     return cfg
 
 
@@ -294,6 +359,19 @@ def _add_sim_bus(subparsers: Any) -> None:
     p.add_argument("--usb-latency-ms", type=float, help="USB latency added per transaction")
     p.add_argument("--control", help="serve the JSON control interface on this Unix socket")
     p.add_argument("--seed", type=int, help="seed of the servos' and wire faults' randomness")
+    p.add_argument(
+        "--dynamics",
+        choices=[d.value for d in Dynamics],
+        help="physical: firmware loop, motor, friction, payload (default); ideal: exact tracking",
+    )
+    p.add_argument(
+        "--payload",
+        action="append",
+        default=[],
+        metavar="ID:MASS_KG:ARM_M",
+        help="a point mass on a light arm of servo ID, hanging down at the centre (repeatable)",
+    )
+    p.add_argument("--volts", type=float, help="supply voltage at start (V, as set-env --voltage)")
     p.add_argument("--config", help="TOML file with the same settings (see docs/emulator.md)")
     p.set_defaults(func=run_sim_bus, _parser=p)
 
@@ -351,6 +429,17 @@ def _merge_args(cfg: BusConfig, args: argparse.Namespace) -> None:
         value = getattr(args, key)
         if value is not None:
             setattr(cfg, key, value)
+    if args.dynamics is not None:
+        cfg.dynamics = Dynamics(args.dynamics)
+
+
+def _merge_physical_args(cfg: BusConfig, args: argparse.Namespace) -> None:
+    """--volts and --payload (bad values: exit 78, naming the flag)."""
+    if args.volts is not None:
+        cfg.volts = check_volts(args.volts, "--volts")
+    for text in args.payload:
+        sid, payload = parse_payload(text)
+        cfg.payloads[sid] = payload
 
 
 def run_sim_bus(args: argparse.Namespace) -> int:
@@ -372,6 +461,11 @@ def run_sim_bus(args: argparse.Namespace) -> int:
     except SimBusConfigError as exc:
         parser.error(str(exc))  # exits with status 2
     try:
+        _merge_physical_args(cfg, args)
+    except SimBusConfigError as exc:
+        print(f"foveate sim-bus: {exc}", file=sys.stderr)  # noqa: T201
+        return EX_CONFIG
+    try:
         protocol = cfg.validate()
     except SimBusConfigError as exc:
         if args.config:
@@ -383,7 +477,15 @@ def run_sim_bus(args: argparse.Namespace) -> int:
     bus = Bus(protocol, MonotonicClock(), timing=timing, faults=WireFaults(cfg.seed))
     for group in cfg.servos:
         for sid in group.ids:
-            bus.add(group.model, sid, seed=cfg.seed + sid)
+            servo = bus.add(
+                group.model,
+                sid,
+                seed=cfg.seed + sid,
+                dynamics=cfg.dynamics,
+                payload=cfg.payloads.get(sid),
+            )
+            if cfg.volts is not None:
+                servo.set_environment(input_voltage_v=cfg.volts)
 
     stop = threading.Event()
 

@@ -51,7 +51,7 @@ class DcMotor:
         return self.kt_nm_a * volts / self.resistance_ohm
 
     def duty_for_current(self, current_a: float, volts: float, velocity_rad_s: float) -> float:
-        """The duty that drives ``current_a`` at this speed (an ideal current loop), d = (I·R + k_t·ω)/V."""
+        """The duty of an ideal current loop driving ``current_a``: d = (I·R + k_t·ω)/V."""
         if volts <= 0.0:
             return 0.0
         return (current_a * self.resistance_ohm + self.kt_nm_a * velocity_rad_s) / volts

@@ -12,7 +12,8 @@ diagrams; K = register / divisor)::
                   K_P = P/128 (XL330: P/256, measured), K_I = I/65536, K_D = D/16,
                   K_FF1 = FF1/4, K_FF2 = FF2/4; Δe per 1 ms step; v_sp, a_sp in ticks/ms, ticks/ms²
     Current-based u (mA) as above, limited to ±Goal Current, then an ideal current loop
-    Velocity      u = K_VP·e_v + K_VI·Σe_v, K_VP = P/128, K_VI = I/65536, e_v in 0.229 rpm
+    Velocity      u = K_VP·e_v + K_VI·Σe_v, K_VP = P/128, K_VI = I/65536, e_v (0.229 rpm)
+                  against the velocity profile
     Current       ideal current loop to Goal Current (duty = (I·R + k_t·ω)/V)
     PWM           d = Goal PWM / 885
     duty          d = clip(u/885, ±PWM Limit/885)
@@ -73,7 +74,6 @@ class DriveInputs:
     velocity_i_gain: int = 0
     p_divisor: float = 128.0
     pwm_limit: float = 1.0
-    goal_velocity_rad_s: float = 0.0
     goal_current_a: float = 0.0
     goal_pwm: float = 0.0
     margin_ticks: tuple[float, float] = (1.0, 1.0)
@@ -102,7 +102,7 @@ class FirmwareController:
         if inputs.law in (DriveLaw.POSITION, DriveLaw.CURRENT_POSITION, DriveLaw.MX_PID):
             return (inputs.i_gain == 0 or error_ticks == 0.0) and error_ticks == self.last_error
         if inputs.law is DriveLaw.VELOCITY:
-            return inputs.velocity_i_gain == 0 or inputs.goal_velocity_rad_s == 0.0
+            return inputs.velocity_i_gain == 0
         return True
 
     def duty(
@@ -122,7 +122,7 @@ class FirmwareController:
         if law is DriveLaw.OFF:
             return 0.0
         k = self.ticks_per_rad
-        dt_ms = CONTROL_PERIOD_S * 1000.0
+        dt_s = CONTROL_PERIOD_S
         if law is DriveLaw.POSITION or law is DriveLaw.CURRENT_POSITION:
             e = (sp_position_rad - position_rad) * k
             self.integral += e
@@ -132,8 +132,8 @@ class FirmwareController:
                 inputs.p_gain / inputs.p_divisor * e
                 + inputs.i_gain / 65536.0 * self.integral
                 + inputs.d_gain / 16.0 * de
-                + inputs.ff1_gain / 4.0 * sp_velocity_rad_s * k * 1e-3 * dt_ms
-                + inputs.ff2_gain / 4.0 * sp_accel_rad_s2 * k * 1e-6 * dt_ms
+                + inputs.ff1_gain / 4.0 * sp_velocity_rad_s * k * dt_s
+                + inputs.ff2_gain / 4.0 * sp_accel_rad_s2 * k * dt_s * dt_s
             )
             if law is DriveLaw.POSITION:
                 d = u / PWM_FULL_SCALE
@@ -143,7 +143,7 @@ class FirmwareController:
                 d = motor.duty_for_current(current, volts, velocity_rad_s)
         elif law is DriveLaw.VELOCITY:
             unit = inputs.velocity_unit_rad_s
-            ev = (inputs.goal_velocity_rad_s - velocity_rad_s) / unit
+            ev = (sp_velocity_rad_s - velocity_rad_s) / unit
             self.velocity_integral += ev
             u = (
                 inputs.velocity_p_gain / 128.0 * ev

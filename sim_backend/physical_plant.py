@@ -25,7 +25,6 @@ driven by the mean of I² over each interval.
 from __future__ import annotations
 
 import logging
-import math
 
 from foveate.sim_backend.dc_motor import DcMotor
 from foveate.sim_backend.firmware_control import (
@@ -35,13 +34,20 @@ from foveate.sim_backend.firmware_control import (
     FirmwareController,
 )
 from foveate.sim_backend.friction import Friction, friction_torque_nm
-from foveate.sim_backend.motion import State, Trajectory, first_order_crossing_s, first_order_value, hold
+from foveate.sim_backend.motion import (
+    State,
+    Trajectory,
+    first_order_crossing_s,
+    first_order_value,
+    hold,
+)
 from foveate.sim_backend.payload import Payload
 from foveate.sim_backend.plant import (
     AMBIENT_C,
     SUPPLY_V,
     THERMAL_RISE_AT_STALL_C,
     THERMAL_TIME_CONSTANT_S,
+    Measured,
     MotorParams,
 )
 from foveate.sim_backend.servo_physics import ServoPhysics
@@ -117,6 +123,10 @@ class PhysicalPlant:
         """The motor's torque at the last step (``accel_rad_s2`` is not needed: it is simulated)."""
         return self.motor_torque_nm if torque_on else 0.0
 
+    def measured(self) -> Measured:
+        """Duty, winding current and encoder noise at the last step."""
+        return Measured(self.duty, self.current_a, self.physics.position_noise_ticks)
+
     def advance_temperature(
         self, t_a_s: float, t_b_s: float, torque_on: bool, limit_c: float | None
     ) -> float | None:
@@ -154,17 +164,16 @@ class PhysicalPlant:
         n = int((t_s - self._t) / dt + 1e-9)
         if n <= 0:
             return
-        if self._stuck and self._stationary(n * dt):
+        if self._stuck and self._stationary():
             self._t += n * dt
             self._i2_integral += self.current_a * self.current_a * n * dt
             return
         for _ in range(n):
             self._step(dt)
 
-    def _stationary(self, span_s: float) -> bool:
+    def _stationary(self) -> bool:
         sp = self.setpoint
-        t_end = self._t + span_s
-        if sp.ongoing(t_end) or self.velocity_rad_s != 0.0:
+        if sp.ongoing(self._t) or self.velocity_rad_s != 0.0:
             return False
         s = sp.state_at(self._t)
         if s.velocity_rad_s != 0.0:
@@ -184,8 +193,14 @@ class PhysicalPlant:
         else:
             sp = self.setpoint.state_at(t)
             duty = self.controller.duty(
-                inputs, sp.position_rad, sp.velocity_rad_s, sp.acceleration_rad_s2, q, w,
-                self.dc, volts,
+                inputs,
+                sp.position_rad,
+                sp.velocity_rad_s,
+                sp.acceleration_rad_s2,
+                q,
+                w,
+                self.dc,
+                volts,
             )
             current = self.dc.current_a(duty, volts, w)
             tau_m = self.dc.kt_nm_a * current

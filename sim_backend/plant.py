@@ -16,10 +16,12 @@ Physics, at the output shaft, in SI units:
 
 from __future__ import annotations
 
+import enum
 import logging
 from dataclasses import dataclass
 from typing import Protocol
 
+from foveate.sim_backend.firmware_control import DriveInputs
 from foveate.sim_backend.motion import (
     State,
     Trajectory,
@@ -33,10 +35,12 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "AMBIENT_C",
     "COAST_DECELERATION_RAD_S2",
+    "Dynamics",
     "SUPPLY_V",
     "THERMAL_RISE_AT_STALL_C",
     "THERMAL_TIME_CONSTANT_S",
     "IdealFollower",
+    "Measured",
     "MotorParams",
     "Plant",
     "motor_current_a",
@@ -54,6 +58,13 @@ THERMAL_RISE_AT_STALL_C = 60.0
 #: Power-on supply voltage and ambient temperature.
 SUPPLY_V = 12.0
 AMBIENT_C = 25.0
+
+
+class Dynamics(enum.Enum):
+    """Which plant a servo gets: the ideal follower or the physical model."""
+
+    IDEAL = "ideal"
+    PHYSICAL = "physical"
 
 
 @dataclass(frozen=True)
@@ -125,10 +136,28 @@ class Plant(Protocol):
     def torque_nm(self, accel_rad_s2: float, torque_on: bool) -> float:
         """Motor torque at that shaft acceleration (0 with the torque off)."""
 
+    def drive(self, inputs: DriveInputs) -> None:
+        """The firmware's control registers in force from now on."""
+
+    def setpoint_state(self, t_s: float) -> State:
+        """The firmware's profile at ``t_s`` (Position / Velocity Trajectory)."""
+
+    def measured(self) -> Measured | None:
+        """Duty, current and encoder noise of a simulated motor (None: derive them)."""
+
     def advance_temperature(
         self, t_a_s: float, t_b_s: float, torque_on: bool, limit_c: float | None
     ) -> float | None:
         """Advance the temperature over [t_a, t_b]; the time it crosses ``limit_c``, if it does."""
+
+
+@dataclass(frozen=True)
+class Measured:
+    """What a physical plant measures: PWM duty [−1, 1], winding current, noise std [ticks]."""
+
+    duty: float
+    current_a: float
+    position_noise_ticks: float
 
 
 class IdealFollower:
@@ -160,6 +189,17 @@ class IdealFollower:
     def torque_nm(self, accel_rad_s2: float, torque_on: bool) -> float:
         """:func:`shaft_torque_nm` with the torque on, 0 with it off."""
         return shaft_torque_nm(self.motor, accel_rad_s2, self.load_nm) if torque_on else 0.0
+
+    def drive(self, inputs: DriveInputs) -> None:
+        """Ignored: the ideal shaft needs no control loop."""
+
+    def setpoint_state(self, t_s: float) -> State:
+        """The setpoint's state (equal to the shaft's)."""
+        return self.setpoint.state_at(t_s)
+
+    def measured(self) -> Measured | None:
+        """None: the firmware derives current and PWM from the torque."""
+        return None
 
     def advance_temperature(
         self, t_a_s: float, t_b_s: float, torque_on: bool, limit_c: float | None

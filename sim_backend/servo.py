@@ -117,6 +117,7 @@ from collections.abc import Callable
 
 from foveate.drivers.control_tables import Area, HardwareFault, ModelSpec
 from foveate.drivers.interfaces import Clock
+from foveate.sim_backend.drive_registers import drive_inputs
 from foveate.sim_backend.encoder import RPM_TO_RAD_S, Encoder
 from foveate.sim_backend.firmware_errors import (
     ErrorKind,
@@ -126,6 +127,8 @@ from foveate.sim_backend.firmware_errors import (
 )
 from foveate.sim_backend.modes import POSITION_MODES, JointMode, protocol1_mode
 from foveate.sim_backend.motion import ProfileType, State, hold, plan_velocity
+from foveate.sim_backend.payload import Payload
+from foveate.sim_backend.physical_plant import PhysicalPlant
 from foveate.sim_backend.planning import (
     STEP_ACCELERATION_RAD_S2,
     plan_protocol1,
@@ -135,6 +138,7 @@ from foveate.sim_backend.plant import (
     COAST_DECELERATION_RAD_S2,
     THERMAL_RISE_AT_STALL_C,
     THERMAL_TIME_CONSTANT_S,
+    Dynamics,
     IdealFollower,
     MotorParams,
     Plant,
@@ -149,12 +153,14 @@ from foveate.sim_backend.protections import (
     OverloadDetector,
 )
 from foveate.sim_backend.registers import RegisterFile, unit_value
+from foveate.sim_backend.servo_physics import physics_for
 from foveate.sim_backend.write_rules import GOAL_FIELDS_2, WriteContext, validate_write
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "COAST_DECELERATION_RAD_S2",
+    "FOLLOWING_ERROR_TICKS",
     "OVERLOAD_DETECT_S",
     "REBOOT_DURATION_S",
     "STEP_ACCELERATION_RAD_S2",
@@ -171,6 +177,9 @@ __all__ = [
 
 #: How long the servo is silent after REBOOT / FACTORY_RESET.
 REBOOT_DURATION_S = 0.5
+#: |Position Trajectory − Present Position| above which Moving Status reports a following
+#: error (bit 3) in the position modes *(model: the e-manual gives no threshold)*.
+FOLLOWING_ERROR_TICKS = 128
 
 _TICK_WRAP = 32768
 _CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
@@ -207,6 +216,8 @@ class EmulatedServo:
         seed: int = 0,
         initial_angle_rad: float = 0.0,
         plant: Plant | None = None,
+        dynamics: Dynamics = Dynamics.IDEAL,
+        payload: Payload | None = None,
     ) -> None:
         id_field = {f.name: f for f in model.fields}.get("id")
         top = id_field.maximum if id_field is not None and id_field.maximum is not None else 252
@@ -233,11 +244,20 @@ class EmulatedServo:
         self._t = now
         self._boot_s = now
         self.busy_until_s = now
-        self._plant: Plant = (
-            plant
-            if plant is not None
-            else IdealFollower(motor_for(model.name), now, initial_angle_rad)
-        )
+        self._physics = physics_for(model.name)
+        if plant is None:
+            if dynamics is Dynamics.PHYSICAL:
+                plant = PhysicalPlant(
+                    motor_for(model.name),
+                    self._physics,
+                    now,
+                    initial_angle_rad,
+                    ticks_per_rad=model.ticks_per_rev / math.radians(model.position_span_deg),
+                    payload=payload,
+                )
+            else:
+                plant = IdealFollower(motor_for(model.name), now, initial_angle_rad)
+        self._plant: Plant = plant
         self._motor = self._plant.motor
         self._encoder = Encoder(regs)
         self._profile_type = ProfileType.STEP
@@ -246,6 +266,7 @@ class EmulatedServo:
         self._watchdog = BusWatchdog(now)
         self._pending: tuple[int, bytes] | None = None
         self._torque_on_s: float | None = None
+        self._setpoint_live = False
         self._dirty = True
         self._refresh_t = now
         self._reset_turns()
@@ -557,6 +578,8 @@ class EmulatedServo:
             for n in ("operating_mode", "cw_angle_limit", "ccw_angle_limit", "drive_mode")
         ):
             self._replan()
+        else:
+            self._sync_drive()
         self._refresh()
 
     # ------------------------------------------------------------------ state helpers
@@ -592,14 +615,23 @@ class EmulatedServo:
         """Hand the plant the setpoint the firmware runs now (from the present state)."""
         self._dirty = True
         t = self._t
-        s = self._state()
+        # The profile continues from the firmware's own setpoint while the loop runs; it
+        # starts from the shaft when the torque comes on (equal for an ideal plant).
+        s = (
+            self._plant.setpoint_state(t)
+            if self._setpoint_live and self._torque()
+            else self._state()
+        )
+        self._setpoint_live = self._torque()
         p, v = s.position_rad, s.velocity_rad_s
         if not self._torque():
             self._plant.command(plan_velocity(t, p, v, 0.0, COAST_DECELERATION_RAD_S2))
+            self._sync_drive()
             return
         if self._watchdog.error:
             self._plant.command(plan_velocity(t, p, v, 0.0, STEP_ACCELERATION_RAD_S2))
             self._profile_type = ProfileType.STEP
+            self._sync_drive()
             return
         if self._protocol2:
             traj, self._profile_type = plan_protocol2(
@@ -616,6 +648,22 @@ class EmulatedServo:
                 multi_turn_capable=self._multi_turn_capable,
             )
         self._plant.command(traj)
+        self._sync_drive()
+
+    def _sync_drive(self) -> None:
+        """Hand the plant's control loop the registers in force now."""
+        mode = None
+        if not self._protocol2:
+            mode = self._p1_mode(self._get("cw_angle_limit"), self._get("ccw_angle_limit"))
+        self._plant.drive(
+            drive_inputs(
+                self._regs,
+                self._encoder,
+                torque_on=self._torque(),
+                p_divisor=self._physics.p_divisor,
+                joint_mode=mode,
+            )
+        )
 
     # ------------------------------------------------------------------ time evolution
 
@@ -680,6 +728,11 @@ class EmulatedServo:
     def _check_voltage(self) -> None:
         lo = self._get_or("min_voltage_limit", 0) / 10.0
         hi = self._get_or("max_voltage_limit", 1000) / 10.0
+        tolerated = self._physics.overvoltage_tolerated_v
+        field = self._fields.get("max_voltage_limit")
+        if tolerated is not None and field is not None and self._get(field.name) == field.default:
+            # Measured: a real XL330 at its default limits keeps its torque at 7.4 V (BAM).
+            hi = max(hi, tolerated)
         if not lo <= self._plant.voltage_v <= hi:
             self._latch(HardwareFault.INPUT_VOLTAGE)
 
@@ -735,14 +788,39 @@ class EmulatedServo:
         rev = self._encoder.reverse()
         torque_on = self._torque()
         torque_nm = self._plant.torque_nm(s.acceleration_rad_s2, torque_on)
-        current_a = motor_current_a(self._motor, torque_nm)
+        measured = self._plant.measured()
         pos_f = self._encoder.raw_ticks(s.position_rad)
+        if measured is None:
+            current_a = motor_current_a(self._motor, torque_nm)
+        else:
+            current_a = measured.current_a if torque_on else 0.0
+            if measured.position_noise_ticks > 0.0:
+                pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
         vel_reg = _round(rev * s.velocity_rad_s / self._encoder.velocity_unit_rad_s)
         if self.protocol == 2:
             self._refresh2(s, pos_f, vel_reg, torque_nm, current_a)
+            if measured is not None:
+                self._refresh_measured2(measured.duty if torque_on else 0.0)
         else:
             self._refresh1(s, pos_f, torque_nm)
         self._set_if("present_temperature", _round(self._plant.temperature_c))
+
+    def _refresh_measured2(self, duty: float) -> None:
+        """Present PWM and the trajectory registers of a physical plant; the following error."""
+        rev = self._encoder.reverse()
+        sp = self._plant.setpoint_state(self._t)
+        traj_pos = _round(self._encoder.raw_ticks(sp.position_rad))
+        self._set_if("position_trajectory", traj_pos)
+        vel_unit = self._encoder.velocity_unit_rad_s
+        self._set_if("velocity_trajectory", _round(rev * sp.velocity_rad_s / vel_unit))
+        self._set_if("present_pwm", _round(rev * duty * 885.0))
+        if (
+            self._torque()
+            and self._mode() in POSITION_MODES
+            and self._has("present_position")
+            and abs(traj_pos - self._get("present_position")) > FOLLOWING_ERROR_TICKS
+        ):
+            self._set_if("moving_status", self._get_or("moving_status", 0) | 0x08)
 
     def _refresh2(
         self, s: State, pos_f: float, vel_reg: int, torque_nm: float, current_a: float

@@ -103,8 +103,14 @@ _MX64_STALL_NM = 1.6016832750318712 * 15.0 / 2.3164043271967447  # BAM kt·V/R a
 
 
 def _datasheet(
-    stall_nm: float, no_load_rpm: float, volts: float, like_armature: float, like_stall_nm: float,
-    like_friction: Friction, source: str, **kw: float
+    stall_nm: float,
+    no_load_rpm: float,
+    volts: float,
+    like_armature: float,
+    like_stall_nm: float,
+    like_friction: Friction,
+    source: str,
+    **kw: float,
 ) -> ServoPhysics:
     """A datasheet model: armature and friction of a BAM model scaled by the stall torque ratio."""
     ratio = stall_nm / like_stall_nm
@@ -125,28 +131,58 @@ _PHYSICS: dict[str, ServoPhysics] = {
         source="BAM xl330/m6.json; drive voltage ratio fitted on BAM's kp 100/400 logs",
     ),
     "XM430-W350": _datasheet(
-        4.1, 46.0, 12.0, 0.012265893049213158, _MX64_STALL_NM, _MX64_FRICTION,
+        4.1,
+        46.0,
+        12.0,
+        0.012265893049213158,
+        _MX64_STALL_NM,
+        _MX64_FRICTION,
         "e-manual 4.1 N·m / 46 rpm at 12 V; armature, friction: BAM mx64 scaled",
     ),
     "XL430-W250": _datasheet(
-        1.5, 57.0, 12.0, 0.012265893049213158, _MX64_STALL_NM, _MX64_FRICTION,
+        1.5,
+        57.0,
+        12.0,
+        0.012265893049213158,
+        _MX64_STALL_NM,
+        _MX64_FRICTION,
         "e-manual 1.5 N·m / 57 rpm at 12 V; armature, friction: BAM mx64 scaled",
     ),
     "XM540-W270": _datasheet(
-        10.6, 30.0, 12.0, 0.026016184370993383, 2.209828156174588 * 15.0 / 2.033661749312417,
-        _MX106_FRICTION, "e-manual 10.6 N·m / 30 rpm at 12 V; armature, friction: BAM mx106 scaled",
+        10.6,
+        30.0,
+        12.0,
+        0.026016184370993383,
+        2.209828156174588 * 15.0 / 2.033661749312417,
+        _MX106_FRICTION,
+        "e-manual 10.6 N·m / 30 rpm at 12 V; armature, friction: BAM mx106 scaled",
     ),
     "MX-28(2.0)": _datasheet(
-        2.5, 55.0, 12.0, 0.012265893049213158, _MX64_STALL_NM, _MX64_FRICTION,
+        2.5,
+        55.0,
+        12.0,
+        0.012265893049213158,
+        _MX64_STALL_NM,
+        _MX64_FRICTION,
         "e-manual 2.5 N·m / 55 rpm at 12 V; armature, friction: BAM mx64 scaled",
     ),
     "MX-28": _datasheet(
-        2.5, 55.0, 12.0, 0.012265893049213158, _MX64_STALL_NM, _MX64_FRICTION,
+        2.5,
+        55.0,
+        12.0,
+        0.012265893049213158,
+        _MX64_STALL_NM,
+        _MX64_FRICTION,
         "e-manual 2.5 N·m / 55 rpm at 12 V; armature, friction: BAM mx64 scaled",
     ),
     "AX-12A": _datasheet(
-        1.5, 59.0, 12.0, 0.0011629864934131363, 1.0088269677439867 * 7.4 / 31.585877261639528,
-        _XL320_FRICTION, "e-manual 1.5 N·m / 59 rpm at 12 V; armature, friction: BAM xl320 scaled",
+        1.5,
+        59.0,
+        12.0,
+        0.0011629864934131363,
+        1.0088269677439867 * 7.4 / 31.585877261639528,
+        _XL320_FRICTION,
+        "e-manual 1.5 N·m / 59 rpm at 12 V; armature, friction: BAM xl320 scaled",
     ),
 }
 _DEFAULT = _PHYSICS["XM430-W350"]

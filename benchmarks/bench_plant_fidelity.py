@@ -1,0 +1,187 @@
+"""Fidelity of the physical plant: BAM's XL330 recordings replayed through ``foveate sim-bus``.
+
+Each log of ``benchmarks/data/bam_xl330/`` (a real XL330-M288 with a 0.49 kg mass on a 0.1 m
+arm at 7.4 V, Position P Gain 100/200/400/800, four trajectories) is replayed in real time
+against a fresh ``foveate sim-bus --model XL330-M288 --ids 1 --payload 1:MASS:ARM --volts V``
+subprocess, through the unmodified ``dynamixel-sdk`` over its pty: the recorded gain is
+written, then at each entry's timestamp (absolute deadlines) the torque switch and the goal
+position the real servo received, followed by a read of Present Position. The emulated
+positions, interpolated at the recorded timestamps, are compared with the measured ones
+(mean absolute error per log). The physical parameters were tuned on the kp = 100 and 400
+logs only; the kp = 200 and 800 ones are the held-out ("untuned") group.
+``ideal_follower_mae_rad_mean`` is the error of a shaft that follows the goal exactly.
+
+Run: ``python benchmarks/bench_plant_fidelity.py [--seconds S] [--logs N] [--kp K ...]``;
+the last line of the output is one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import math
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import dynamixel_sdk as sdk
+
+from foveate.drivers import control_tables as ct
+
+DATA = Path(__file__).parent / "data" / "bam_xl330"
+MODEL = "XL330-M288"
+TUNED_KP = (100, 400)
+SID = 1
+_TICKS_PER_RAD = 4096 / (2 * math.pi)
+
+
+class _Port(sdk.PortHandler):  # type: ignore[misc]
+    """The stock PortHandler, its packet timeout floored (docs/emulator.md, SDK defect 2)."""
+
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - SDK API
+        super().setPacketTimeout(packet_length)
+        self.packet_timeout = max(self.packet_timeout, 80.0)
+
+
+def load_logs(kps: tuple[int, ...] | None = None) -> list[tuple[str, dict[str, Any]]]:
+    """The recordings (file name, log), in file order, optionally only those of gains ``kps``."""
+    out = []
+    for path in sorted(DATA.glob("*.json")):
+        log = json.loads(path.read_text())
+        if kps is None or log["kp"] in kps:
+            out.append((path.name, log))
+    return out
+
+
+def _ticks(angle_rad: float) -> int:
+    return 2048 + round(angle_rad * _TICKS_PER_RAD)
+
+
+def replay(log: dict[str, Any], seconds: float | None = None, dynamics: str = "physical") -> float:
+    """Replay one log through a fresh sim-bus; the mean absolute position error [rad]."""
+    entries = [e for e in log["entries"] if seconds is None or e["timestamp"] <= seconds]
+    payload = f"{SID}:{log['mass']}:{log['length']}"
+    args = [sys.executable, "-m", "foveate.daemon.cli.main", "sim-bus", "--model", MODEL]
+    args += ["--ids", str(SID), "--payload", payload, "--volts", str(log["vin"])]
+    args += ["--dynamics", dynamics]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        path = proc.stdout.readline().strip()
+        if not path:
+            raise SystemExit("foveate sim-bus did not start")
+        return _drive(path, log, entries)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=10)
+
+
+def _drive(path: str, log: dict[str, Any], entries: list[dict[str, Any]]) -> float:
+    spec = ct.get_model(MODEL)
+    addr = {n: spec.field(n).address for n in ("torque_enable", "position_p_gain")}
+    addr["goal"] = spec.field("goal_position").address
+    addr["present"] = spec.field("present_position").address
+    port = _Port(path)
+    if not port.openPort():
+        raise SystemExit(f"cannot open {path}")
+    ph = sdk.PacketHandler(2.0)
+    try:
+        ph.write1ByteTxRx(port, SID, spec.field("return_delay_time").address, 0)
+        ph.write2ByteTxRx(port, SID, addr["position_p_gain"], int(log["kp"]))
+        # Status Return Level 1: writes are not answered (BAM wrote without waiting too), so
+        # a late write status can never be taken for a read's reply (SDK defect 9).
+        ph.write1ByteTxOnly(port, SID, spec.field("status_return_level").address, 1)
+        torque = False
+        times: list[float] = []
+        positions: list[float] = []
+        t0 = time.monotonic()
+        for entry in entries:
+            delay = t0 + entry["timestamp"] - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if entry["torque_enable"] != torque:
+                torque = bool(entry["torque_enable"])
+                ph.write1ByteTxOnly(port, SID, addr["torque_enable"], int(torque))
+            if torque:
+                ph.write4ByteTxOnly(port, SID, addr["goal"], _ticks(entry["goal_position"]))
+            try:
+                value, result, _ = ph.read4ByteTxRx(port, SID, addr["present"])
+            except IndexError:  # a malformed reply (SDK): skip the sample
+                port.clearPort()
+                continue
+            if result == sdk.COMM_SUCCESS:
+                signed = value - (1 << 32) if value & 0x80000000 else value
+                times.append(time.monotonic() - t0)
+                positions.append((signed - 2048) / _TICKS_PER_RAD)
+    finally:
+        port.closePort()
+    errors = [abs(_at(times, positions, e["timestamp"]) - e["position"]) for e in entries]
+    return statistics.fmean(errors)
+
+
+def _at(times: list[float], values: list[float], t: float) -> float:
+    i = bisect.bisect_left(times, t)
+    if i <= 0:
+        return values[0]
+    if i >= len(times):
+        return values[-1]
+    t0, t1 = times[i - 1], times[i]
+    w = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+    return values[i - 1] + w * (values[i] - values[i - 1])
+
+
+def ideal_follower_mae_rad(log: dict[str, Any], seconds: float | None = None) -> float:
+    """The error of a shaft that is always at the goal (the ideal follower)."""
+    entries = [e for e in log["entries"] if seconds is None or e["timestamp"] <= seconds]
+    return statistics.fmean(abs(e["goal_position"] - e["position"]) for e in entries)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", type=float, help="replay only the first S seconds of each log")
+    parser.add_argument("--logs", type=int, help="replay only the first N logs")
+    parser.add_argument("--kp", type=int, action="append", help="only the logs of this gain")
+    args = parser.parse_args()
+    logs = load_logs(tuple(args.kp) if args.kp else None)[: args.logs]
+    rows = []
+    for name, log in logs:
+        mae = replay(log, args.seconds)
+        ideal = ideal_follower_mae_rad(log, args.seconds)
+        tuned = log["kp"] in TUNED_KP
+        rows.append(
+            {
+                "log": name,
+                "kp": log["kp"],
+                "trajectory": log["trajectory"],
+                "tuned": tuned,
+                "mae_rad": round(mae, 4),
+                "ideal_mae_rad": round(ideal, 4),
+            }
+        )
+        print(
+            f"{name} kp={log['kp']:4d} {log['trajectory']:16s} "
+            f"{'tuned  ' if tuned else 'untuned'} mae {mae:.3f} rad (ideal {ideal:.3f})",
+            flush=True,
+        )
+    maes = [r["mae_rad"] for r in rows]
+    untuned = [r["mae_rad"] for r in rows if not r["tuned"]]
+    tuned_maes = [r["mae_rad"] for r in rows if r["tuned"]]
+    result = {
+        "mae_rad_mean": round(statistics.fmean(maes), 4),
+        "mae_rad_max": round(max(maes), 4),
+        "mae_rad_mean_untuned": round(statistics.fmean(untuned), 4) if untuned else None,
+        "mae_rad_mean_tuned": round(statistics.fmean(tuned_maes), 4) if tuned_maes else None,
+        "ideal_follower_mae_rad_mean": round(statistics.fmean(r["ideal_mae_rad"] for r in rows), 4),
+        "seconds_per_log": args.seconds,
+        "logs": rows,
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
