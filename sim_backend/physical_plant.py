@@ -103,12 +103,14 @@ class PhysicalPlant:
     def command(self, setpoint: Trajectory) -> None:
         """Use ``setpoint`` as the firmware's profile from now on."""
         self.setpoint = setpoint
+        self._stuck = False  # re-decided by the next step under the new command
 
     def drive(self, inputs: DriveInputs) -> None:
         """The control registers in force from now on; a law change resets the integrators."""
         if inputs.law is not self.inputs.law:
             self.controller.reset()
         self.inputs = inputs
+        self._stuck = False
 
     def state_at(self, t_s: float) -> State:
         """The shaft at ``t_s`` (integrated up to the last whole step before it)."""
