@@ -21,11 +21,13 @@ import argparse
 import bisect
 import json
 import math
+import select
 import signal
 import statistics
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +43,21 @@ _TICKS_PER_RAD = 4096 / (2 * math.pi)
 
 
 class _Port(sdk.PortHandler):  # type: ignore[misc]
-    """The stock PortHandler, its packet timeout floored (docs/emulator.md, SDK defect 2)."""
+    """The stock PortHandler, its packet timeout floored (docs/emulator.md, SDK defect 2).
+
+    ``readPort`` waits on the pty (up to 1 ms) while nothing has arrived instead of polling
+    a non-blocking read in a tight loop: the SDK's spinning receive otherwise takes the CPU
+    the emulator needs on a loaded machine. The packet handling is the SDK's.
+    """
 
     def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802 - SDK API
         super().setPacketTimeout(packet_length)
         self.packet_timeout = max(self.packet_timeout, 80.0)
+
+    def readPort(self, length: int) -> bytes:  # noqa: N802 - SDK API
+        if not self.ser.in_waiting:
+            select.select([self.ser.fileno()], [], [], 0.001)
+        return bytes(self.ser.read(length))
 
 
 def load_logs(kps: tuple[int, ...] | None = None) -> list[tuple[str, dict[str, Any]]]:
@@ -62,8 +74,18 @@ def _ticks(angle_rad: float) -> int:
     return 2048 + round(angle_rad * _TICKS_PER_RAD)
 
 
-def replay(log: dict[str, Any], seconds: float | None = None, dynamics: str = "physical") -> float:
-    """Replay one log through a fresh sim-bus; the mean absolute position error [rad]."""
+@dataclass
+class ReplayStats:
+    """How closely one replay kept to the recorded timing."""
+
+    late_s: list[float] = field(default_factory=list)  # goal sent − recorded timestamp
+    skipped: int = 0  # entries overtaken while a transaction was late
+
+
+def replay(
+    log: dict[str, Any], seconds: float | None = None, dynamics: str = "physical"
+) -> tuple[float, ReplayStats]:
+    """Replay one log through a fresh sim-bus: the mean absolute position error [rad]."""
     entries = [e for e in log["entries"] if seconds is None or e["timestamp"] <= seconds]
     payload = f"{SID}:{log['mass']}:{log['length']}"
     args = [sys.executable, "-m", "foveate.daemon.cli.main", "sim-bus", "--model", MODEL]
@@ -75,13 +97,16 @@ def replay(log: dict[str, Any], seconds: float | None = None, dynamics: str = "p
         path = proc.stdout.readline().strip()
         if not path:
             raise SystemExit("foveate sim-bus did not start")
-        return _drive(path, log, entries)
+        stats = ReplayStats()
+        return _drive(path, log, entries, stats), stats
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=10)
 
 
-def _drive(path: str, log: dict[str, Any], entries: list[dict[str, Any]]) -> float:
+def _drive(
+    path: str, log: dict[str, Any], entries: list[dict[str, Any]], stats: ReplayStats
+) -> float:
     spec = ct.get_model(MODEL)
     addr = {n: spec.field(n).address for n in ("torque_enable", "position_p_gain")}
     addr["goal"] = spec.field("goal_position").address
@@ -99,24 +124,37 @@ def _drive(path: str, log: dict[str, Any], entries: list[dict[str, Any]]) -> flo
         torque = False
         times: list[float] = []
         positions: list[float] = []
+        stamps = [e["timestamp"] for e in entries]
+        done = -1
         t0 = time.monotonic()
-        for entry in entries:
-            delay = t0 + entry["timestamp"] - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
+        while done < len(entries) - 1:
+            # Time-locked: the entry due now is the last one whose timestamp has passed; a
+            # replay that fell behind (a slow transaction) skips to it instead of sending
+            # the goals late, as the real servo got them at the recorded times.
+            now = time.monotonic() - t0
+            i = bisect.bisect_right(stamps, now) - 1
+            if i <= done:
+                time.sleep(stamps[done + 1] - now)
+                continue
+            stats.skipped += i - done - 1
+            done = i
+            entry = entries[i]
+            stats.late_s.append(now - entry["timestamp"])
             if entry["torque_enable"] != torque:
                 torque = bool(entry["torque_enable"])
                 ph.write1ByteTxOnly(port, SID, addr["torque_enable"], int(torque))
             if torque:
                 ph.write4ByteTxOnly(port, SID, addr["goal"], _ticks(entry["goal_position"]))
+            sent = time.monotonic() - t0
             try:
                 value, result, _ = ph.read4ByteTxRx(port, SID, addr["present"])
             except IndexError:  # a malformed reply (SDK): skip the sample
                 port.clearPort()
                 continue
+            received = time.monotonic() - t0
             if result == sdk.COMM_SUCCESS:
                 signed = value - (1 << 32) if value & 0x80000000 else value
-                times.append(time.monotonic() - t0)
+                times.append(0.5 * (sent + received))  # Present Position sampled in between
                 positions.append((signed - 2048) / _TICKS_PER_RAD)
     finally:
         port.closePort()
@@ -150,7 +188,8 @@ def main() -> None:
     logs = load_logs(tuple(args.kp) if args.kp else None)[: args.logs]
     rows = []
     for name, log in logs:
-        mae = replay(log, args.seconds)
+        mae, stats = replay(log, args.seconds)
+        late_ms = sorted(1e3 * x for x in stats.late_s)
         ideal = ideal_follower_mae_rad(log, args.seconds)
         tuned = log["kp"] in TUNED_KP
         rows.append(
@@ -161,11 +200,15 @@ def main() -> None:
                 "tuned": tuned,
                 "mae_rad": round(mae, 4),
                 "ideal_mae_rad": round(ideal, 4),
+                "late_ms_median": round(statistics.median(late_ms), 2),
+                "late_ms_p99": round(late_ms[int(0.99 * (len(late_ms) - 1))], 2),
+                "skipped_entries": stats.skipped,
             }
         )
         print(
             f"{name} kp={log['kp']:4d} {log['trajectory']:16s} "
-            f"{'tuned  ' if tuned else 'untuned'} mae {mae:.3f} rad (ideal {ideal:.3f})",
+            f"{'tuned  ' if tuned else 'untuned'} mae {mae:.3f} rad (ideal {ideal:.3f}), "
+            f"goal late median {statistics.median(late_ms):.1f} ms, {stats.skipped} skipped",
             flush=True,
         )
     maes = [r["mae_rad"] for r in rows]
