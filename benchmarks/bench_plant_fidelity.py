@@ -34,6 +34,10 @@ from typing import Any
 import dynamixel_sdk as sdk
 
 from foveate.drivers import control_tables as ct
+from foveate.sim_backend.bus import Bus
+from foveate.sim_backend.clock import SimClock
+from foveate.sim_backend.payload import Payload
+from foveate.sim_backend.plant import Dynamics
 
 DATA = Path(__file__).parent / "data" / "bam_xl330"
 MODEL = "XL330-M288"
@@ -162,6 +166,35 @@ def _drive(
     return statistics.fmean(errors)
 
 
+def replay_in_process(log: dict[str, Any], seconds: float | None = None) -> float:
+    """The same replay on a simulated clock, in-process (no pty, no SDK, no scheduling noise).
+
+    Every entry's torque switch and goal reach the servo exactly at the recorded time and
+    Present Position is read right after: the error of the model alone, to compare the pty
+    replay with.
+    """
+    entries = [e for e in log["entries"] if seconds is None or e["timestamp"] <= seconds]
+    clock = SimClock()
+    bus = Bus(2, clock)
+    servo = bus.add(
+        MODEL, SID, dynamics=Dynamics.PHYSICAL, payload=Payload.pendulum(log["mass"], log["length"])
+    )
+    servo.set_environment(input_voltage_v=float(log["vin"]))
+    servo.write_field("position_p_gain", int(log["kp"]))
+    torque = False
+    errors = []
+    for entry in entries:
+        clock.advance(max(0.0, entry["timestamp"] - clock.now_s()))
+        if entry["torque_enable"] != torque:
+            torque = bool(entry["torque_enable"])
+            servo.write_field("torque_enable", int(torque))
+        if torque:
+            servo.write_field("goal_position", _ticks(entry["goal_position"]))
+        pos = (servo.read_field("present_position") - 2048) / _TICKS_PER_RAD
+        errors.append(abs(pos - entry["position"]))
+    return statistics.fmean(errors)
+
+
 def _at(times: list[float], values: list[float], t: float) -> float:
     i = bisect.bisect_left(times, t)
     if i <= 0:
@@ -179,18 +212,31 @@ def ideal_follower_mae_rad(log: dict[str, Any], seconds: float | None = None) ->
     return statistics.fmean(abs(e["goal_position"] - e["position"]) for e in entries)
 
 
+def _loadavg() -> float | None:
+    try:
+        return float(Path("/proc/loadavg").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, help="replay only the first S seconds of each log")
     parser.add_argument("--logs", type=int, help="replay only the first N logs")
     parser.add_argument("--kp", type=int, action="append", help="only the logs of this gain")
+    parser.add_argument(
+        "--repeats", type=int, default=1, help="replays per log over the pty; the median is kept"
+    )
     args = parser.parse_args()
     logs = load_logs(tuple(args.kp) if args.kp else None)[: args.logs]
     rows = []
     for name, log in logs:
-        mae, stats = replay(log, args.seconds)
+        runs = [replay(log, args.seconds) for _ in range(max(1, args.repeats))]
+        mae = statistics.median(m for m, _ in runs)
+        stats = ReplayStats([x for _, r in runs for x in r.late_s], sum(r.skipped for _, r in runs))
         late_ms = sorted(1e3 * x for x in stats.late_s)
         ideal = ideal_follower_mae_rad(log, args.seconds)
+        local = replay_in_process(log, args.seconds)
         tuned = log["kp"] in TUNED_KP
         rows.append(
             {
@@ -199,6 +245,8 @@ def main() -> None:
                 "trajectory": log["trajectory"],
                 "tuned": tuned,
                 "mae_rad": round(mae, 4),
+                "mae_rad_runs": [round(m, 4) for m, _ in runs],
+                "in_process_mae_rad": round(local, 4),
                 "ideal_mae_rad": round(ideal, 4),
                 "late_ms_median": round(statistics.median(late_ms), 2),
                 "late_ms_p99": round(late_ms[int(0.99 * (len(late_ms) - 1))], 2),
@@ -207,7 +255,8 @@ def main() -> None:
         )
         print(
             f"{name} kp={log['kp']:4d} {log['trajectory']:16s} "
-            f"{'tuned  ' if tuned else 'untuned'} mae {mae:.3f} rad (ideal {ideal:.3f}), "
+            f"{'tuned  ' if tuned else 'untuned'} mae {mae:.3f} rad "
+            f"(in-process {local:.3f}, ideal {ideal:.3f}), "
             f"goal late median {statistics.median(late_ms):.1f} ms, {stats.skipped} skipped",
             flush=True,
         )
@@ -219,8 +268,14 @@ def main() -> None:
         "mae_rad_max": round(max(maes), 4),
         "mae_rad_mean_untuned": round(statistics.fmean(untuned), 4) if untuned else None,
         "mae_rad_mean_tuned": round(statistics.fmean(tuned_maes), 4) if tuned_maes else None,
+        "in_process_mae_rad_mean": round(
+            statistics.fmean(r["in_process_mae_rad"] for r in rows), 4
+        ),
+        "in_process_mae_rad_max": max(r["in_process_mae_rad"] for r in rows),
         "ideal_follower_mae_rad_mean": round(statistics.fmean(r["ideal_mae_rad"] for r in rows), 4),
         "seconds_per_log": args.seconds,
+        "repeats": max(1, args.repeats),
+        "loadavg_1min": _loadavg(),
         "logs": rows,
     }
     print(json.dumps(result))

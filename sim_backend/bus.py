@@ -217,7 +217,7 @@ class Bus:
         servo_id: int,
         *,
         seed: int = 0,
-        dynamics: Dynamics = Dynamics.IDEAL,
+        dynamics: Dynamics = Dynamics.PHYSICAL,
         payload: Payload | None = None,
     ) -> EmulatedServo:
         """Create an :class:`EmulatedServo` of ``model`` with ``servo_id`` and add it.

@@ -216,7 +216,7 @@ class EmulatedServo:
         seed: int = 0,
         initial_angle_rad: float = 0.0,
         plant: Plant | None = None,
-        dynamics: Dynamics = Dynamics.IDEAL,
+        dynamics: Dynamics = Dynamics.PHYSICAL,
         payload: Payload | None = None,
     ) -> None:
         id_field = {f.name: f for f in model.fields}.get("id")
