@@ -32,6 +32,7 @@ from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
 from foveate.drivers.interfaces import Clock, Detector, FrameSource
 
 if TYPE_CHECKING:
+    from foveate.sim_backend.payload import Payload
     from foveate.sim_backend.sim_camera import SimCamera
 
 log = logging.getLogger(__name__)
@@ -164,6 +165,27 @@ class Rig:
                     self.sim.pty.close()
 
 
+def axis_payload(cfg: Config, axis: AxisConfig) -> Payload:
+    """What one simulated axis carries, from ``[sim.payload]``.
+
+    Tilt carries the camera: a point mass at ``camera_com_mm`` from its axis (servo angle 0
+    = camera level; ``direction = -1`` mirrors the lever along the optical axis), its arm
+    the distance of the centre of mass from the axis in the vertical plane. Pan (and the
+    omni rig's rotation) carries ``pan_inertia_kgm2`` about a vertical axis: no gravity.
+    """
+    from foveate.sim_backend.payload import Payload
+
+    p = cfg.sim.payload
+    if axis.name != "tilt":
+        return Payload(inertia_kgm2=p.pan_inertia_kgm2)
+    x_m, _, z_m = (c / 1000.0 for c in p.camera_com_mm)
+    x_m *= axis.direction
+    arm_m = math.hypot(x_m, z_m)
+    if arm_m == 0.0:
+        return Payload(inertia_kgm2=0.0)
+    return Payload(mass_kg=p.camera_mass_kg, arm_m=arm_m, phase_rad=math.atan2(x_m, -z_m))
+
+
 def sim_plant(
     cfg: Config, clock: Clock, cam: Camera, axes: list[AxisConfig], link: str | None = None
 ) -> SimParts:
@@ -175,7 +197,16 @@ def sim_plant(
 
     timing = WireTiming(enabled=True, baud=cfg.bus.baudrate) if cfg.bus.wire_model else None
     bus = Bus(cfg.bus.protocol, clock, timing=timing)
-    servos = [bus.add(a.model, a.id, seed=cfg.sim.seed + a.id) for a in axes]
+    servos = [
+        bus.add(
+            a.model,
+            a.id,
+            seed=cfg.sim.seed + a.id,
+            dynamics=cfg.sim.dynamics,
+            payload=axis_payload(cfg, a),
+        )
+        for a in axes
+    ]
 
     def sample() -> FloatArray:
         return np.array(

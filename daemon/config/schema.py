@@ -27,6 +27,7 @@ from foveate.control.errors import FoveateError
 from foveate.control.kinematics import RigKind
 from foveate.daemon.core.behaviour import LostAction
 from foveate.daemon.core.controllers import ControllerKind
+from foveate.sim_backend.plant import Dynamics
 
 #: Exit status for a configuration error (EX_CONFIG from sysexits.h).
 EX_CONFIG = 78
@@ -280,11 +281,42 @@ class ServiceSection:
 
 
 @dataclass(frozen=True)
+class SimPayloadSection:
+    """What the simulated head carries (a small USB camera on a bracket by default)."""
+
+    camera_mass_kg: float = key(
+        0.08, "mass the tilt axis carries: camera and bracket", min=0.0, max=5.0
+    )
+    camera_com_mm: list[float] = key(
+        [20.0, 0.0, 25.0],
+        "centre of mass of camera + bracket from the tilt axis at tilt 0: x along the optical "
+        "axis, y along the tilt axis, z up; gravity acts on tilt when (x, z) is off the axis",
+        min=-500.0,
+        max=500.0,
+        length=3,
+    )
+    pan_inertia_kgm2: float = key(
+        2.0e-4,
+        "inertia of everything the pan axis carries (tilt servo, brackets, camera) about it",
+        min=0.0,
+        max=1.0,
+    )
+
+
+@dataclass(frozen=True)
 class SimSection:
     trajectory: str = key("figure_eight", "simulated target trajectory (sim_backend.world kinds)")
     trajectory_params: dict[str, Any] = key({}, "parameters of the trajectory")
     seed: int = key(1, "random seed of the simulation", min=0, max=2**63 - 1)
     realtime: bool = key(True, "run on the real clock (False: simulated time, as fast as possible)")
+    dynamics: Dynamics = key(
+        Dynamics.PHYSICAL,
+        "emulated servos: physical (firmware loop, motor, friction, payload) or ideal "
+        "(the shaft follows the profile exactly)",
+    )
+    payload: SimPayloadSection = field(
+        default_factory=SimPayloadSection, metadata={"doc": "[sim.payload]", "nested": True}
+    )
 
 
 @dataclass(frozen=True)
@@ -389,6 +421,8 @@ def _check_scalar(path: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> A
 
 
 def _check_value(path: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any:
+    if meta.get("nested"):
+        return _build(typ, value, path)
     origin = get_origin(typ)
     if origin is list:
         (item,) = get_args(typ)
@@ -520,9 +554,15 @@ def load_default() -> Config:
 def reference() -> list[tuple[str, str, Any, str]]:
     """Every key as ``(key, allowed, default, doc)``, for the documentation."""
     rows = []
-    for section, cls in [*SECTIONS.items(), ("axes[]", AxisSection)]:
+    todo: list[tuple[str, Any]] = [*SECTIONS.items(), ("axes[]", AxisSection)]
+    while todo:
+        section, cls = todo.pop(0)
         hints = get_type_hints(cls)
+        nested = []
         for f in dataclasses.fields(cls):
+            if f.metadata.get("nested"):
+                nested.append((f"{section}.{f.name}", hints[f.name]))
+                continue
             if f.default is not dataclasses.MISSING:
                 default: Any = f.default.value if isinstance(f.default, enum.Enum) else f.default
             else:
@@ -535,6 +575,7 @@ def reference() -> list[tuple[str, str, Any, str]]:
                     f.metadata["doc"],
                 )
             )
+        todo[0:0] = nested
     return rows
 
 
@@ -557,7 +598,7 @@ def reference_markdown() -> str:
     ]
     section = None
     for key_name, allowed, default, doc in reference():
-        sec = key_name.split(".")[0]
+        sec = key_name.rsplit(".", 1)[0]
         if sec != section:
             section = sec
             title = "[[axes]]" if sec == "axes[]" else f"[{sec}]"
@@ -573,6 +614,6 @@ def reference_markdown() -> str:
             + (repr(default) if isinstance(default, str) else str(default)).replace("|", "\\|")
             + "`"
         )
-        name = key_name.split(".", 1)[1]
+        name = key_name.rsplit(".", 1)[1]
         lines.append(f"| `{name}` | {allowed} | {shown} | {doc} |")
     return "\n".join(lines) + "\n"
