@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import statistics
@@ -35,6 +36,8 @@ from foveate.drivers import control_tables as ct
 from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
+from foveate.sim_backend.clock import SimClock
+from foveate.sim_backend.plant import Dynamics
 from foveate.sim_backend.transport import PtyBus
 
 MODEL = "XM430-W350"
@@ -46,18 +49,21 @@ READ_LEN = 8
 class _Emulator:
     """The emulated bus, in a ``foveate sim-bus`` subprocess (default) or a thread."""
 
-    def __init__(self, baud: int, wire: bool, *, in_thread: bool) -> None:
+    def __init__(
+        self, baud: int, wire: bool, *, in_thread: bool, dynamics: Dynamics = Dynamics.PHYSICAL
+    ) -> None:
         self._pty: PtyBus | None = None
         self._proc: subprocess.Popen[str] | None = None
         if in_thread:
             bus = Bus(2, MonotonicClock(), timing=WireTiming(wire, baud, 0.0))
             for sid in IDS:
-                bus.add(MODEL, sid)
+                bus.add(MODEL, sid, dynamics=dynamics)
             self._pty = PtyBus(bus)
             self.path = self._pty.path
         else:
             args = [sys.executable, "-m", "foveate.daemon.cli.main", "sim-bus", "--model", MODEL]
             args += ["--ids", ",".join(map(str, IDS)), "--baud", str(baud)]
+            args += ["--dynamics", dynamics.value]
             if wire:
                 args.append("--wire-model")
             self._proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
@@ -133,8 +139,14 @@ def _limit_s(baud: int) -> float:
     )
 
 
-def _run(baud: int, wire: bool, n: int, in_thread: bool) -> tuple[list[float], float]:
-    emu = _Emulator(baud, wire, in_thread=in_thread)
+def _run(
+    baud: int,
+    wire: bool,
+    n: int,
+    in_thread: bool,
+    dynamics: Dynamics = Dynamics.PHYSICAL,
+) -> tuple[list[float], float]:
+    emu = _Emulator(baud, wire, in_thread=in_thread, dynamics=dynamics)
     try:
         port, ph = _open(emu, baud)
         _cycles(port, ph, min(200, n // 5 + 1))  # warm up
@@ -146,6 +158,62 @@ def _run(baud: int, wire: bool, n: int, in_thread: bool) -> tuple[list[float], f
     finally:
         emu.close()
     return times_s, cpu_s / n
+
+
+def _idle_cpu_fraction(seconds: float, in_thread: bool) -> float:
+    """CPU of a physical 2-servo emulator with the torque on and no requests, per wall second."""
+    emu = _Emulator(1_000_000, False, in_thread=in_thread, dynamics=Dynamics.PHYSICAL)
+    try:
+        port, ph = _open(emu, 1_000_000)
+        goal = ct.get_model(MODEL).field("goal_position").address
+        for sid in IDS:  # a goal away from the shaft: the plant has something to integrate
+            ph.write4ByteTxRx(port, sid, goal, 2048 + 600)
+        cpu0, t0 = emu.cpu_s(), time.monotonic()
+        time.sleep(seconds)
+        fraction = (emu.cpu_s() - cpu0) / (time.monotonic() - t0)
+        port.closePort()
+    finally:
+        emu.close()
+    return fraction
+
+
+def _plant_time_cost(plant_s: float, request_hz: float, dynamics: Dynamics) -> float:
+    """CPU seconds per second of plant time of 2 servos following a 1 Hz sine (simulated clock).
+
+    The goal is written and Present Position read at ``request_hz``: with a cost
+    proportional to plant time, the figure does not depend on the request rate.
+    """
+    clock = SimClock()
+    bus = Bus(2, clock)
+    servos = [bus.add(MODEL, sid, dynamics=dynamics) for sid in IDS]
+    for s in servos:
+        s.write_field("torque_enable", 1)
+    period = 1.0 / request_hz
+    steps = round(plant_s / period)
+    cpu0 = time.process_time()
+    for k in range(steps):
+        clock.advance(period)
+        goal = 2048 + round(400 * math.sin(2 * math.pi * k * period))
+        for s in servos:
+            s.write_field("goal_position", goal)
+            s.read_field("present_position")
+    return (time.process_time() - cpu0) / plant_s
+
+
+def _cpu_pairs(pairs: int, n: int, in_thread: bool) -> tuple[list[float], list[float]]:
+    """Emulator CPU per cycle, ideal and physical, in ``pairs`` interleaved pairs."""
+    ideal: list[float] = []
+    physical: list[float] = []
+    for k in range(pairs):
+        order = (
+            (Dynamics.IDEAL, Dynamics.PHYSICAL)
+            if k % 2 == 0
+            else (Dynamics.PHYSICAL, Dynamics.IDEAL)
+        )
+        for d in order:
+            _, cpu = _run(1_000_000, False, n, in_thread, d)
+            (ideal if d is Dynamics.IDEAL else physical).append(cpu)
+    return ideal, physical
 
 
 def _p(values: list[float], q: float) -> float:
@@ -162,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="run the emulator in a thread of this process (shares the GIL with the SDK)",
     )
+    ap.add_argument("--pairs", type=int, default=5, help="interleaved ideal/physical pairs")
     args = ap.parse_args(argv)
     load_1min = os.getloadavg()[0]  # the machine's load when the benchmark starts
 
@@ -172,6 +241,18 @@ def main(argv: list[str] | None = None) -> int:
     for baud in (1_000_000, 4_000_000):
         wt_s, _ = _run(baud, True, max(200, args.cycles // 4), args.in_thread)
         wire[baud] = (statistics.median(wt_s) * 1e6, _limit_s(baud) * 1e6)
+
+    ideal_cpu, phys_cpu = _cpu_pairs(args.pairs, max(200, args.cycles // 2), args.in_thread)
+    ratios = [p / i for i, p in zip(ideal_cpu, phys_cpu, strict=True)]
+    idle = _idle_cpu_fraction(5.0, args.in_thread)
+    cost = {
+        (d, hz): _plant_time_cost(5.0, hz, d)
+        for d in (Dynamics.IDEAL, Dynamics.PHYSICAL)
+        for hz in (50.0, 500.0)
+    }
+    physics = {
+        hz: cost[(Dynamics.PHYSICAL, hz)] - cost[(Dynamics.IDEAL, hz)] for hz in (50.0, 500.0)
+    }
 
     where = "thread" if args.in_thread else "subprocess"
     print(f"mock plant benchmark: {len(IDS)} x {MODEL}, fast sync read 8 B + sync write")
@@ -184,7 +265,21 @@ def main(argv: list[str] | None = None) -> int:
         label = f"{baud // 1_000_000} Mbps"
         print(f"{'cycle median, wire model ' + label:<38}{cyc:>10.0f}us")
         print(f"{'wire-time limit ' + label:<38}{lim:>10.0f}us")
+    print(f"{'emulator CPU per cycle, ideal':<38}{statistics.median(ideal_cpu) * 1e6:>10.0f}us")
+    print(f"{'emulator CPU per cycle, physical':<38}{statistics.median(phys_cpu) * 1e6:>10.0f}us")
+    print(f"{'physical / ideal (median of pairs)':<38}{statistics.median(ratios):>12.2f}")
+    print(f"{'CPU, torque on, no requests':<38}{100 * idle:>11.2f}%")
+    for hz, frac in physics.items():
+        print(f"{f'physics CPU per plant second @{hz:.0f} Hz':<38}{100 * frac:>11.2f}%")
     result = {
+        "cpu_us_per_cycle_ideal": round(statistics.median(ideal_cpu) * 1e6, 1),
+        "cpu_us_per_cycle_physical": round(statistics.median(phys_cpu) * 1e6, 1),
+        "cpu_ratio_physical_to_ideal": round(statistics.median(ratios), 3),
+        "cpu_pairs": args.pairs,
+        "idle_cpu_fraction_torque_on": round(idle, 5),
+        "physics_core_fraction_50hz_requests": round(physics[50.0], 4),
+        "physics_core_fraction_500hz_requests": round(physics[500.0], 4),
+        "load_1min": round(load_1min, 2),
         "cycle_median_us": round(median_us, 1),
         "cycle_p99_us": round(p99_us, 1),
         "cpu_us_per_cycle": round(cpu_per_cycle_s * 1e6, 1),
