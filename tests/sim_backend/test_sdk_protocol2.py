@@ -20,6 +20,7 @@ from foveate.drivers.interfaces import MonotonicClock
 from foveate.sim_backend import protocol2 as p2
 from foveate.sim_backend.bus import Bus, WireTiming, transaction_time_s
 from foveate.sim_backend.clock import SimClock
+from foveate.sim_backend.plant import Dynamics
 from foveate.sim_backend.servo import REBOOT_DURATION_S, HardwareFault
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
@@ -46,11 +47,12 @@ def make_rig(request: pytest.FixtureRequest) -> Iterator[MakeRig]:
         transport: str = "pty",
         timing: WireTiming | None = None,
         baud: int = 1_000_000,
+        dynamics: Dynamics = Dynamics.PHYSICAL,
     ) -> Rig:
         clock = SimClock()
         bus = Bus(2, clock, timing=timing)
         for model, sid in servos:
-            bus.add(model, sid)
+            bus.add(model, sid, dynamics=dynamics)
         if transport == "pty":
             pty = PtyBus(bus)
             closers.append(pty.close)
@@ -145,7 +147,8 @@ def test_eeprom_lock_and_limits(make_rig: MakeRig) -> None:
 
 
 def test_profile_moves_the_servo_in_simulated_time(make_rig: MakeRig) -> None:
-    rig = make_rig(("XM430-W350", 1))
+    # Ideal: the shaft is the profile, so the arrival is checked to the tick.
+    rig = make_rig(("XM430-W350", 1), dynamics=Dynamics.IDEAL)
     ph, port = rig.ph, rig.port
     ph.write4ByteTxRx(port, 1, A("profile_velocity"), 100)  # 22.9 rpm
     ph.write4ByteTxRx(port, 1, A("profile_acceleration"), 20)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from foveate.drivers.control_tables import ModelSpec, get_model
 from foveate.sim_backend.clock import SimClock
+from foveate.sim_backend.plant import Dynamics
 from foveate.sim_backend.servo import (
     COAST_DECELERATION_RAD_S2,
     OVERLOAD_DETECT_S,
@@ -35,12 +36,26 @@ X_TICK = 2 * math.pi / 4096  # rad per tick
 
 
 class Servo:
-    """Test helper: named register access on an EmulatedServo with a SimClock."""
+    """Test helper: named register access on an EmulatedServo with a SimClock.
 
-    def __init__(self, model: str = X, *, seed: int = 0, angle_rad: float = 0.0) -> None:
+    These tests check the firmware's semantics and its profile generator exactly (the
+    setpoint trajectory to the tick), so they run on the ideal follower, whose shaft *is*
+    the setpoint; the physical plant is tested in ``test_physical_plant.py``.
+    """
+
+    def __init__(
+        self,
+        model: str = X,
+        *,
+        seed: int = 0,
+        angle_rad: float = 0.0,
+        dynamics: Dynamics = Dynamics.IDEAL,
+    ) -> None:
         self.clock = SimClock()
         self.model: ModelSpec = get_model(model)
-        self.s = EmulatedServo(self.model, 1, self.clock, seed=seed, initial_angle_rad=angle_rad)
+        self.s = EmulatedServo(
+            self.model, 1, self.clock, seed=seed, initial_angle_rad=angle_rad, dynamics=dynamics
+        )
 
     def rd(self, name: str) -> int:
         f = self.model.field(name)
