@@ -51,23 +51,28 @@ Operating modes (2.0)
     Configuration bit 0 turns the torque on after a reboot (bit 1, backup restore, is not
     modelled). MX-28(2.0): Profile Acceleration above Acceleration Limit → DATA_LIMIT.
 Physics
-    The shaft follows the profile exactly (ideal tracking; the Following Error bit is
-    never set). Present Position = round(raw ticks) + Homing Offset, 4096 ticks/rev (AX:
-    1024 over 300°); Position/Velocity Trajectory equal the present values. Profile
-    acceleration 0 ("infinite") means :data:`STEP_ACCELERATION_RAD_S2`; profile velocity 0
-    means the Velocity Limit. On Torque Enable → 1 in a position mode, Goal Position is
-    set to Present Position (the shaft holds). Torque off: goals are accepted but do not
-    move the shaft, which coasts to rest at :data:`COAST_DECELERATION_RAD_S2`. Present
-    Current = (J·α + load torque)/Kt while torque is on (0 off), with ±1 LSB seeded noise;
-    Present Load (models without current sensing) is the same torque in 0.1 % of stall
-    torque. Temperature is first-order toward ambient + K·I² (time constant
-    :data:`THERMAL_TIME_CONSTANT_S`); crossing Temperature Limit latches Overheating.
-    Input voltage outside Min/Max Voltage Limit latches Input Voltage; a load torque above
-    the stall torque for :data:`OVERLOAD_DETECT_S` with torque on latches Overload.
-    Moving = \\|Present Velocity\\| > Moving Threshold; Moving Status bit 0 in-position
-    (profile finished and \\|goal − present\\| ≤ 1 tick in position modes, velocity reached in
-    velocity mode), bit 1 profile ongoing, bit 3 following error (never), bits 4-5 profile
-    type. Realtime Tick counts ms since boot, wrapping at 32767.
+    ``dynamics=Dynamics.PHYSICAL`` (the default): the profile is the firmware's setpoint,
+    followed by :class:`~foveate.sim_backend.physical_plant.PhysicalPlant` (control loop on
+    the gain registers, DC motor, friction, payload; docs/emulator.md, "Physical plant");
+    Moving Status bit 3 is set while the shaft is more than :data:`FOLLOWING_ERROR_TICKS`
+    behind it. ``Dynamics.IDEAL``: the shaft follows the profile exactly (the Following
+    Error bit is never set); the rest of this paragraph describes the ideal follower.
+    Present Position = round(raw ticks) + Homing Offset, 4096 ticks/rev (AX: 1024 over
+    300°); Position/Velocity Trajectory equal the present values. Profile acceleration 0
+    ("infinite") means :data:`STEP_ACCELERATION_RAD_S2`; profile velocity 0 means the
+    Velocity Limit. On Torque Enable → 1 in a position mode, Goal Position is set to Present
+    Position (the shaft holds). Torque off: goals are accepted but do not move the shaft,
+    which coasts to rest at :data:`COAST_DECELERATION_RAD_S2`. Present Current = (J·α + load
+    torque)/Kt while torque is on (0 off), with ±1 LSB seeded noise; Present Load (models
+    without current sensing) is the same torque in 0.1 % of stall torque. Temperature is
+    first-order toward ambient + K·I² (time constant :data:`THERMAL_TIME_CONSTANT_S`);
+    crossing Temperature Limit latches Overheating. Input voltage outside Min/Max Voltage
+    Limit latches Input Voltage; a load torque above the stall torque for
+    :data:`OVERLOAD_DETECT_S` with torque on latches Overload. Moving = \\|Present
+    Velocity\\| > Moving Threshold; Moving Status bit 0 in-position (profile finished and
+    \\|goal − present\\| ≤ 1 tick in position modes, velocity reached in velocity mode), bit
+    1 profile ongoing, bit 3 following error (never), bits 4-5 profile type. Realtime Tick
+    counts ms since boot, wrapping at 32767.
 Bus Watchdog (2.0)
     Active with Torque Enable = 1 and a value ≥ 1 (units of 20 ms); every packet addressed
     to the servo (unicast to its ID or broadcast; the bus reports each one through
@@ -203,7 +208,7 @@ class EmulatedServo:
 
     ``seed`` fixes the measurement noise; with a :class:`~foveate.sim_backend.clock.SimClock`
     the whole behaviour is reproducible. ``initial_angle_rad`` is the shaft angle at power
-    on (0 = centre tick). ``plant`` replaces the default :class:`IdealFollower` (it must
+    on (0 = centre tick). ``plant`` replaces the plant ``dynamics`` chooses (it must
     start at ``initial_angle_rad`` at the clock's present time).
     """
 
