@@ -89,6 +89,8 @@ class AxisConfig:
     zero_offset_rad: float = 0.0
     direction: int = 1
     gear_ratio: float = 1.0
+    #: Feedforward 1st Gain written at start-up (Protocol 2.0; None: left as the servo has it).
+    velocity_feedforward_gain: int | None = None
 
 
 @dataclass(frozen=True)
@@ -339,6 +341,10 @@ class DynamixelHead:
                     math.ceil(abs(ax.k) * ax.cfg.max_acceleration_rad_s2 / _PROFILE_ACCEL_RAD_S2)
                 )
                 self._write_verified(sid, "profile_acceleration", max(1, acc))
+                if ax.cfg.velocity_feedforward_gain is not None:
+                    self._write_verified(
+                        sid, "feedforward_1st_gain", ax.cfg.velocity_feedforward_gain
+                    )
             else:
                 self._write_verified(sid, "cw_angle_limit", lo)
                 self._write_verified(sid, "ccw_angle_limit", hi)

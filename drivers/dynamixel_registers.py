@@ -109,6 +109,8 @@ X_SERIES = _family(
         "status_return_level",
         "hardware_error_status",
         "bus_watchdog",
+        "position_p_gain",
+        "feedforward_1st_gain",
         "goal_velocity",
         "profile_acceleration",
         "profile_velocity",

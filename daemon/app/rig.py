@@ -79,6 +79,9 @@ def axis_configs(cfg: Config) -> list[AxisConfig]:
             zero_offset_rad=math.radians(a.zero_offset_deg),
             direction=a.direction,
             gear_ratio=a.gear_ratio,
+            velocity_feedforward_gain=(
+                a.velocity_feedforward_gain if a.velocity_feedforward_gain >= 0 else None
+            ),
         )
         for a in cfg.axes
     ]

@@ -132,6 +132,14 @@ class AxisSection:
     direction: int = key(1, "+1 or -1: joint angle sign relative to servo ticks", choices=(1, -1))
     gear_ratio: float = key(1.0, "servo revolutions per joint revolution", min=0.01, max=100)
     home_deg: float = key(0.0, "home position of the joint", min=-180, max=180)
+    velocity_feedforward_gain: int = key(
+        1100,
+        "Feedforward 1st Gain written at start-up (Protocol 2.0; -1 leaves the servo's): the "
+        "position loop's velocity feedforward, which removes the lag of its P term at speed; "
+        "4*885/(0.652*no-load speed in rad/s) cancels it (XM430-W350 at 12 V: 1127)",
+        min=-1,
+        max=16383,
+    )
 
 
 @dataclass(frozen=True)
