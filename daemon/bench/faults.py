@@ -235,6 +235,14 @@ def bad_documents() -> Iterator[tuple[str, Any, dict[str, Any]]]:
             typ = hints[f.name]
             if typing.get_origin(typ) is dict:
                 continue
+            if f.metadata.get("nested"):  # a sub-table such as [sim.payload]
+                yield f"{section}.{f.name}", 5, {section: {f.name: 5}}
+                sub_hints = typing.get_type_hints(typ)
+                for sub in dataclasses.fields(typ):
+                    for value in bad_values(sub, sub_hints[sub.name]):
+                        doc = {section: {f.name: {sub.name: value}}}
+                        yield f"{section}.{f.name}.{sub.name}", value, doc
+                continue
             for value in bad_values(f, typ):
                 if section == "axes":
                     doc: dict[str, Any] = {

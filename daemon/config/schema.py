@@ -224,7 +224,11 @@ class TrackingSection:
         0.12, "no new saccade for this long after one starts", min=0, max=5
     )
     saccade_settle_s: float = key(
-        0.25, "a saccade ends when the head is at its goal, or after this", min=0.01, max=5
+        0.5,
+        "a saccade ends when the head is at its goal, or after this (longer than the servo's "
+        "largest move: 60 deg on an XM430-W350, 4.8 rad/s no-load at 12 V, takes ~0.3 s)",
+        min=0.01,
+        max=5,
     )
     pursuit_position_gain: float = key(48.0, "pursuit position correction, 1/s", min=0, max=200)
     decoupled_position_gain: float = key(

@@ -26,6 +26,7 @@ from foveate.drivers.dynamixel_head import (
 from foveate.drivers.interfaces import Fault
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
+from foveate.sim_backend.plant import Dynamics
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
 PAN = AxisConfig("pan", 1, "XM430-W350", -2.5, 2.5, 4.0, max_acceleration_rad_s2=40.0)
@@ -44,7 +45,8 @@ def rig(
     clock = SimClock()
     bus = Bus(protocol, clock)
     for a in axes:
-        bus.add((models or {}).get(a.id, a.model), a.id)
+        # The driver's commands are checked against the shaft exactly: ideal follower.
+        bus.add((models or {}).get(a.id, a.model), a.id, dynamics=Dynamics.IDEAL)
     with PtyBus(bus) as pty:
         head = DynamixelHead(BusConfig(pty.path, protocol=protocol, **bus_kw), axes, clock=clock)  # type: ignore[arg-type]
         try:
@@ -229,7 +231,7 @@ def test_protocol1_ax12_head() -> None:
 def test_in_process_transport_by_url() -> None:
     clock = SimClock()
     bus = Bus(2, clock)
-    bus.add("XM430-W350", 1)
+    bus.add("XM430-W350", 1, dynamics=Dynamics.IDEAL)
     name = register_bus("head-test", bus, replace=True)
     try:
         head = DynamixelHead(BusConfig(name), (PAN,), clock=clock)
@@ -267,7 +269,7 @@ def test_network_serial_bridge_by_socket_url() -> None:
 
     clock = SimClock()
     bus = Bus(2, clock)
-    bus.add("XM430-W350", 1)
+    bus.add("XM430-W350", 1, dynamics=Dynamics.IDEAL)
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
     server.listen(1)
