@@ -54,8 +54,10 @@ from foveate.sim_backend.servo_physics import ServoPhysics
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MAX_SPEED_RAD_S", "PhysicalPlant"]
+__all__ = ["MAX_SPEED_RAD_S", "STALL_FRACTION", "PhysicalPlant"]
 
+#: Fraction of the stall torque above which the motor counts as stalled (overload watch).
+STALL_FRACTION = 0.95
 #: Speed clamp of the integrator (as BAM's simulator), far above any servo's.
 MAX_SPEED_RAD_S = 100.0
 
@@ -124,6 +126,13 @@ class PhysicalPlant:
     def torque_nm(self, accel_rad_s2: float, torque_on: bool) -> float:
         """The motor's torque at the last step (``accel_rad_s2`` is not needed: it is simulated)."""
         return self.motor_torque_nm if torque_on else 0.0
+
+    def at_stall(self) -> bool:
+        """Whether the motor gave at least :data:`STALL_FRACTION` of its stall torque at the
+        last step (full duty against a load it cannot move: what overload protection watches)."""
+        volts = self.voltage_v * self.physics.drive_voltage_ratio
+        stall = self.dc.stall_torque_nm(volts)
+        return stall > 0.0 and abs(self.motor_torque_nm) >= STALL_FRACTION * stall
 
     def measured(self) -> Measured:
         """Duty, winding current and encoder noise at the last step."""

@@ -708,6 +708,10 @@ class EmulatedServo:
             elif event is _Event.OVERLOAD:
                 logger.warning("servo %d: persistent overload", self.id)
                 self._latch(HardwareFault.OVERLOAD)
+        if isinstance(self._plant, PhysicalPlant):
+            # The motor's own torque: sampled at every access, as the firmware watches its
+            # current (a load it cannot hold keeps it at the stall torque while it sags).
+            self._update_overload_watch()
 
     def _expire_watchdog(self) -> None:
         logger.warning("servo %d (%s): bus watchdog expired", self.id, self.model.name)
@@ -743,6 +747,8 @@ class EmulatedServo:
 
     def _update_overload_watch(self) -> None:
         over = self._torque() and abs(self._plant.load_nm) > self._motor.stall_torque_nm
+        if isinstance(self._plant, PhysicalPlant) and self._torque():
+            over = over or self._plant.at_stall()
         self._overload.update(self._t, over)
 
     def _do_reboot(self) -> None:

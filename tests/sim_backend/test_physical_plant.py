@@ -9,9 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from foveate.drivers.control_tables import HardwareFault
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.bus_cli import SimBusConfigError, parse_payload
 from foveate.sim_backend.clock import SimClock
+from foveate.sim_backend.firmware_errors import ErrorKind, ServoError
 from foveate.sim_backend.payload import Payload
 from foveate.sim_backend.plant import Dynamics
 
@@ -64,3 +66,52 @@ def test_loaded_arm_falls_when_the_torque_is_released() -> None:
 def test_unphysical_payload_is_refused_naming_the_flag(text: str) -> None:
     with pytest.raises(SimBusConfigError, match="--payload"):
         parse_payload(text)
+
+
+def test_a_load_the_motor_cannot_hold_sags_then_trips_the_overload() -> None:
+    # 1.5 kg on 0.1 m: m·g·l = 1.47 N·m against the XL330's stall torque at its 7.4 V
+    # drive (k_t·0.8·V/R = 0.366·5.92/2.81 = 0.77 N·m): it can lift the arm only to
+    # asin(0.77/1.47) ≈ 32° of the 90° asked.
+    clock = SimClock()
+    servo = Bus(2, clock).add(
+        "XL330-M288", 1, dynamics=Dynamics.PHYSICAL, payload=Payload.pendulum(1.5, 0.1)
+    )
+    servo.set_environment(input_voltage_v=7.4)
+    servo.write_field("torque_enable", 1)
+    servo.write_field("goal_position", 2048 + 1024)
+    for _ in range(50):  # 0.5 s: sagging, still under torque
+        clock.advance(0.01)
+        servo.read_field("present_position")
+    sag_deg = (servo.read_field("present_position") - 2048) * 360 / 4096
+    assert 20.0 < sag_deg < 40.0
+    assert servo.hardware_error_bits == 0 and servo.torque_enabled
+    for _ in range(100):  # held at the stall torque for longer than the detection time
+        clock.advance(0.01)
+        servo.read_field("present_position")
+    assert servo.hardware_error_bits & HardwareFault.OVERLOAD.value
+    assert not servo.torque_enabled  # Overload is in the Shutdown default: the arm drops
+    clock.advance(3.0)
+    assert abs(servo.read_field("present_position") - 2048) < 100
+
+
+def test_a_load_it_can_hold_does_not_trip() -> None:
+    clock, servo = _xl330()  # 0.49 kg on 0.1 m: 0.48 N·m, within the stall torque
+    servo.write_field("torque_enable", 1)
+    servo.write_field("goal_position", 2048 + 1024)
+    for _ in range(300):
+        clock.advance(0.01)
+        servo.read_field("present_position")
+    assert servo.hardware_error_bits == 0 and servo.torque_enabled
+    # P only (400/256 PWM units per tick): it holds the arm short of the goal, where the
+    # P term's duty plus the gearbox friction balance gravity, above 45° of the 90° asked.
+    assert 2048 + 512 < servo.read_field("present_position") < 2048 + 1024
+
+
+@pytest.mark.parametrize("name", ["position_p_gain", "position_i_gain", "feedforward_1st_gain"])
+def test_a_gain_out_of_range_is_a_data_range_error(name: str) -> None:
+    _, servo = _xl330()
+    with pytest.raises(ServoError) as info:
+        servo.write_field(name, 16384)
+    assert info.value.kind is ErrorKind.DATA_RANGE
+    servo.write_field(name, 16383)
+    assert servo.read_field(name) == 16383
