@@ -91,6 +91,8 @@ class AxisConfig:
     gear_ratio: float = 1.0
     #: Feedforward 1st Gain written at start-up (Protocol 2.0; None: left as the servo has it).
     velocity_feedforward_gain: int | None = None
+    #: Position I Gain written at start-up (Protocol 2.0; None: left as the servo has it).
+    position_i_gain: int | None = None
 
 
 @dataclass(frozen=True)
@@ -345,6 +347,8 @@ class DynamixelHead:
                     self._write_verified(
                         sid, "feedforward_1st_gain", ax.cfg.velocity_feedforward_gain
                     )
+                if ax.cfg.position_i_gain is not None:
+                    self._write_verified(sid, "position_i_gain", ax.cfg.position_i_gain)
             else:
                 self._write_verified(sid, "cw_angle_limit", lo)
                 self._write_verified(sid, "ccw_angle_limit", hi)

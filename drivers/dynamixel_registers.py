@@ -109,6 +109,7 @@ X_SERIES = _family(
         "status_return_level",
         "hardware_error_status",
         "bus_watchdog",
+        "position_i_gain",
         "position_p_gain",
         "feedforward_1st_gain",
         "goal_velocity",

@@ -82,6 +82,7 @@ def axis_configs(cfg: Config) -> list[AxisConfig]:
             velocity_feedforward_gain=(
                 a.velocity_feedforward_gain if a.velocity_feedforward_gain >= 0 else None
             ),
+            position_i_gain=a.position_i_gain if a.position_i_gain >= 0 else None,
         )
         for a in cfg.axes
     ]

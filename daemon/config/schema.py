@@ -140,6 +140,13 @@ class AxisSection:
         min=-1,
         max=16383,
     )
+    position_i_gain: int = key(
+        -1,
+        "Position I Gain written at start-up (Protocol 2.0; -1 leaves the servo's): removes "
+        "the steady error a P-only loop keeps against the gearbox friction",
+        min=-1,
+        max=16383,
+    )
 
 
 @dataclass(frozen=True)

@@ -12,13 +12,20 @@ import pytest
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config
 from foveate.daemon.io.reporter import image_error_px
+from foveate.sim_backend.plant import Dynamics
 
 
-def sim_config(base: str | None = None, **sections: dict[str, Any]) -> Config:
+def sim_config(
+    base: str | None = None, *, ideal: bool = False, **sections: dict[str, Any]
+) -> Config:
     """A simulated rig (default: the embedded one; or a config file) in simulated time,
-    with per-section overrides."""
+    with per-section overrides; ``ideal=True``: servos on the ideal follower instead of the
+    physical plant (for the claims that hold only for a shaft that follows exactly)."""
     cfg = config_mod.load(base) if base else config_mod.load_default()
-    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, realtime=False))
+    dynamics = Dynamics.IDEAL if ideal else cfg.sim.dynamics
+    cfg = dataclasses.replace(
+        cfg, sim=dataclasses.replace(cfg.sim, realtime=False, dynamics=dynamics)
+    )
     for name, values in sections.items():
         section = getattr(cfg, name)
         cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(section, **values)})

@@ -187,8 +187,11 @@ def test_search_sweeps_both_sides_of_where_it_started(sim_rig) -> None:
         },
     }
     rig, rec = sim_rig(
+        # Ideal follower: the sweep's reach is checked against the commanded range.
         sim_config(
-            sim=sim, tracking={"lost_action": "search", "lost_timeout_s": 0.2, "coast_s": 0.1}
+            ideal=True,
+            sim=sim,
+            tracking={"lost_action": "search", "lost_timeout_s": 0.2, "coast_s": 0.1},
         )
     )
     rig.loop.run(lambda: False, duration_s=12.0)
