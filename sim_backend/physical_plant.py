@@ -85,8 +85,8 @@ class PhysicalPlant:
         self.controller = FirmwareController(ticks_per_rad)
         self.temperature_c = AMBIENT_C
         self.ambient_c = AMBIENT_C
-        self.load_nm = 0.0
-        self.voltage_v = SUPPLY_V
+        self._load_nm = 0.0
+        self._voltage_v = SUPPLY_V
         self.position_rad = angle_rad
         self.velocity_rad_s = 0.0
         self.acceleration_rad_s2 = 0.0
@@ -101,6 +101,26 @@ class PhysicalPlant:
         self._stuck = True
 
     # ------------------------------------------------------------------ Plant protocol
+
+    @property
+    def load_nm(self) -> float:
+        """External load torque (``set-env``), from the last step on."""
+        return self._load_nm
+
+    @load_nm.setter
+    def load_nm(self, value: float) -> None:
+        self._load_nm = value
+        self._stuck = False  # a shaft held by friction may move under the new load
+
+    @property
+    def voltage_v(self) -> float:
+        """Supply voltage (``set-env``, ``--volts``), from the last step on."""
+        return self._voltage_v
+
+    @voltage_v.setter
+    def voltage_v(self, value: float) -> None:
+        self._voltage_v = value
+        self._stuck = False  # the motor's torque changes with the supply
 
     def command(self, setpoint: Trajectory) -> None:
         """Use ``setpoint`` as the firmware's profile from now on."""

@@ -115,3 +115,26 @@ def test_a_gain_out_of_range_is_a_data_range_error(name: str) -> None:
     assert info.value.kind is ErrorKind.DATA_RANGE
     servo.write_field(name, 16383)
     assert servo.read_field(name) == 16383
+
+
+def test_a_load_change_wakes_a_shaft_at_rest() -> None:
+    clock, servo = _xl330()  # torque off, the arm hanging at rest: steps are skipped
+    clock.advance(1.0)
+    rest = servo.read_field("present_position")
+    servo.set_environment(load_torque_nm=0.3)  # ≈ m·g·l·sin(39°) for 0.49 kg on 0.1 m
+    clock.advance(2.0)
+    swung = servo.read_field("present_position") - rest
+    # The arm settles where gravity balances the load, within the gearbox friction:
+    # |Δθ| ≤ asin(0.3/0.48) = 39° (444 ticks), and it did move.
+    assert 100 < abs(swung) < 460
+
+
+def test_a_voltage_change_wakes_a_held_shaft() -> None:
+    clock, servo = _xl330()
+    servo.write_field("torque_enable", 1)
+    servo.write_field("goal_position", 2048 + 1024)
+    clock.advance(3.0)
+    held = servo.read_field("present_position")
+    servo.set_environment(input_voltage_v=4.0)  # less torque: the arm sags
+    clock.advance(2.0)
+    assert servo.read_field("present_position") < held - 20
