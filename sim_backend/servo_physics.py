@@ -115,7 +115,7 @@ def _datasheet(
     """A datasheet model: armature and friction of a BAM model scaled by the stall torque ratio."""
     ratio = stall_nm / like_stall_nm
     motor = DcMotor.from_datasheet(stall_nm, no_load_rpm * _RPM, volts, like_armature * ratio)
-    return ServoPhysics(motor, like_friction.scaled(ratio), source=source, **kw)  # type: ignore[arg-type]
+    return ServoPhysics(motor, like_friction.scaled(ratio), source=source, **kw)
 
 
 _XL330_STALL_NM_5V = 0.36601349688984386 * 5.0 / 2.8113923539223227

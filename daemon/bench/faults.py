@@ -240,8 +240,8 @@ def bad_documents() -> Iterator[tuple[str, Any, dict[str, Any]]]:
                 sub_hints = typing.get_type_hints(typ)
                 for sub in dataclasses.fields(typ):
                     for value in bad_values(sub, sub_hints[sub.name]):
-                        doc = {section: {f.name: {sub.name: value}}}
-                        yield f"{section}.{f.name}.{sub.name}", value, doc
+                        sub_doc = {section: {f.name: {sub.name: value}}}
+                        yield f"{section}.{f.name}.{sub.name}", value, sub_doc
                 continue
             for value in bad_values(f, typ):
                 if section == "axes":
