@@ -136,7 +136,8 @@ class AxisSection:
         1100,
         "Feedforward 1st Gain written at start-up (Protocol 2.0; -1 leaves the servo's): the "
         "position loop's velocity feedforward, which removes the lag of its P term at speed; "
-        "4*885/(0.652*no-load speed in rad/s) cancels it (XM430-W350 at 12 V: 1127)",
+        "on the emulator 4*885/(0.652*no-load speed in rad/s) cancels it (XM430-W350 at 12 V: "
+        "1127), not yet checked on a real servo",
         min=-1,
         max=16383,
     )

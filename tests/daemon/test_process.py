@@ -39,11 +39,14 @@ def _write(path: Path, text: str) -> Path:
     return path
 
 
+# Ideal follower: the signal test needs the servos moving at the instant it checks; on the
+# physical plant the pan is often in a stick phase (velocity 0) just after PURSUIT begins.
 SIM_CONFIG = """
 [sim]
 trajectory = "sinusoid"
 trajectory_params = {pan_amplitude_deg = 10.0, frequency_hz = 0.2}
 realtime = true
+dynamics = "ideal"
 [camera]
 focal_px = 400.0
 fps = 30.0
