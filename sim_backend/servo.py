@@ -51,27 +51,30 @@ Operating modes (2.0)
     Configuration bit 0 turns the torque on after a reboot (bit 1, backup restore, is not
     modelled). MX-28(2.0): Profile Acceleration above Acceleration Limit → DATA_LIMIT.
 Physics
-    The shaft follows the profile exactly (ideal tracking; the Following Error bit is
-    never set). Present Position = round(raw ticks) + Homing Offset, 4096 ticks/rev (AX:
-    1024 over 300°); Position/Velocity Trajectory equal the present values. Profile
-    acceleration 0 ("infinite") means
-    :data:`~foveate.sim_backend.planning.STEP_ACCELERATION_RAD_S2`; profile velocity 0
-    means the Velocity Limit. On Torque Enable → 1 in a position mode, Goal Position is
-    set to Present Position (the shaft holds). Torque off: goals are accepted but do not
-    move the shaft, which coasts to rest at
-    :data:`~foveate.sim_backend.plant.COAST_DECELERATION_RAD_S2`. Present
-    Current = (J·α + load torque)/Kt while torque is on (0 off), with ±1 LSB seeded noise;
-    Present Load (models without current sensing) is the same torque in 0.1 % of stall
-    torque. Temperature is first-order toward ambient + K·I² (time constant
-    :data:`~foveate.sim_backend.plant.THERMAL_TIME_CONSTANT_S`); crossing Temperature
-    Limit latches Overheating. Input voltage outside Min/Max Voltage Limit latches Input
-    Voltage; a load torque above the stall torque for
+    ``dynamics=Dynamics.PHYSICAL`` (the default): the profile is the firmware's setpoint,
+    followed by :class:`~foveate.sim_backend.physical_plant.PhysicalPlant` (control loop on
+    the gain registers, DC motor, friction, payload; docs/emulator.md, "Physical plant");
+    Moving Status bit 3 is set while the shaft is more than :data:`FOLLOWING_ERROR_TICKS`
+    behind it. ``Dynamics.IDEAL``: the shaft follows the profile exactly (the Following
+    Error bit is never set); the rest of this paragraph describes the ideal follower.
+    Present Position = round(raw ticks) + Homing Offset, 4096 ticks/rev (AX: 1024 over
+    300°); Position/Velocity Trajectory equal the present values. Profile acceleration 0
+    ("infinite") means :data:`~foveate.sim_backend.planning.STEP_ACCELERATION_RAD_S2`;
+    profile velocity 0 means the Velocity Limit. On Torque Enable → 1 in a position mode,
+    Goal Position is set to Present Position (the shaft holds). Torque off: goals are
+    accepted but do not move the shaft, which coasts to rest at
+    :data:`~foveate.sim_backend.plant.COAST_DECELERATION_RAD_S2`. Present Current = (J·α +
+    load torque)/Kt while torque is on (0 off), with ±1 LSB seeded noise; Present Load
+    (models without current sensing) is the same torque in 0.1 % of stall torque.
+    Temperature is first-order toward ambient + K·I² (time constant
+    :data:`~foveate.sim_backend.plant.THERMAL_TIME_CONSTANT_S`); crossing Temperature Limit
+    latches Overheating. Input voltage outside Min/Max Voltage Limit latches Input Voltage;
+    a load torque above the stall torque for
     :data:`~foveate.sim_backend.protections.OVERLOAD_DETECT_S` with torque on latches
-    Overload.
-    Moving = \\|Present Velocity\\| > Moving Threshold; Moving Status bit 0 in-position
-    (profile finished and \\|goal − present\\| ≤ 1 tick in position modes, velocity reached in
-    velocity mode), bit 1 profile ongoing, bit 3 following error (never), bits 4-5 profile
-    type. Realtime Tick counts ms since boot, wrapping at 32767.
+    Overload. Moving = \\|Present Velocity\\| > Moving Threshold; Moving Status bit 0
+    in-position (profile finished and \\|goal − present\\| ≤ 1 tick in position modes,
+    velocity reached in velocity mode), bit 1 profile ongoing, bit 3 following error
+    (never), bits 4-5 profile type. Realtime Tick counts ms since boot, wrapping at 32767.
 Bus Watchdog (2.0)
     Active with Torque Enable = 1 and a value ≥ 1 (units of 20 ms); every packet addressed
     to the servo (unicast to its ID or broadcast; the bus reports each one through
@@ -128,10 +131,13 @@ from foveate.drivers.control_tables import (
     OperatingMode,
 )
 from foveate.drivers.interfaces import Clock
+from foveate.sim_backend.drive_registers import drive_inputs
 from foveate.sim_backend.encoder import RPM_TO_RAD_S, Encoder
 from foveate.sim_backend.firmware_errors import ServoError, UnsupportedFaultError
 from foveate.sim_backend.modes import POSITION_MODES, JointMode, protocol1_mode
 from foveate.sim_backend.motion import ProfileType, State, hold, plan_velocity
+from foveate.sim_backend.payload import Payload
+from foveate.sim_backend.physical_plant import PhysicalPlant
 from foveate.sim_backend.planning import (
     STEP_ACCELERATION_RAD_S2,
     plan_protocol1,
@@ -139,6 +145,7 @@ from foveate.sim_backend.planning import (
 )
 from foveate.sim_backend.plant import (
     COAST_DECELERATION_RAD_S2,
+    Dynamics,
     IdealFollower,
     Plant,
     motor_current_a,
@@ -146,14 +153,18 @@ from foveate.sim_backend.plant import (
 )
 from foveate.sim_backend.protections import BusWatchdog, ErrorLatch, OverloadDetector
 from foveate.sim_backend.registers import RegisterFile, unit_value
+from foveate.sim_backend.servo_physics import physics_for
 from foveate.sim_backend.write_rules import GOAL_FIELDS_2, WriteContext, validate_write
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["REBOOT_DURATION_S", "EmulatedServo"]
+__all__ = ["FOLLOWING_ERROR_TICKS", "REBOOT_DURATION_S", "EmulatedServo"]
 
 #: How long the servo is silent after REBOOT / FACTORY_RESET.
 REBOOT_DURATION_S = 0.5
+#: |Position Trajectory − Present Position| above which Moving Status reports a following
+#: error (bit 3) in the position modes *(model: the e-manual gives no threshold)*.
+FOLLOWING_ERROR_TICKS = 128
 
 _TICK_WRAP = 32768
 _CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
@@ -177,7 +188,7 @@ class EmulatedServo:
 
     ``seed`` fixes the measurement noise; with a :class:`~foveate.sim_backend.clock.SimClock`
     the whole behaviour is reproducible. ``initial_angle_rad`` is the shaft angle at power
-    on (0 = centre tick). ``plant`` replaces the default :class:`IdealFollower` (it must
+    on (0 = centre tick). ``plant`` replaces the plant ``dynamics`` chooses (it must
     start at ``initial_angle_rad`` at the clock's present time).
     """
 
@@ -190,6 +201,8 @@ class EmulatedServo:
         seed: int = 0,
         initial_angle_rad: float = 0.0,
         plant: Plant | None = None,
+        dynamics: Dynamics = Dynamics.PHYSICAL,
+        payload: Payload | None = None,
     ) -> None:
         id_field = {f.name: f for f in model.fields}.get("id")
         top = id_field.maximum if id_field is not None and id_field.maximum is not None else 252
@@ -216,11 +229,20 @@ class EmulatedServo:
         self._t = now
         self._boot_s = now
         self.busy_until_s = now
-        self._plant: Plant = (
-            plant
-            if plant is not None
-            else IdealFollower(motor_for(model.name), now, initial_angle_rad)
-        )
+        self._physics = physics_for(model.name)
+        if plant is None:
+            if dynamics is Dynamics.PHYSICAL:
+                plant = PhysicalPlant(
+                    motor_for(model.name),
+                    self._physics,
+                    now,
+                    initial_angle_rad,
+                    ticks_per_rad=model.ticks_per_rev / math.radians(model.position_span_deg),
+                    payload=payload,
+                )
+            else:
+                plant = IdealFollower(motor_for(model.name), now, initial_angle_rad)
+        self._plant: Plant = plant
         self._motor = self._plant.motor
         self._encoder = Encoder(regs)
         self._profile_type = ProfileType.STEP
@@ -229,6 +251,7 @@ class EmulatedServo:
         self._watchdog = BusWatchdog(now)
         self._pending: tuple[int, bytes] | None = None
         self._torque_on_s: float | None = None
+        self._setpoint_live = False
         self._dirty = True
         self._refresh_t = now
         self._reset_turns()
@@ -550,6 +573,8 @@ class EmulatedServo:
             self._replan()
         elif goal_written or any(n in values for n in _REPLAN_FIELDS):
             self._replan()
+        else:
+            self._sync_drive()
         self._refresh()
 
     # ------------------------------------------------------------------ state helpers
@@ -585,14 +610,23 @@ class EmulatedServo:
         """Hand the plant the setpoint the firmware runs now (from the present state)."""
         self._dirty = True
         t = self._t
-        s = self._state()
+        # The profile continues from the firmware's own setpoint while the loop runs; it
+        # starts from the shaft when the torque comes on (equal for an ideal plant).
+        s = (
+            self._plant.setpoint_state(t)
+            if self._setpoint_live and self._torque()
+            else self._state()
+        )
+        self._setpoint_live = self._torque()
         p, v = s.position_rad, s.velocity_rad_s
         if not self._torque():
             self._plant.command(plan_velocity(t, p, v, 0.0, COAST_DECELERATION_RAD_S2))
+            self._sync_drive()
             return
         if self._watchdog.error:
             self._plant.command(plan_velocity(t, p, v, 0.0, STEP_ACCELERATION_RAD_S2))
             self._profile_type = ProfileType.STEP
+            self._sync_drive()
             return
         if self._protocol2:
             traj, self._profile_type = plan_protocol2(
@@ -609,6 +643,22 @@ class EmulatedServo:
                 multi_turn_capable=self._multi_turn_capable,
             )
         self._plant.command(traj)
+        self._sync_drive()
+
+    def _sync_drive(self) -> None:
+        """Hand the plant's control loop the registers in force now."""
+        mode = None
+        if not self._protocol2:
+            mode = self._p1_mode(self._get("cw_angle_limit"), self._get("ccw_angle_limit"))
+        self._plant.drive(
+            drive_inputs(
+                self._regs,
+                self._encoder,
+                torque_on=self._torque(),
+                p_divisor=self._physics.p_divisor,
+                joint_mode=mode,
+            )
+        )
 
     # ------------------------------------------------------------------ time evolution
 
@@ -648,6 +698,10 @@ class EmulatedServo:
             elif event is _Event.OVERLOAD:
                 logger.warning("servo %d: persistent overload", self.id)
                 self._latch(HardwareFault.OVERLOAD)
+        if isinstance(self._plant, PhysicalPlant):
+            # The motor's own torque: sampled at every access, as the firmware watches its
+            # current (a load it cannot hold keeps it at the stall torque while it sags).
+            self._update_overload_watch()
 
     def _expire_watchdog(self) -> None:
         logger.warning("servo %d (%s): bus watchdog expired", self.id, self.model.name)
@@ -673,11 +727,18 @@ class EmulatedServo:
     def _check_voltage(self) -> None:
         lo = self._get_or("min_voltage_limit", 0) / 10.0
         hi = self._get_or("max_voltage_limit", 1000) / 10.0
+        tolerated = self._physics.overvoltage_tolerated_v
+        field = self._fields.get("max_voltage_limit")
+        if tolerated is not None and field is not None and self._get(field.name) == field.default:
+            # Measured: a real XL330 at its default limits keeps its torque at 7.4 V (BAM).
+            hi = max(hi, tolerated)
         if not lo <= self._plant.voltage_v <= hi:
             self._latch(HardwareFault.INPUT_VOLTAGE)
 
     def _update_overload_watch(self) -> None:
         over = self._torque() and abs(self._plant.load_nm) > self._motor.stall_torque_nm
+        if isinstance(self._plant, PhysicalPlant) and self._torque():
+            over = over or self._plant.at_stall()
         self._overload.update(self._t, over)
 
     def _do_reboot(self) -> None:
@@ -728,14 +789,39 @@ class EmulatedServo:
         rev = self._encoder.reverse()
         torque_on = self._torque()
         torque_nm = self._plant.torque_nm(s.acceleration_rad_s2, torque_on)
-        current_a = motor_current_a(self._motor, torque_nm)
+        measured = self._plant.measured()
         pos_f = self._encoder.raw_ticks(s.position_rad)
+        if measured is None:
+            current_a = motor_current_a(self._motor, torque_nm)
+        else:
+            current_a = measured.current_a if torque_on else 0.0
+            if measured.position_noise_ticks > 0.0:
+                pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
         vel_reg = _round(rev * s.velocity_rad_s / self._encoder.velocity_unit_rad_s)
         if self.protocol == 2:
             self._refresh2(s, pos_f, vel_reg, torque_nm, current_a)
+            if measured is not None:
+                self._refresh_measured2(measured.duty if torque_on else 0.0)
         else:
             self._refresh1(s, pos_f, torque_nm)
         self._set_if("present_temperature", _round(self._plant.temperature_c))
+
+    def _refresh_measured2(self, duty: float) -> None:
+        """Present PWM and the trajectory registers of a physical plant; the following error."""
+        rev = self._encoder.reverse()
+        sp = self._plant.setpoint_state(self._t)
+        traj_pos = _round(self._encoder.raw_ticks(sp.position_rad))
+        self._set_if("position_trajectory", traj_pos)
+        vel_unit = self._encoder.velocity_unit_rad_s
+        self._set_if("velocity_trajectory", _round(rev * sp.velocity_rad_s / vel_unit))
+        self._set_if("present_pwm", _round(rev * duty * 885.0))
+        if (
+            self._torque()
+            and self._mode() in POSITION_MODES
+            and self._has("present_position")
+            and abs(traj_pos - self._get("present_position")) > FOLLOWING_ERROR_TICKS
+        ):
+            self._set_if("moving_status", self._get_or("moving_status", 0) | 0x08)
 
     def _refresh2(
         self, s: State, pos_f: float, vel_reg: int, torque_nm: float, current_a: float

@@ -34,6 +34,7 @@ from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
 from foveate.drivers.interfaces import Clock, Detector, FrameSource
 
 if TYPE_CHECKING:
+    from foveate.sim_backend.payload import Payload
     from foveate.sim_backend.sim_camera import SimCamera
 
 log = logging.getLogger(__name__)
@@ -95,6 +96,10 @@ def axis_configs(cfg: Config) -> list[AxisConfig]:
             zero_offset_rad=math.radians(a.zero_offset_deg),
             direction=a.direction,
             gear_ratio=a.gear_ratio,
+            velocity_feedforward_gain=(
+                a.velocity_feedforward_gain if a.velocity_feedforward_gain >= 0 else None
+            ),
+            position_i_gain=a.position_i_gain if a.position_i_gain >= 0 else None,
         )
         for a in cfg.axes
     ]
@@ -207,6 +212,27 @@ def sim_lens(cfg: Config, cam: Camera) -> Camera:
     return Perspective(K, dist)
 
 
+def axis_payload(cfg: Config, axis: AxisConfig) -> Payload:
+    """What one simulated axis carries, from ``[sim.payload]``.
+
+    Tilt carries the camera: a point mass at ``camera_com_mm`` from its axis (servo angle 0
+    = camera level; ``direction = -1`` mirrors the lever along the optical axis), its arm
+    the distance of the centre of mass from the axis in the vertical plane. Pan (and the
+    omni rig's rotation) carries ``pan_inertia_kgm2`` about a vertical axis: no gravity.
+    """
+    from foveate.sim_backend.payload import Payload
+
+    p = cfg.sim.payload
+    if axis.name != "tilt":
+        return Payload(inertia_kgm2=p.pan_inertia_kgm2)
+    x_m, _, z_m = (c / 1000.0 for c in p.camera_com_mm)
+    x_m *= axis.direction
+    arm_m = math.hypot(x_m, z_m)
+    if arm_m == 0.0:
+        return Payload(inertia_kgm2=0.0)
+    return Payload(mass_kg=p.camera_mass_kg, arm_m=arm_m, phase_rad=math.atan2(x_m, -z_m))
+
+
 def sim_plant(
     cfg: Config, clock: Clock, cam: Camera, axes: list[AxisConfig], link: str | None = None
 ) -> SimParts:
@@ -218,7 +244,16 @@ def sim_plant(
 
     timing = WireTiming(enabled=True, baud=cfg.bus.baudrate) if cfg.bus.wire_model else None
     bus = Bus(cfg.bus.protocol, clock, timing=timing)
-    servos = [bus.add(a.model, a.id, seed=cfg.sim.seed + a.id) for a in axes]
+    servos = [
+        bus.add(
+            a.model,
+            a.id,
+            seed=cfg.sim.seed + a.id,
+            dynamics=cfg.sim.dynamics,
+            payload=axis_payload(cfg, a),
+        )
+        for a in axes
+    ]
 
     m = cfg.sim.mount
     true_zero = {"pan": m.pan_zero_deg, "tilt": m.tilt_zero_deg, "rotation": 0.0}

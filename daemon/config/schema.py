@@ -27,6 +27,7 @@ from foveate.control.errors import FoveateError
 from foveate.control.kinematics import RigKind
 from foveate.daemon.core.behaviour import LostAction
 from foveate.daemon.core.controllers import ControllerKind
+from foveate.sim_backend.plant import Dynamics
 
 #: Exit status for a configuration error (EX_CONFIG from sysexits.h).
 EX_CONFIG = 78
@@ -148,6 +149,22 @@ class AxisSection:
     direction: int = key(1, "+1 or -1: joint angle sign relative to servo ticks", choices=(1, -1))
     gear_ratio: float = key(1.0, "servo revolutions per joint revolution", min=0.01, max=100)
     home_deg: float = key(0.0, "home position of the joint", min=-180, max=180)
+    velocity_feedforward_gain: int = key(
+        1100,
+        "Feedforward 1st Gain written at start-up (Protocol 2.0; -1 leaves the servo's): the "
+        "position loop's velocity feedforward, which removes the lag of its P term at speed; "
+        "on the emulator 4*885/(0.652*no-load speed in rad/s) cancels it (XM430-W350 at 12 V: "
+        "1127), not yet checked on a real servo",
+        min=-1,
+        max=16383,
+    )
+    position_i_gain: int = key(
+        -1,
+        "Position I Gain written at start-up (Protocol 2.0; -1 leaves the servo's): removes "
+        "the steady error a P-only loop keeps against the gearbox friction",
+        min=-1,
+        max=16383,
+    )
 
 
 @dataclass(frozen=True)
@@ -259,7 +276,11 @@ class TrackingSection:
         0.12, "no new saccade for this long after one starts", min=0, max=5
     )
     saccade_settle_s: float = key(
-        0.25, "a saccade ends when the head is at its goal, or after this", min=0.01, max=5
+        0.5,
+        "a saccade ends when the head is at its goal, or after this (longer than the servo's "
+        "largest move: 60 deg on an XM430-W350, 4.8 rad/s no-load at 12 V, takes ~0.3 s)",
+        min=0.01,
+        max=5,
     )
     pursuit_position_gain: float = key(48.0, "pursuit position correction, 1/s", min=0, max=200)
     decoupled_position_gain: float = key(
@@ -376,6 +397,29 @@ class SimMountSection:
 
 
 @dataclass(frozen=True)
+class SimPayloadSection:
+    """What the simulated head carries (a small USB camera on a bracket by default)."""
+
+    camera_mass_kg: float = key(
+        0.08, "mass the tilt axis carries: camera and bracket", min=0.0, max=5.0
+    )
+    camera_com_mm: list[float] = key(
+        [20.0, 0.0, 25.0],
+        "centre of mass of camera + bracket from the tilt axis at tilt 0: x along the optical "
+        "axis, y along the tilt axis, z up; gravity acts on tilt when (x, z) is off the axis",
+        min=-500.0,
+        max=500.0,
+        length=3,
+    )
+    pan_inertia_kgm2: float = key(
+        2.0e-4,
+        "inertia of everything the pan axis carries (tilt servo, brackets, camera) about it",
+        min=0.0,
+        max=1.0,
+    )
+
+
+@dataclass(frozen=True)
 class SimLensSection:
     focal_px: float = key(0.0, "the true focal length; 0 = camera.focal_px", min=0, max=100000)
     cx_px: float = key(0.0, "the true principal point x; 0 = the image centre", min=0, max=8192)
@@ -408,6 +452,12 @@ class SimSection:
     realtime: bool = key(True, "run on the real clock (False: simulated time, as fast as possible)")
     mount: SimMountSection = field(default_factory=SimMountSection)
     lens: SimLensSection = field(default_factory=SimLensSection)
+    dynamics: Dynamics = key(
+        Dynamics.PHYSICAL,
+        "emulated servos: physical (firmware loop, motor, friction, payload) or ideal "
+        "(the shaft follows the profile exactly)",
+    )
+    payload: SimPayloadSection = field(default_factory=SimPayloadSection)
 
 
 @dataclass(frozen=True)
@@ -555,6 +605,8 @@ def _check_scalar(path: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> A
 
 
 def _check_value(path: str, value: Any, typ: Any, meta: Mapping[str, Any]) -> Any:
+    if meta.get("nested"):
+        return _build(typ, value, path)
     origin = get_origin(typ)
     if origin is list:
         (item,) = get_args(typ)
