@@ -201,7 +201,10 @@ def test_the_loop_tracks_exactly_through_a_known_camera_mount(sim_rig) -> None:
     rpy_eq, tau = absorb_pitch(np.radians(rpy))
     offset_eq = camera_axes(rpy_eq) @ camera_axes(np.radians(rpy)).T @ offset
     base = sim_config()
+    # The ideal follower: on the physical plant the servo stops a few ticks short against
+    # friction (2.3 px here), which is the plant's, not the mount's, error.
     cfg = sim_config(
+        ideal=True,
         sim={**STILL, "mount": SimMountSection(0.0, -1.5, rpy, offset.tolist())},
         camera={
             "mount": CameraMountSection(
