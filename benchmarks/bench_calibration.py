@@ -41,7 +41,7 @@ RIG = ROOT / "config" / "sim-imperfect.toml"
 def _saccades(cfg_path: Path) -> tuple[float, float, int]:
     from foveate.daemon.bench.scoreboard import SCENARIOS, score
 
-    _run, results = score(SCENARIOS["saccade-grid"], "exact", 1, cfg_path)
+    _run, results = score(SCENARIOS["saccade-grid"], "exact", 1, rig_file=cfg_path)
     res = [r.saccade_residual_px for r in results if r.saccade_residual_px is not None]
     return statistics.median(res), max(res), len(res)
 

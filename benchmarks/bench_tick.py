@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import dataclasses
 import json
 import pstats
 import resource
@@ -39,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from foveate.daemon.app.service import Daemon
-from foveate.daemon.config import schema as config_mod
+from foveate.daemon.bench.realtime import hardware_config, start_sim
 
 GOAL_TICK_CPU_US = 250.0
 STAGES = ("bus_read", "perception", "estimate", "control", "bus_write", "status")
@@ -87,32 +86,9 @@ class _Meter:
 def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        link, frames = tmp / "bus", f"ipc://{tmp}/frames"
-        sim_cfg = tmp / "sim.toml"
-        sim_cfg.write_text(
-            "[bus]\nbaudrate = 1000000\nwire_model = false\n[camera]\nfps = 60.0\n"
-            "[sim]\ntrajectory = 'figure_eight'\n"
-        )
-        cmd = [sys.executable, "-m", "foveate.daemon", "sim", "--config", str(sim_cfg)]
-        sim = subprocess.Popen(
-            [*cmd, "--link", str(link), "--frames", frames],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-        )
+        sim, _link, _frames = start_sim(tmp, "tick", 1_000_000, wire_model=False)
         try:
-            assert sim.stdout is not None
-            sim.stdout.readline()
-            base = config_mod.load_default()
-            cfg = dataclasses.replace(
-                base,
-                rig=dataclasses.replace(base.rig, simulated=False),
-                bus=dataclasses.replace(base.bus, port=str(link), latency_ms=5.0),
-                camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
-                loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
-                status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
-                commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
-            )
+            cfg = hardware_config(tmp, _link, _frames, rate_hz, 1_000_000)
             daemon = Daemon(cfg)
             daemon.start()
             loop, head = daemon.rig.loop, daemon.rig.head

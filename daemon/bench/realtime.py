@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from foveate.daemon.config import schema as config_mod
+from foveate.daemon.config.schema import Config
 
 CONFIGS = ((200.0, 1_000_000), (200.0, 4_000_000), (500.0, 1_000_000), (500.0, 4_000_000))
 
@@ -74,47 +75,52 @@ def _pct(data: list[float], p: float) -> float:
     return float(np.percentile(np.asarray(data), p)) if data else float("nan")
 
 
-def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[str, Any]:
-    from foveate.daemon.app.service import Daemon
-
-    link = tmp / f"bus-{int(rate_hz)}-{baud}"
-    frames = f"ipc://{tmp}/frames-{int(rate_hz)}-{baud}"
-    sim_cfg = tmp / f"sim-{int(rate_hz)}-{baud}.toml"
+def start_sim(
+    tmp: Path, tag: str, baud: int, *, wire_model: bool
+) -> tuple[subprocess.Popen[str], Path, str]:
+    """``foveate sim`` in its own process (bus on a pty link, frames over ZMQ ipc) under
+    ``tmp``; returns once it is ready, with its link and frame endpoint."""
+    link = tmp / f"bus-{tag}"
+    frames = f"ipc://{tmp}/frames-{tag}"
+    sim_cfg = tmp / f"sim-{tag}.toml"
     sim_cfg.write_text(
-        f"[bus]\nbaudrate = {baud}\nwire_model = true\n[camera]\nfps = 60.0\n"
-        "[sim]\ntrajectory = 'figure_eight'\n"
+        f"[bus]\nbaudrate = {baud}\nwire_model = {str(wire_model).lower()}\n"
+        "[camera]\nfps = 60.0\n[sim]\ntrajectory = 'figure_eight'\n"
     )
+    cmd = [sys.executable, "-m", "foveate.daemon", "sim", "--config", str(sim_cfg)]
     sim = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "foveate.daemon",
-            "sim",
-            "--config",
-            str(sim_cfg),
-            "--link",
-            str(link),
-            "--frames",
-            frames,
-        ],
+        [*cmd, "--link", str(link), "--frames", frames],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,
         text=True,
     )
+    assert sim.stdout is not None
+    sim.stdout.readline()
+    return sim, link, frames
+
+
+def hardware_config(tmp: Path, link: Path, frames: str, rate_hz: float, baud: int) -> Config:
+    """The default config as on hardware, on ``foveate sim``'s link and frames, its
+    sockets on ipc endpoints under ``tmp``."""
+    base = config_mod.load_default()
+    return dataclasses.replace(
+        base,
+        rig=dataclasses.replace(base.rig, simulated=False),
+        bus=dataclasses.replace(base.bus, port=str(link), baudrate=baud, latency_ms=5.0),
+        camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
+        loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
+        status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
+        commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
+        preview=dataclasses.replace(base.preview, endpoint=f"ipc://{tmp}/preview"),
+    )
+
+
+def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[str, Any]:
+    from foveate.daemon.app.service import Daemon
+
+    sim, link, frames = start_sim(tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True)
     try:
-        assert sim.stdout is not None
-        sim.stdout.readline()
-        base = config_mod.load_default()
-        cfg = dataclasses.replace(
-            base,
-            rig=dataclasses.replace(base.rig, simulated=False),
-            bus=dataclasses.replace(base.bus, port=str(link), baudrate=baud, latency_ms=5.0),
-            camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
-            loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
-            status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
-            commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
-            preview=dataclasses.replace(base.preview, endpoint=f"ipc://{tmp}/preview"),
-        )
+        cfg = hardware_config(tmp, link, frames, rate_hz, baud)
         daemon = Daemon(cfg)
         daemon.start()
         head = daemon.rig.head

@@ -327,6 +327,7 @@ def score(
     scen: Scenario,
     controller: str,
     seed: int,
+    *,
     record_dir: Path | None = None,
     rig_file: Path | None = None,
 ) -> tuple[dict[str, Any], list[RunResult]]:

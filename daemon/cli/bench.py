@@ -95,7 +95,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if args.record:
             record_dir = Path(args.record)
             record_dir.mkdir(parents=True, exist_ok=True)
-        run, results = score(scen, ctrl, args.seed, record_dir, rig_file)
+        run, results = score(scen, ctrl, args.seed, record_dir=record_dir, rig_file=rig_file)
         runs.append(run)
         traces[(name, ctrl)] = results
     sys.stderr.write(f"\rdone in {time.monotonic() - t_start:.0f} s\033[K\n")
