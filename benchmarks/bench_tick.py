@@ -27,7 +27,6 @@ import cProfile
 import json
 import pstats
 import resource
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from foveate.daemon.app.service import Daemon
+from foveate.daemon.bench.processes import stop_process
 from foveate.daemon.bench.realtime import hardware_config, start_sim
 
 GOAL_TICK_CPU_US = 250.0
@@ -122,11 +122,7 @@ def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, A
             if prof is not None:
                 pstats.Stats(prof, stream=sys.stderr).sort_stats("tottime").print_stats(30)
         finally:
-            sim.terminate()
-            try:
-                sim.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                sim.kill()
+            stop_process(sim)
     n = len(meter.totals)
     proc_s = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     totals_us = np.asarray(meter.totals) / 1e3

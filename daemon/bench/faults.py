@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from foveate.control.kinematics import RigKind
+from foveate.daemon.bench.processes import stop_process
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import State
@@ -366,14 +367,8 @@ class _Plant:
         return [abs(s["velocity_rad_s"]) for s in state["servos"]]
 
     def close(self) -> None:
-        import signal
-        import subprocess
 
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
+        stop_process(self.proc)
 
 
 def _wait_state(port: int, state: str, timeout_s: float) -> bool:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from foveate.daemon.bench.faults import _free_port, _ms, _Plant, _wait_state
+from foveate.daemon.bench.processes import stop_process
 from foveate.sim_backend.control_server import control_request
 from foveate.sim_backend.servo import REBOOT_DURATION_S
 
@@ -97,11 +98,7 @@ def _run_case(body: Any) -> dict[str, Any]:
             if obs is not None:
                 obs.close()
             if daemon is not None:
-                daemon.send_signal(signal.SIGTERM)
-                try:
-                    daemon.wait(timeout=10)
-                except Exception:  # noqa: BLE001 - a bench must clean up
-                    daemon.kill()
+                stop_process(daemon)
             plant.close()
 
 
@@ -315,11 +312,7 @@ def restart_after_sigkill() -> dict[str, Any]:
             _until(lambda: obs2.first_state("PURSUIT", t_start) is not None, 30.0, 0.02)
             t_pursuit = obs2.first_state("PURSUIT", t_start)
         finally:
-            second.send_signal(signal.SIGTERM)
-            try:
-                second.wait(timeout=10)
-            except Exception:  # noqa: BLE001 - a bench must clean up
-                second.kill()
+            stop_process(second)
             obs2.close()
         reacquired_s = None if t_pursuit is None else t_pursuit - t_start
         return {

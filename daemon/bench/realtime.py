@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import resource
-import signal
 import statistics
 import subprocess
 import sys
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from foveate.daemon.bench.processes import stop_process
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config
 
@@ -161,11 +161,7 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
         compute = list(stats.compute_s)
         daemon.shutdown()
     finally:
-        sim.send_signal(signal.SIGTERM)
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        stop_process(sim)
     own = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     return {
         "loop_hz_target": rate_hz,

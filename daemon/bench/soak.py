@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import statistics
 import tempfile
 import time
@@ -23,6 +22,7 @@ from typing import Any
 
 from foveate.daemon.bench.faults import _free_port, _Plant, _wait_state
 from foveate.daemon.bench.hotplug import _command, _Observer
+from foveate.daemon.bench.processes import stop_process
 from foveate.sim_backend.control_server import control_request
 
 #: The faults injected in turn: (name, control request or None, command after it).
@@ -67,11 +67,7 @@ def run(seconds: float, *, fault_every_s: float | None = None) -> dict[str, Any]
             if obs is not None:
                 obs.close()
             if daemon is not None:
-                daemon.send_signal(signal.SIGTERM)
-                try:
-                    daemon.wait(timeout=10)
-                except Exception:  # noqa: BLE001 - a bench must clean up
-                    daemon.kill()
+                stop_process(daemon)
             plant.close()
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 import zmq
 
+from foveate.daemon.bench.processes import stop_process
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.control_server import control_request
@@ -99,11 +100,7 @@ def sim_process(tmp_path: Path) -> Iterator[dict[str, str]]:
         assert first.startswith("/"), proc.stderr.read() if proc.stderr else first
         yield {"link": str(link), "frames": frames, "control": str(control), "device": first}
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc)
 
 
 def _status(port: int) -> Iterator[dict]:

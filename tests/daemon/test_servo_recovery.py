@@ -71,7 +71,10 @@ def test_camera_unplug_case_short() -> None:
 
 
 def _daemon(**bus: object) -> Daemon:
+    # The ideal follower: these are tests of the link, and on the physical plant a
+    # re-acquisition after a resume may still be in its saccade at the instant looked at.
     cfg = sim_config(
+        ideal=True,
         status={"endpoint": "tcp://127.0.0.1:*"},
         commands={"endpoint": "tcp://127.0.0.1:*"},
         bus=bus,
