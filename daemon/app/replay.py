@@ -41,6 +41,7 @@ from foveate.daemon.app.rig import (
     detector,
     kinematics_for,
     loop_settings,
+    size_range_for,
 )
 from foveate.daemon.config.schema import Config, ConfigError, from_dict
 from foveate.daemon.core.behaviour import Behaviour
@@ -349,8 +350,8 @@ def replay(
             f"{rec.path}: the ticks do not match a {cfg.rig.kind} rig of {n_axes} axes"
         )
     cam = camera_model(cfg)
-    kin = kinematics_for(cfg, cam)
     d = derive(cfg, cam)
+    kin = kinematics_for(cfg, cam, d)
     ctrl = controller_for(name, cfg, kin, d, None)
     behaviour = Behaviour(behaviour_config(cfg, ctrl.saccades))
     kf = ConstantVelocityKalman(accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad)
@@ -369,6 +370,8 @@ def replay(
         estimator=kf,
         clock=clock,
         settings=loop_settings(cfg, d),
+        size_range=size_range_for(cfg, d),
+        range_source=d.range_source,
     )
     if rec.states:
         try:

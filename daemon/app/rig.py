@@ -403,6 +403,13 @@ def loop_settings(cfg: Config, d: Derived) -> LoopSettings:
     )
 
 
+def size_range_for(cfg: Config, d: Derived) -> SizeRange | None:
+    """The range estimate from the target's known size, when that is the range's source."""
+    if d.range_source is not RangeSource.SIZE:
+        return None
+    return SizeRange(cfg.detector.target_size_m, d.px_per_rad, d.mount)
+
+
 def kinematics_for(cfg: Config, cam: Camera, d: Derived | None = None) -> Kinematics:
     """The rig adapter of ``cfg`` (the omni rig needs a catadioptric camera); the pan-tilt
     head with the camera's mount and the target's range of ``d`` (default: derived)."""
@@ -500,11 +507,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         clock=clock,
         settings=settings,
         before_tick=sim.true_pose.record if sim is not None else None,
-        size_range=(
-            SizeRange(cfg.detector.target_size_m, d.px_per_rad, d.mount)
-            if d.range_source is RangeSource.SIZE
-            else None
-        ),
+        size_range=size_range_for(cfg, d),
         range_source=d.range_source,
     )
     rig = Rig(

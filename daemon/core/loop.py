@@ -36,7 +36,7 @@ from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
-from foveate.drivers.interfaces import BusErrorKind, Clock, Head, HeadState
+from foveate.drivers.interfaces import BusErrorKind, Clock, CommandReport, Head, HeadState
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +67,11 @@ class FaultCause(enum.StrEnum):
     READ_FAILURES = "read_failures"  # consecutive failed bus reads
     WRITE_FAILED = "write_failed"  # a command could not be written
     INTERNAL = "internal"  # a tick raised
+
+
+def _position_command(rep: CommandReport) -> dict[str, Any]:
+    """The status's ``command`` for a position goal as the head sent it."""
+    return {"mode": CommandMode.POSITION, "q_rad": rep.sent.tolist(), "clamped": list(rep.clamped)}
 
 
 @dataclass(frozen=True)
@@ -323,11 +328,7 @@ class TrackingLoop:
                     return
                 rep = self.head.command_position(goal)
                 self._saccade_goal = rep.sent
-                self._last_command = {
-                    "mode": CommandMode.POSITION,
-                    "q_rad": rep.sent.tolist(),
-                    "clamped": list(rep.clamped),
-                }
+                self._last_command = _position_command(rep)
             elif action in (Action.PURSUIT, Action.COAST):
                 self._saccade_goal = None
                 v = self.controller.pursuit(inp)
@@ -340,11 +341,7 @@ class TrackingLoop:
                 self._saccade_goal = None
                 self.kf.t_s = None  # forget the target
                 self._x = self._q_at_x = self._x_dot = self._q_dot_at_x = None
-                self._last_command = {
-                    "mode": CommandMode.POSITION,
-                    "q_rad": rep.sent.tolist(),
-                    "clamped": list(rep.clamped),
-                }
+                self._last_command = _position_command(rep)
             elif action is Action.SEARCH:
                 if self._search_t0 is None:
                     self._search_t0 = inp.t_s
@@ -392,11 +389,7 @@ class TrackingLoop:
         self.paused = True
         self._saccade_goal = rep.sent
         self._look_t0 = t
-        self._last_command = {
-            "mode": CommandMode.POSITION,
-            "q_rad": rep.sent.tolist(),
-            "clamped": list(rep.clamped),
-        }
+        self._last_command = _position_command(rep)
         self.behaviour.look(t, "look_at")
         return dict(self._last_command)
 
