@@ -16,6 +16,12 @@ the thread releases it and reopens it with exponential backoff (``backoff_initia
 doubling to ``backoff_max_s``), logging one warning per outage and one message when the
 source is back. Sequence numbers keep counting across reconnects.
 
+With ``expect_size_px`` set, a frame of another size (a camera that came back from an
+outage in another mode, another camera on the same node) is refused: it never reaches
+:meth:`OpenCVCamera.latest`, one error naming both sizes is logged per episode, and
+:attr:`OpenCVCamera.size_error` says so until a frame of the expected size arrives
+(:class:`FrameSizeCheck`, shared with the ZeroMQ source).
+
 Frames a device drops inside its driver (V4L2 buffer overruns) are invisible to OpenCV
 and therefore to the counters here; ``dropped`` counts frames that reached this object
 and were replaced by a newer one before anyone took them.
@@ -42,7 +48,7 @@ from foveate.drivers.interfaces import Frame
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["CameraError", "OpenCVCamera", "SourceKind"]
+__all__ = ["CameraError", "FrameSizeCheck", "OpenCVCamera", "SourceKind"]
 
 _URL_RE = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]*://")
 _CATCH_UP_LIMIT_S = 1.0
@@ -52,6 +58,49 @@ schedule from now instead of bursting to catch up."""
 
 class CameraError(FoveateError, ConnectionError):
     """A camera source that could not be opened (names the source)."""
+
+
+class FrameSizeCheck:
+    """Refuses frames whose size is not the expected ``(width_px, height_px)``.
+
+    :meth:`accept` is called by a source's receiving thread for every frame; a refused
+    frame is counted (:attr:`refused`) and the first one of an episode logs an error
+    naming the source and both sizes. :attr:`error` holds that message until a frame of
+    the expected size arrives. Thread-safe for one writer and any readers.
+    """
+
+    def __init__(self, source: str, expect_size_px: tuple[int, int] | None) -> None:
+        if expect_size_px is not None:
+            w, h = expect_size_px
+            if isinstance(w, bool) or isinstance(h, bool) or int(w) <= 0 or int(h) <= 0:
+                raise ValueError(
+                    f"expect_size_px must be two positive ints, got {expect_size_px!r}"
+                )
+            expect_size_px = (int(w), int(h))
+        self.source = source
+        self.expect_size_px = expect_size_px
+        self.refused = 0
+        self.error: str | None = None
+
+    def accept(self, width_px: int, height_px: int) -> bool:
+        """True for a frame of the expected size (or when no size is expected)."""
+        want = self.expect_size_px
+        if want is None:
+            return True
+        if (width_px, height_px) == want:
+            if self.error is not None:
+                logger.info("camera %s: frames are %d×%d px again", self.source, *want)
+                self.error = None
+            return True
+        self.refused += 1
+        if self.error is None:
+            self.error = (
+                f"camera {self.source} delivers {width_px}×{height_px} px frames, expected "
+                f"{want[0]}×{want[1]} px (the configured camera size, which its calibration "
+                "is for); its frames are refused until the size is right"
+            )
+            logger.error("%s", self.error)
+        return False
 
 
 class SourceKind(enum.Enum):
@@ -117,6 +166,8 @@ class OpenCVCamera:
             :class:`CameraError` otherwise; 0 or None returns at once and keeps trying
             in the background.
         backoff_initial_s, backoff_max_s: reconnect delays (doubling, bounded).
+        expect_size_px: ``(width, height)`` every frame must have; frames of another size
+            are refused (see :class:`FrameSizeCheck`). None accepts any size.
         join_timeout_s: how long :meth:`close` waits for the capture thread.
     """
 
@@ -138,6 +189,7 @@ class OpenCVCamera:
         wait_open_s: float | None = 5.0,
         backoff_initial_s: float = 0.1,
         backoff_max_s: float = 5.0,
+        expect_size_px: tuple[int, int] | None = None,
         join_timeout_s: float = 5.0,
     ) -> None:
         kind, arg, api = _classify(source)
@@ -178,6 +230,7 @@ class OpenCVCamera:
         self._backoff_initial_s = backoff_initial_s
         self._backoff_max_s = backoff_max_s
         self._join_timeout_s = join_timeout_s
+        self._size = FrameSizeCheck(self._name, expect_size_px)
 
         self._cond = threading.Condition()
         self._lifecycle = threading.Lock()
@@ -227,6 +280,16 @@ class OpenCVCamera:
         """How many times the source came back after an outage."""
         with self._cond:
             return self._reconnects
+
+    @property
+    def size_error(self) -> str | None:
+        """Why frames are being refused (their size is not ``expect_size_px``), else None."""
+        return self._size.error
+
+    @property
+    def refused(self) -> int:
+        """Frames refused because their size was not ``expect_size_px``."""
+        return self._size.refused
 
     @property
     def is_open(self) -> bool:
@@ -514,6 +577,9 @@ class OpenCVCamera:
                     return _End.LOST
                 return _End.REWIND if self._loop else _End.ENDED
             frames_in_file += 1
+            if not self._size.accept(int(image.shape[1]), int(image.shape[0])):
+                self._k += 1
+                continue
             if self._synthetic and period_s is not None and self._origin_s is not None:
                 t_capture_s = self._origin_s + self._k * period_s
             else:

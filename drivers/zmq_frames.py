@@ -15,7 +15,10 @@ a bound ``tcp://127.0.0.1:*`` picks a free port, readable afterwards as ``endpoi
 The publisher never blocks: its high-water mark is small and a frame a subscriber cannot
 take right now is refused and counted in :attr:`ZmqFramePublisher.dropped`. The source
 receives in a thread that keeps only the newest frame; malformed messages are dropped and
-counted (:attr:`ZmqFrameSource.malformed`), never raised into the caller.
+counted (:attr:`ZmqFrameSource.malformed`), never raised into the caller. With
+``expect_size_px`` set, a valid frame of another size (a camera that came back in another
+mode) is refused before it is decoded and reported in :attr:`ZmqFrameSource.size_error`
+(:class:`~foveate.drivers.camera.FrameSizeCheck`).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import numpy as np
 import zmq
 
 from foveate.control.errors import FoveateError
+from foveate.drivers.camera import FrameSizeCheck
 from foveate.drivers.interfaces import Frame
 
 logger = logging.getLogger(__name__)
@@ -307,12 +311,15 @@ class ZmqFrameSource:
         rcvhwm: receive high-water mark in messages.
         poll_interval_s: how often the thread checks for :meth:`close`.
         context: a shared ``zmq.Context`` (not terminated by :meth:`close`).
+        expect_size_px: ``(width, height)`` every frame must have; frames of another size
+            are refused (see :class:`~foveate.drivers.camera.FrameSizeCheck`).
     """
 
     def __init__(
         self,
         endpoint: str,
         *,
+        expect_size_px: tuple[int, int] | None = None,
         bind: bool = False,
         topic: bytes = DEFAULT_TOPIC,
         rcvhwm: int = 2,
@@ -332,6 +339,7 @@ class ZmqFrameSource:
         self._poll_ms = max(1, round(poll_interval_s * 1000.0))
         self._shared_context = context
         self._join_timeout_s = join_timeout_s
+        self._size = FrameSizeCheck(endpoint, expect_size_px)
         self._lifecycle = threading.Lock()
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -361,6 +369,16 @@ class ZmqFrameSource:
         """Messages dropped because they were not valid frames."""
         with self._cond:
             return self._malformed
+
+    @property
+    def size_error(self) -> str | None:
+        """Why frames are being refused (their size is not ``expect_size_px``), else None."""
+        return self._size.error
+
+    @property
+    def refused(self) -> int:
+        """Frames refused because their size was not ``expect_size_px``."""
+        return self._size.refused
 
     @property
     def dropped(self) -> int:
@@ -485,6 +503,9 @@ class ZmqFrameSource:
             _check_payload(header, payload)
         except _MalformedError as exc:
             self._reject(str(exc))
+            return None
+        shape = header["shape"]
+        if not self._size.accept(int(shape[1]), int(shape[0])):
             return None
         return header, payload
 

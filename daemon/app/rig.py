@@ -537,13 +537,19 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
 
 def _real_source(cfg: Config) -> FrameSource:
     c = cfg.camera
+    size = (c.width_px, c.height_px)  # what the camera model (and calibration) is for
     if c.source.startswith("zmq+"):
         from foveate.drivers.zmq_frames import ZmqFrameSource
 
-        return ZmqFrameSource(c.source[len("zmq+") :])
+        return ZmqFrameSource(c.source[len("zmq+") :], expect_size_px=size)
     from foveate.drivers.camera import OpenCVCamera
 
     src: int | str = int(c.source) if c.source.isdigit() else c.source
     return OpenCVCamera(
-        src, width_px=c.width_px, height_px=c.height_px, fps=c.fps, latency_s=c.latency_s
+        src,
+        width_px=c.width_px,
+        height_px=c.height_px,
+        fps=c.fps,
+        latency_s=c.latency_s,
+        expect_size_px=size,
     )

@@ -60,6 +60,7 @@ class Daemon:
         self.link: Any = None  # the bus reconnect state machine (a Reconnector)
         self._resume_clears_fault = False
         self._next_ram_check_s = -math.inf
+        self._camera_size_error: str | None = None
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -277,7 +278,7 @@ class Daemon:
         self._loop_thread = threading.get_ident()
 
         def slack(s: float) -> None:
-            for step in (self._link_step, self._servo_step):
+            for step in (self._link_step, self._servo_step, self._camera_step):
                 try:
                     step()
                 except Exception:  # noqa: BLE001 - between ticks, never end the loop
@@ -314,6 +315,17 @@ class Daemon:
                 self._resume_clears_fault = True
                 return
             self._after_reconnect()
+
+    def _camera_step(self) -> None:
+        """Between ticks: frames refused for their size (``camera.error``) → one event when
+        that starts (naming both sizes) and one when the size is right again."""
+        error = getattr(self.rig.perception.source, "size_error", None)
+        if error != self._camera_size_error:
+            self._camera_size_error = error
+            if error is not None:
+                self._event("camera_wrong_size", error=error)
+            else:
+                self._event("camera_size_ok")
 
     def _servo_step(self) -> None:
         """Between ticks: a servo that lost its RAM while silent (a power cycle) is

@@ -8,12 +8,15 @@ symlink at ``--link``) and the simulated camera, whose frames are published over
 would on hardware. ``--control PATH`` serves the emulator's fault-injection socket,
 with two more commands only this process can serve: ``unplug_bus`` (the pty closes and
 comes back later on another device, the link following it) and ``camera_unplug`` (no
-frames and no frame endpoint for a while).
+frames and no frame endpoint for a while; with ``width_px`` and ``height_px`` the camera
+comes back delivering frames of that size, as a camera re-enumerated in another mode would,
+until the next ``camera_unplug``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import math
 import signal
@@ -61,6 +64,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         return EX_CONFIG
     stop = threading.Event()
     camera_off_until = [-math.inf]  # monotonic time the camera comes back
+    camera_size: list[tuple[int, int] | None] = [None]  # the size it comes back with
 
     def unplug_bus(request: Mapping[str, Any]) -> dict[str, Any]:
         for_s = request_duration_s(request)
@@ -69,8 +73,17 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     def camera_unplug(request: Mapping[str, Any]) -> dict[str, Any]:
         for_s = request_duration_s(request)
+        w, h = request.get("width_px"), request.get("height_px")
+        if (w is None) != (h is None):
+            raise ValueError("camera_unplug takes both width_px and height_px, or neither")
+        size = None
+        if w is not None and h is not None:
+            size = (int(w), int(h))
+            if min(size) <= 0:
+                raise ValueError(f"camera_unplug: the size must be positive, got {size}")
         camera_off_until[0] = clock.now_s() + for_s
-        return {"ok": True, "for_s": for_s}
+        camera_size[0] = size
+        return {"ok": True, "for_s": for_s, "size_px": size}
 
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     control = None
@@ -107,6 +120,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
                     log.info("camera plugged in again")
                 frame = plant.camera.latest(0.0)
                 if frame is not None:
+                    size = camera_size[0]
+                    if size is not None:
+                        import cv2
+
+                        frame = dataclasses.replace(frame, image=cv2.resize(frame.image, size))
                     publisher.send(frame)
             k += 1
             deadline = t0 + k * period

@@ -110,6 +110,7 @@ class StatusReporter:
                 "stale_frames": loop.stats.stale_frames,
                 "repeated_frames": loop.perception.repeated + loop.perception.out_of_order,
                 "state": camera_state(loop, rec.t_s).value,
+                "error": getattr(loop.perception.source, "size_error", None),
             },
             "status_dropped": 0 if self.publisher is None else self.publisher.dropped,
             "record": None if self.record_status is None else self.record_status(),
@@ -154,10 +155,13 @@ class CameraState(enum.StrEnum):
     OK = "ok"  # frames newer than loop.stale_s
     STALE = "stale"  # the source is open but its newest frame is too old
     RECONNECTING = "reconnecting"  # the source is closed and being reopened
+    WRONG_SIZE = "wrong_size"  # frames arrive at another size than configured: refused
 
 
 def camera_state(loop: TrackingLoop, now_s: float) -> CameraState:
     """How the camera is doing at ``now_s``: see :class:`CameraState`."""
+    if getattr(loop.perception.source, "size_error", None) is not None:
+        return CameraState.WRONG_SIZE
     if getattr(loop.perception.source, "is_open", True) is False:
         return CameraState.RECONNECTING
     if now_s - loop.perception.last_capture_s > loop.s.stale_s:
