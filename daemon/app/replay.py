@@ -12,8 +12,14 @@ No estimator or controller logic lives here: the recorded ticks drive the *same*
   frame goes through the configured detector);
 - a :class:`~foveate.sim_backend.clock.SimClock` set to each recorded tick time.
 
-The loop starts from the file's ``/foveate/state`` snapshot. With the recorded controller
-and configuration the replayed commands equal the recorded ones (to rounding: the JSON
+The loop starts from the file's ``/foveate/state`` snapshot. Mid-run changes take effect
+from the first tick after they were made: the commands ``set_controller``, ``set_desired`` and
+``set_limits`` (from ``/foveate/command``) and every ``reload`` (the configuration it put
+into effect, from ``/foveate/config``; applied as the daemon applies it, with
+:func:`~foveate.daemon.app.rig.apply_live`, and with ``--set`` and ``--controller`` kept on
+top). A rotated recording replays as one run
+(:func:`~foveate.daemon.io.recording.read_run`). With the recorded controller and
+configuration the replayed commands equal the recorded ones (to rounding: the JSON
 floats round-trip exactly), which is what makes a replay with other settings trustworthy.
 """
 
@@ -33,6 +39,7 @@ from foveate.control.errors import FoveateError
 from foveate.control.estimators import ConstantVelocityKalman
 from foveate.control.types import FloatArray
 from foveate.daemon.app.rig import (
+    apply_live,
     axis_configs,
     behaviour_config,
     camera_model,
@@ -225,9 +232,16 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def replay_config(rec: Recording, sets: dict[str, Any], controller: str | None) -> Config:
-    """The recorded configuration with ``sets`` (and ``controller``) applied, validated."""
-    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in rec.config.items()}
+def replay_config(
+    rec: Recording,
+    sets: dict[str, Any],
+    controller: str | None,
+    recorded: dict[str, Any] | None = None,
+) -> Config:
+    """The recorded configuration (the file's first, or ``recorded``: one a reload put
+    into effect) with ``sets`` (and ``controller``) applied, validated."""
+    base = rec.config if recorded is None else recorded
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in base.items()}
     for k, v in sets.items():
         section, name = k.split(".", 1)
         data.setdefault(section, {})[name] = v
@@ -281,15 +295,34 @@ class ReplayResult:
 
 #: Commands of the command channel that change how the loop decides; replay applies them.
 APPLIED_COMMANDS = ("set_controller", "set_desired", "set_limits")
+#: A reload, as replay applies it: its configuration from ``/foveate/config``.
+RELOAD = "reload"
 
 
-def _changes(rec: Recording) -> list[tuple[float, dict[str, Any], dict[str, Any]]]:
-    """The successful mid-run changes of ``rec``: ``(t_s, request, result)``, in order."""
+@dataclass(frozen=True)
+class _Change:
+    t_s: float
+    request: dict[str, Any]
+    result: dict[str, Any]
+    #: A reload's time is taken on the loop thread between two ticks, no earlier than the
+    #: earlier tick's time (equal on a simulated clock): it applies from the first tick
+    #: strictly after it. A command's time is that of its reply: from the tick at or after.
+    strict: bool = False
+
+    def due(self, tick_t_s: float) -> bool:
+        return self.t_s < tick_t_s if self.strict else self.t_s <= tick_t_s
+
+
+def _changes(rec: Recording) -> list[_Change]:
+    """The successful mid-run changes of ``rec`` (commands and reloads), in time order."""
     out = []
     for t, msg in rec.commands:
         request, reply = msg.get("request") or {}, msg.get("reply") or {}
         if request.get("cmd") in APPLIED_COMMANDS and reply.get("ok"):
-            out.append((float(t), request, reply.get("result") or {}))
+            out.append(_Change(float(t), request, reply.get("result") or {}))
+    for t, config in rec.reloads:
+        out.append(_Change(float(t), {"cmd": RELOAD}, {"config": config}, strict=True))
+    out.sort(key=lambda c: c.t_s)
     return out
 
 
@@ -302,11 +335,14 @@ def _apply_change(
     behaviour: Behaviour,
     make_controller: Any,
     fixed_controller: bool,
+    reload: Any,
 ) -> bool:
     """Apply one recorded change to the replayed loop; False when it is not applied (a
     controller switch when the replay was given its own controller)."""
     cmd = request["cmd"]
-    if cmd == "set_controller":
+    if cmd == RELOAD:
+        reload(result["config"])
+    elif cmd == "set_controller":
         if fixed_controller:
             return False
         ctrl = make_controller(str(result["controller"]))
@@ -386,9 +422,15 @@ def replay(
     out = ReplayResult(name, str(recorded.tracking.controller))
     changes = _changes(rec)
     next_change = 0
+    live = {"cfg": cfg, "d": d}  # what the last reload put into effect
 
     def make_controller(c: str) -> Any:
-        return controller_for(c, cfg, kin, d, None)
+        return controller_for(c, live["cfg"], kin, live["d"], None)
+
+    def reload(config: dict[str, Any]) -> None:
+        new = replay_config(rec, sets or {}, controller, recorded=config)
+        _ctrl, live["d"] = apply_live(new, cam, loop, behaviour, None)
+        live["cfg"] = new
 
     probe = ConstantVelocityKalman(accel_psd=kf.q, meas_sigma_rad=kf.r)
     t_wall = time.perf_counter()
@@ -396,19 +438,20 @@ def replay(
         clock.set(max(clock.now_s(), float(tick["t_s"])))
         head.set_state(_head_state(tick["head"]))
         # a change made between two ticks takes effect from the next one
-        while next_change < len(changes) and changes[next_change][0] <= float(tick["t_s"]):
-            _t, request, result = changes[next_change]
+        while next_change < len(changes) and changes[next_change].due(float(tick["t_s"])):
+            change = changes[next_change]
             next_change += 1
             if _apply_change(
-                request,
-                result,
+                change.request,
+                change.result,
                 loop=loop,
                 head=head,
                 behaviour=behaviour,
                 make_controller=make_controller,
                 fixed_controller=controller is not None,
+                reload=reload,
             ):
-                out.changes_applied.append(f"{request['cmd']}@{_t:.3f}")
+                out.changes_applied.append(f"{change.request['cmd']}@{change.t_s:.3f}")
         f = tick.get("frame")
         if f is not None:
             if redetect:

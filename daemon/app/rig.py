@@ -164,18 +164,10 @@ class Rig:
 
         The values derived from them come from :func:`derive`, as at start-up.
         """
-        d = derive(cfg, self.camera)
-        controller = controller_for(cfg.tracking.controller, cfg, self.kinematics, d, self.truth)
+        controller, d = apply_live(cfg, self.camera, self.loop, self.behaviour, self.truth)
         self.config = cfg
-        self.controller = self.loop.controller = controller
-        self.behaviour.cfg = behaviour_config(cfg, controller.saccades)
+        self.controller = controller
         self.desired_px = d.desired_px
-        self.loop.x_d = d.x_d
-        self.loop.kf.q = cfg.estimator.accel_psd
-        self.loop.kf.r = d.meas_sigma_rad
-        if d.range_source is RangeSource.CONFIG:
-            self.kinematics.range_m = d.range_m
-        self.loop.s = dataclasses.replace(self.loop.s, meas_sigma_rad=d.meas_sigma_rad)
 
     def close(self, torque_off: bool = False) -> None:
         try:
@@ -186,6 +178,25 @@ class Rig:
             finally:
                 if self.sim is not None:
                     self.sim.pty.close()
+
+
+def apply_live(
+    cfg: Config, cam: Camera, loop: TrackingLoop, behaviour: Behaviour, truth: Truth | None
+) -> tuple[Controller, Derived]:
+    """The live keys of ``cfg`` (tracking, estimator) applied to a running loop: a reload
+    (:meth:`Rig.apply`) and its replay alike. Returns the new controller and the values
+    derived from ``cfg``."""
+    d = derive(cfg, cam)
+    controller = controller_for(cfg.tracking.controller, cfg, loop.kin, d, truth)
+    loop.controller = controller
+    behaviour.cfg = behaviour_config(cfg, controller.saccades)
+    loop.x_d = d.x_d
+    loop.kf.q = cfg.estimator.accel_psd
+    loop.kf.r = d.meas_sigma_rad
+    if d.range_source is RangeSource.CONFIG:
+        loop.kin.range_m = d.range_m
+    loop.s = dataclasses.replace(loop.s, meas_sigma_rad=d.meas_sigma_rad)
+    return controller, d
 
 
 def sim_lens(cfg: Config, cam: Camera) -> Camera:

@@ -1,8 +1,10 @@
-"""``foveate replay PATH.mcap``: a recording through the loop again, offline.
+"""``foveate replay PATH.mcap [MORE.mcap ...]``: a recording through the loop again, offline.
 
-See :mod:`foveate.daemon.app.replay`. Prints the open-loop figures; ``--json OUT`` writes
-them (keys ``ticks``, ``controller``, ``prediction_rms_px``, ``command_diff_rms_rad_s``,
-``recorded_controller``, ...). A file that is not a usable recording exits 65 (EX_DATAERR).
+See :mod:`foveate.daemon.app.replay`. Several files (a rotated recording: ``run.mcap``,
+``run.001.mcap``, …, in any order) replay as one run. Prints the open-loop figures;
+``--json OUT`` writes them (keys ``ticks``, ``controller``, ``prediction_rms_px``,
+``command_diff_rms_rad_s``, ``recorded_controller``, ``files``, ...). A file that is not a
+usable recording exits 65 (EX_DATAERR).
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ EX_DATAERR = 65
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("replay", help="replay a recording through the loop, offline")
-    p.add_argument("file", metavar="PATH.mcap")
+    p.add_argument(
+        "file", metavar="PATH.mcap", nargs="+", help="a recording (several: one rotated run)"
+    )
     p.add_argument("--controller", help="the controller to replay with (default: the recorded)")
     p.add_argument(
         "--set",
@@ -39,17 +43,18 @@ def add_parser(sub: Any) -> None:
 def cmd_replay(args: argparse.Namespace) -> int:
     from foveate.daemon.app.replay import ReplayError, parse_sets, replay
     from foveate.daemon.config.schema import ConfigError
-    from foveate.daemon.io.recording import RecordingError, read
+    from foveate.daemon.io.recording import RecordingError, read_run
 
     try:
         sets = parse_sets(args.set)
-        rec = read(args.file, frames=args.redetect)
+        rec = read_run(args.file, frames=args.redetect)
         result = replay(rec, controller=args.controller, sets=sets, redetect=args.redetect)
     except (RecordingError, ReplayError, ConfigError) as exc:
         print(f"foveate replay: {exc}", file=sys.stderr)
         return EX_DATAERR
     doc = result.summary()
     doc["file"] = str(rec.path)
+    doc["files"] = [str(f) for f in rec.files]
     doc["truncated"] = rec.truncated
     doc["recorded_s"] = round(rec.duration_s, 3)
     for k, v in doc.items():

@@ -6,6 +6,11 @@ was killed is read up to its last complete chunk (and :attr:`Recording.truncated
 so). A file that is not MCAP, an MCAP file that is not a
 foveate recording, or one without a configuration or ticks raises
 :class:`RecordingError` naming the file.
+
+:func:`read_run` reads the files of one rotated recording (``run.mcap``, ``run.001.mcap``,
+…, in any order) as one run: their messages joined in time order, the first file's
+configuration and state as the start, the later files' heads (the configuration and state
+repeated at each rotation) kept but not treated as changes.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 import base64
 import json
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +48,10 @@ class Recording:
     commands: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     statuses: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     frames: list[tuple[float, str, bytes]] = field(default_factory=list)  # (t_capture, id, jpeg)
+    #: The configurations that a ``reload`` put into effect mid-run, ``(t_s, config)``.
+    reloads: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
+    #: The files read, in time order (one, unless read with :func:`read_run`).
+    files: list[Path] = field(default_factory=list)
     truncated: bool = False
     truncation: str | None = None
 
@@ -77,7 +87,7 @@ def read(path: str | Path, *, frames: bool = False) -> Recording:
         stream = open(p, "rb")  # noqa: SIM115 - closed below
     except OSError as exc:
         raise RecordingError(f"{p}: cannot open: {exc.strerror}") from exc
-    rec = Recording(p)
+    rec = Recording(p, files=[p])
     with stream:
         magic = stream.read(8)
         if magic[:5] != b"\x89MCAP":
@@ -117,6 +127,67 @@ def read(path: str | Path, *, frames: bool = False) -> Recording:
     return rec
 
 
+#: Sections that must agree between the files of one run (what a reload cannot change).
+_RIG_SECTIONS = ("rig", "axes", "camera", "bus", "loop")
+#: Between one file's last tick and the next file's first, a gap longer than this many
+#: times the longest gap between ticks inside either file (and than ``MIN_FILE_GAP_S``)
+#: means a file of the run is missing.
+FILE_GAP_FACTOR = 2.0
+MIN_FILE_GAP_S = 0.1
+
+
+def _longest_tick_gap_s(rec: Recording) -> float:
+    t = np.array([float(x["t_s"]) for x in rec.ticks])
+    return float(np.max(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def read_run(paths: Sequence[str | Path], *, frames: bool = False) -> Recording:
+    """The files of one rotated recording read as one run (see the module docstring).
+
+    Raises :class:`RecordingError` naming the files when they are not one run: another
+    rig, overlapping times, a gap (a missing file), or a truncated file that is not the
+    last one.
+    """
+    if not paths:
+        raise RecordingError("no recording files given")
+    recs = sorted((read(p, frames=frames) for p in paths), key=lambda r: r.ticks[0]["t_s"])
+    if len(recs) == 1:
+        return recs[0]
+    first = recs[0]
+    out = Recording(first.path, files=[r.path for r in recs])
+    for prev, nxt in zip(recs, recs[1:], strict=False):
+        for section in _RIG_SECTIONS:
+            if prev.config.get(section) != nxt.config.get(section):
+                raise RecordingError(
+                    f"{nxt.path}: not the same run as {prev.path} (its [{section}] differs)"
+                )
+        t_end, t_next = float(prev.ticks[-1]["t_s"]), float(nxt.ticks[0]["t_s"])
+        if t_next <= t_end:
+            raise RecordingError(
+                f"{nxt.path} starts at t = {t_next:.3f} s, before {prev.path} ends "
+                f"(t = {t_end:.3f} s): not consecutive files of one run"
+            )
+        limit_s = max(
+            MIN_FILE_GAP_S,
+            FILE_GAP_FACTOR * max(_longest_tick_gap_s(prev), _longest_tick_gap_s(nxt)),
+        )
+        if t_next - t_end > limit_s:
+            raise RecordingError(
+                f"{prev.path} ends at t = {t_end:.3f} s and {nxt.path} starts at "
+                f"t = {t_next:.3f} s: a file of the run is missing in between"
+            )
+        if prev.truncated:
+            raise RecordingError(
+                f"{prev.path} is truncated ({prev.truncation}) but is not the last file"
+            )
+    for r in recs:
+        for name in ("ticks", "detections", "configs", "states", "events", "commands",
+                     "statuses", "frames", "reloads"):  # fmt: skip
+            getattr(out, name).extend(getattr(r, name))
+    out.truncated, out.truncation = recs[-1].truncated, recs[-1].truncation
+    return out
+
+
 def _decode(rec: Recording, topic: str, message: Any, frames: bool) -> None:
     t = message.log_time / 1e9
     if topic == Topic.CAMERA.value:
@@ -133,6 +204,8 @@ def _decode(rec: Recording, topic: str, message: Any, frames: bool) -> None:
         rec.detections.append(msg)
     elif topic == Topic.CONFIG.value:
         rec.configs.append((t, msg["config"]))
+        if msg.get("reason") == "reload":
+            rec.reloads.append((t, msg["config"]))
     elif topic == Topic.STATE.value:
         rec.states.append((t, msg))
     elif topic == Topic.EVENT.value:
