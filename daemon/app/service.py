@@ -199,10 +199,16 @@ class Daemon:
         base = self.record_dir()
         try:
             path = resolve_name(base, name or self.cfg.record.name)
-            if name is None:
-                base.mkdir(parents=True, exist_ok=True)
-        except (RecordPathError, OSError) as exc:
+        except RecordPathError as exc:
             raise CommandError(str(exc)) from exc
+        if name is None:
+            try:
+                base.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise CommandError(
+                    f"cannot create the recording directory {base} (record.dir): "
+                    f"{exc.strerror}"
+                ) from exc
         return self._start_recording(path)
 
     def _start_recording(self, path: Path) -> dict[str, Any]:

@@ -127,10 +127,12 @@ def check_new_file(path: str | Path) -> None:
     if p.suffix != ".mcap":
         raise RecordPathError(f"{p}: a recording's name ends in .mcap")
     if not p.parent.is_dir():
-        raise RecordPathError(f"{p}: the directory {p.parent} does not exist")
+        raise RecordPathError(
+            f"{p}: the directory {p.parent} does not exist (or is not a directory)"
+        )
     if p.exists():
         raise RecordPathError(f"{p}: the file exists already")
-    if not os.access(p.parent, os.W_OK):
+    if not os.access(p.parent, os.W_OK):  # also EROFS: a read-only file system, even for root
         raise RecordPathError(f"{p}: the directory {p.parent} is not writable")
 
 
@@ -384,13 +386,18 @@ class Recorder:
         from mcap.writer import CompressionType, Writer
 
         if not path.parent.is_dir():
-            raise RecordPathError(f"{path}: the directory {path.parent} does not exist")
+            raise RecordPathError(
+                f"{path}: the directory {path.parent} does not exist (or is not a directory)"
+            )
         try:
             stream = open(path, "xb")  # noqa: SIM115 - closed in _finish
         except FileExistsError as exc:
             raise RecordPathError(f"{path}: the file exists already") from exc
         except OSError as exc:
-            raise RecordPathError(f"{path}: cannot create the recording: {exc.strerror}") from exc
+            raise RecordPathError(
+                f"{path}: cannot create the recording in the directory {path.parent}: "
+                f"{exc.strerror}"
+            ) from exc
         try:
             kind = {
                 ChunkCompression.ZSTD: CompressionType.ZSTD,
