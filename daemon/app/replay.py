@@ -422,15 +422,16 @@ def replay(
     out = ReplayResult(name, str(recorded.tracking.controller))
     changes = _changes(rec)
     next_change = 0
-    live = {"cfg": cfg, "d": d}  # what the last reload put into effect
+    live = [(cfg, d)]  # the configuration in effect (after the last reload) and its values
 
     def make_controller(c: str) -> Any:
-        return controller_for(c, live["cfg"], kin, live["d"], None)
+        now_cfg, now_d = live[-1]
+        return controller_for(c, now_cfg, kin, now_d, None)
 
     def reload(config: dict[str, Any]) -> None:
         new = replay_config(rec, sets or {}, controller, recorded=config)
-        _ctrl, live["d"] = apply_live(new, cam, loop, behaviour, None)
-        live["cfg"] = new
+        _ctrl, new_d = apply_live(new, cam, loop, behaviour, None)
+        live.append((new, new_d))
 
     probe = ConstantVelocityKalman(accel_psd=kf.q, meas_sigma_rad=kf.r)
     t_wall = time.perf_counter()

@@ -206,8 +206,7 @@ class Daemon:
                 base.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise CommandError(
-                    f"cannot create the recording directory {base} (record.dir): "
-                    f"{exc.strerror}"
+                    f"cannot create the recording directory {base} (record.dir): {exc.strerror}"
                 ) from exc
         return self._start_recording(path)
 
@@ -310,7 +309,12 @@ class Daemon:
             return
         if event is LinkEvent.LOST:
             self._resume_clears_fault = False
-            self._event(event.value, reason=loop.fault_reason, port=self.cfg.bus.port)
+            self._event(
+                event.value,
+                reason=loop.fault_reason,
+                port=self.cfg.bus.port,
+                next_attempt_s=link.backoff_s(),  # a flapping cable waits longer
+            )
         elif event is LinkEvent.FAILED:
             loop.fault_reason = f"bus reconnect failed: {link.message}"
             self._event(event.value, reason=link.message, next_attempt_s=link.backoff_s())
