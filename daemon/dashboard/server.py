@@ -264,7 +264,19 @@ class Dashboard:
         fut: asyncio.Future[dict[str, Any]] = asyncio.get_running_loop().create_future()
         self._pending[cid] = fut
         try:
-            await self._dealer.send(json.dumps({**request, "id": cid}).encode())
+            # Never queued for later: with no daemon connected (IMMEDIATE) the send fails
+            # now, and a daemon that comes back does not execute what was refused here.
+            await self._dealer.send(json.dumps({**request, "id": cid}).encode(), zmq.NOBLOCK)
+        except zmq.Again:
+            self._pending.pop(cid, None)
+            return {
+                "ok": False,
+                "error": f"no daemon at {self.s.commands_endpoint}: the command was not sent",
+            }
+        except (TypeError, ValueError) as exc:
+            self._pending.pop(cid, None)
+            return {"ok": False, "error": f"cannot send that command: {exc}"}
+        try:
             self.forwarded += 1
             return await asyncio.wait_for(fut, COMMAND_TIMEOUT_S)
         except TimeoutError:
@@ -273,8 +285,6 @@ class Dashboard:
                 "error": f"no reply from the daemon at {self.s.commands_endpoint} within "
                 f"{COMMAND_TIMEOUT_S} s",
             }
-        except (TypeError, ValueError) as exc:
-            return {"ok": False, "error": f"cannot send that command: {exc}"}
         finally:
             self._pending.pop(cid, None)
 
@@ -365,6 +375,7 @@ class Dashboard:
         dealer = self.context.socket(zmq.DEALER)
         dealer.setsockopt(zmq.LINGER, 0)
         dealer.setsockopt(zmq.SNDHWM, 100)
+        dealer.setsockopt(zmq.IMMEDIATE, 1)  # queue only to a connected daemon
         dealer.connect(self.s.commands_endpoint)
         self._dealer = dealer
         for coro in (self._status(), self._preview(), self._watch(), self._replies()):
