@@ -140,6 +140,8 @@ def test_zmq_source_back_at_another_size_is_refused(tmp_path: Path) -> None:
         assert send_until((64, 48), took_one)
         assert got[0].image.shape[:2] == (48, 64)
         pub.close()  # the camera and its endpoint go away
+        while src.latest(0.2) is not None:  # good frames still in flight
+            pass
         pub = ZmqFramePublisher(endpoint)  # and come back at another size
         assert send_until((32, 24), lambda: src.refused >= 20)
         assert src.latest(0.05) is None
