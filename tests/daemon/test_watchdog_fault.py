@@ -40,9 +40,10 @@ def test_watchdog_pings_keep_coming_in_fault() -> None:
         env = dict(os.environ, NOTIFY_SOCKET=str(tmp / "notify"))
         env["WATCHDOG_USEC"] = str(int(WATCHDOG_S * 1e6))
         env.pop("WATCHDOG_PID", None)
+        log = open(tmp / "daemon.log", "w")  # noqa: SIM115 - closed below
         daemon = subprocess.Popen(
             [sys.executable, "-m", "foveate.daemon", "run", "--config", str(cfg), "--quiet"],
-            env=env, stderr=subprocess.DEVNULL,
+            env=env, stderr=log,
         )  # fmt: skip
         obs = _Observer(port)
         received: list[tuple[float, str]] = []
@@ -59,7 +60,9 @@ def test_watchdog_pings_keep_coming_in_fault() -> None:
             t_start = time.monotonic()
             deadline = t_start + 60.0
             while not any(m.startswith("READY=1") for _, m in received):
-                assert time.monotonic() < deadline, received
+                why = (tmp / "daemon.log").read_text()[-2000:]
+                assert daemon.poll() is None, f"the daemon exited at start-up: {why}"
+                assert time.monotonic() < deadline, f"no READY=1: {received} {why}"
                 drain(time.monotonic() + 0.2)
             assert _until(lambda: obs.first_state("PURSUIT", t_start) is not None, 30.0, 0.05)
             control_request(plant.control, {"cmd": "inject", "id": 2, "fault": "overload"})
@@ -82,3 +85,4 @@ def test_watchdog_pings_keep_coming_in_fault() -> None:
             stop_process(daemon)
             plant.close()
             notify.close()
+            log.close()
