@@ -69,7 +69,8 @@ class HeadView:
 
 @dataclass(frozen=True)
 class HeadFit:
-    """The solution: ``tilt_offset_rad`` (add it to the tilt axis's zero offset),
+    """The solution: ``tilt_offset_rad`` (the tilt joint is ``±q_tilt + tilt_offset_rad``:
+    add it to the tilt axis's zero offset, see :func:`corrected_axis`),
     ``roll_rad``, ``yaw_rad`` (the mount, pitch 0), ``offset_m`` (zeros when fixed), the
     residuals in pixels, standard deviations, and which parameters were solved or fixed
     (with why)."""
@@ -87,6 +88,9 @@ class HeadFit:
     board_translation: FloatArray
     views: int
     residuals_px: FloatArray = field(repr=False, default_factory=lambda: np.zeros(0))
+    #: Axes that turn opposite to their configured ``direction`` (the fit is for them
+    #: reversed: the joint angle is ``-q`` of the encoders' ``q``, plus the offset).
+    reversed: tuple[str, ...] = ()
 
 
 def rotvec_to_matrix(r: FloatArray) -> FloatArray:
@@ -197,14 +201,17 @@ def solve_head(
     *,
     solve_offset: bool | None = None,
     directions_checked: bool = True,
+    fix_directions: bool = True,
 ) -> HeadFit:
     """Solve for the tilt offset, roll, yaw (and offset, when observable).
 
     ``board_in_camera``: the board's pose ``(R, t)`` in the camera frame in the first view
     (e.g. from ``solvePnP``): the starting point, taking the mount as perfect.
     ``solve_offset`` None decides by observability. With ``directions_checked`` the fit
-    is repeated with each axis turned the other way and the calibration is refused when
-    that explains the views much better (the axis's ``direction`` is wrong).
+    is repeated with each axis (and both) turned the other way; when that explains the
+    views much better, the axis's ``direction`` is wrong: with ``fix_directions`` the fit
+    is the reversed one and names the axes in :attr:`HeadFit.reversed`, else the
+    calibration is refused with a message naming the axis.
     """
     check_views(views)
     R_cb, t_cb = (np.asarray(a, dtype=float) for a in board_in_camera)
@@ -213,32 +220,40 @@ def solve_head(
         R0 = fick_rotation(sign * views[0].q_rad).T  # link → world
         return np.concatenate([matrix_to_rotvec(R0 @ R_cb), R0 @ t_cb.ravel(), np.zeros(6)])
 
-    one = np.ones(2)
+    sign = np.ones(2)
     free = np.ones(12, bool)
     free[9:12] = solve_offset is not False
-    p, r, J = _lm(lambda q: _residuals(q, views, camera, one), start(one), free)
+    p, r, J = _lm(lambda q: _residuals(q, views, camera, sign), start(sign), free)
     if directions_checked:
         # A reversed pan is a 180° turn of the link about the tilt axis (a tilt offset near
         # 180°), a reversed tilt one about the pan axis (a yaw near 180°): a fit is a head
         # only with small offsets. The flipped fits say which axis is reversed.
         rms = math.sqrt(float(r @ r) / r.size)
         plausible = _plausible(p)
-        for i, name in enumerate(("pan", "tilt")):
-            sign = one.copy()
-            sign[i] = -1
+        best: tuple[float, FloatArray] | None = None
+        for flip in ([-1.0, 1.0], [1.0, -1.0], [-1.0, -1.0]):
+            s_f = np.array(flip)
 
-            def flipped(q: FloatArray, s: FloatArray = sign) -> FloatArray:
+            def flipped(q: FloatArray, s: FloatArray = s_f) -> FloatArray:
                 return _residuals(q, views, camera, s)
 
-            p_f, r_f, _ = _lm(flipped, start(sign), free, 30)
+            p_f, r_f, _ = _lm(flipped, start(s_f), free, 30)
             rms_f = math.sqrt(float(r_f @ r_f) / r_f.size)
-            if _plausible(p_f) and (not plausible or rms_f * FLIP_RATIO < rms):
+            better = _plausible(p_f) and (not plausible or rms_f * FLIP_RATIO < rms)
+            if better and (best is None or rms_f < best[0]):
+                best = (rms_f, s_f)
+        if best is not None:
+            names = _reversed_names(best[1])
+            if not fix_directions:
+                axis = " and the ".join(names)
                 raise HeadCalibrationError(
-                    f"the {name} axis turns the wrong way (the views fit a head with it "
-                    f"reversed: {rms_f:.2f} px RMS); flip the sign of direction in the "
-                    f"[[axes]] table named {name!r} and run again"
+                    f"the {axis} axis turns the wrong way (the views fit a head with it "
+                    f"reversed: {best[0]:.2f} px RMS); flip the sign of direction in the "
+                    f"[[axes]] table named {names[0]!r} and run again"
                 )
-        if not plausible:
+            sign = best[1]
+            p, r, J = _lm(lambda q: _residuals(q, views, camera, sign), start(sign), free)
+        elif not plausible:
             raise HeadCalibrationError(
                 "the views fit no head with small zero and mount errors (tilt offset "
                 f"{math.degrees(p[6]):.1f}°, roll {math.degrees(p[7]):.1f}°, yaw "
@@ -263,7 +278,7 @@ def solve_head(
         )
         free[9:12] = False
         p[9:12] = 0.0
-        p, r, J = _lm(lambda q: _residuals(q, views, camera, one), p, free)
+        p, r, J = _lm(lambda q: _residuals(q, views, camera, sign), p, free)
         std[9:12] = 0.0
     elif solve_offset is False:
         fixed["offset"] = "fixed at 0 (asked)"
@@ -288,4 +303,25 @@ def solve_head(
         board_translation=p[3:6].copy(),
         views=len(views),
         residuals_px=err,
+        reversed=_reversed_names(sign),
     )
+
+
+def _reversed_names(sign: FloatArray) -> tuple[str, ...]:
+    return tuple(n for n, s in zip(("pan", "tilt"), sign, strict=True) if s < 0)
+
+
+def corrected_axis(
+    name: str, zero_offset_rad: float, direction: int, fit: HeadFit
+) -> tuple[float, int]:
+    """An axis's calibrated ``(zero_offset_rad, direction)`` from its configured ones.
+
+    The fit models the joint as ``s·q + c`` of the encoders' ``q = zero + direction·servo``
+    (``s = -1`` for a reversed axis): that is ``(s·zero + c) + (s·direction)·servo``. For the
+    tilt ``c`` is the solved tilt offset; for the pan it is not observable (the board's
+    bearing absorbs it) and the pan's zero stays the configured one, by convention.
+    """
+    s = -1 if name in fit.reversed else 1
+    if name == "tilt":
+        return s * zero_offset_rad + fit.tilt_offset_rad, s * direction
+    return zero_offset_rad, s * direction

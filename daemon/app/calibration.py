@@ -24,7 +24,7 @@ import numpy as np
 
 from foveate.control.cameras import CameraModel, Perspective
 from foveate.control.errors import FoveateError
-from foveate.control.head_calibration import HeadFit, HeadView, solve_head
+from foveate.control.head_calibration import HeadFit, HeadView, corrected_axis, solve_head
 from foveate.control.mount import CameraMount
 from foveate.control.types import FloatArray
 from foveate.daemon.app.rig import Rig, build, camera_model, sim_lens
@@ -291,12 +291,14 @@ def calibrated_config(path: Path, fit: HeadFit, cfg: Config) -> str:
     for i, a in enumerate(cfg.axes):
         if i >= len(axes):
             axes.append({"name": a.name, "id": a.id})
-        if a.name == "tilt":
-            axes[i]["zero_offset_deg"] = round(
-                a.zero_offset_deg + math.degrees(fit.tilt_offset_rad), 5
-            )
-        elif a.name == "pan":
-            axes[i]["zero_offset_deg"] = a.zero_offset_deg
+        if a.name not in ("pan", "tilt"):
+            continue
+        zero_rad, direction = corrected_axis(
+            a.name, math.radians(a.zero_offset_deg), a.direction, fit
+        )
+        axes[i]["zero_offset_deg"] = round(math.degrees(zero_rad), 5)
+        if direction != a.direction or "direction" in axes[i]:
+            axes[i]["direction"] = direction
     camera = doc.setdefault("camera", {})
     camera["mount"] = {
         "rpy_deg": [round(math.degrees(fit.roll_rad), 5), 0.0, round(math.degrees(fit.yaw_rad), 5)],
@@ -304,7 +306,8 @@ def calibrated_config(path: Path, fit: HeadFit, cfg: Config) -> str:
     }
     header = (
         f"Calibrated copy of {path}, written by `foveate calibrate head`\n"
-        f"(axes.zero_offset_deg and [camera.mount]; residual RMS {fit.rms_px:.2f} px).\n"
+        f"(axes.zero_offset_deg{', axes.direction' if fit.reversed else ''} and "
+        f"[camera.mount]; residual RMS {fit.rms_px:.2f} px).\n"
         "Comments of the original are not carried over."
     )
     return dumps(doc, header)

@@ -212,6 +212,12 @@ def sim_lens(cfg: Config, cam: Camera) -> Camera:
     return Perspective(K, dist)
 
 
+def true_direction(cfg: Config, axis: AxisConfig) -> int:
+    """The simulated axis's true direction: ``[sim.mount]``'s, or the configured one."""
+    d = {"pan": cfg.sim.mount.pan_direction, "tilt": cfg.sim.mount.tilt_direction}
+    return d.get(axis.name, 0) or axis.direction
+
+
 def axis_payload(cfg: Config, axis: AxisConfig) -> Payload:
     """What one simulated axis carries, from ``[sim.payload]``.
 
@@ -226,7 +232,7 @@ def axis_payload(cfg: Config, axis: AxisConfig) -> Payload:
     if axis.name != "tilt":
         return Payload(inertia_kgm2=p.pan_inertia_kgm2)
     x_m, _, z_m = (c / 1000.0 for c in p.camera_com_mm)
-    x_m *= axis.direction
+    x_m *= true_direction(cfg, axis)
     arm_m = math.hypot(x_m, z_m)
     if arm_m == 0.0:
         return Payload(inertia_kgm2=0.0)
@@ -257,12 +263,13 @@ def sim_plant(
 
     m = cfg.sim.mount
     true_zero = {"pan": m.pan_zero_deg, "tilt": m.tilt_zero_deg, "rotation": 0.0}
+    true_dir = [true_direction(cfg, a) for a in axes]
 
     def sample() -> FloatArray:
         return np.array(
             [
-                math.radians(true_zero[a.name]) + a.direction * s.output_angle_rad() / a.gear_ratio
-                for a, s in zip(axes, servos, strict=True)
+                math.radians(true_zero[a.name]) + d * s.output_angle_rad() / a.gear_ratio
+                for a, d, s in zip(axes, true_dir, servos, strict=True)
             ]
         )
 

@@ -148,6 +148,11 @@ def _head(cfg: config_mod.Config, spec: Any, args: argparse.Namespace) -> int:
         f"max {fit.max_px:.3f} px"
     )
     print("solved:")
+    for a in (a for a in cfg.axes if a.name in fit.reversed):
+        print(
+            f"  the {a.name} axis turns the wrong way: direction {a.direction:+d} -> "
+            f"{-a.direction:+d}  -> axes {a.name} direction"
+        )
     print(
         f"  tilt offset (tilt zero + camera pitch) {math.degrees(fit.tilt_offset_rad):+.4f}° "
         f"± {math.degrees(s['tilt_offset_rad']):.4f}°  -> axes tilt zero_offset_deg"

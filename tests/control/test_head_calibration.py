@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from foveate.control.cameras import Perspective
-from foveate.control.head_calibration import HeadCalibrationError, HeadView, solve_head
+from foveate.control.head_calibration import (
+    HeadCalibrationError,
+    HeadView,
+    corrected_axis,
+    solve_head,
+)
 from foveate.control.mount import absorb_pitch, camera_axes
 from foveate.control.rotations import Rx, Ry, fick_rotation
 
@@ -80,14 +85,44 @@ def test_degenerate_poses_are_refused() -> None:
         solve_head(views, CAM, _start(views))
 
 
-def test_a_reversed_axis_is_named_with_the_direction_to_set() -> None:
+def test_a_reversed_axis_is_refused_when_asked_with_the_direction_to_set() -> None:
     views = _views(np.linspace(-20, 20, 5), np.linspace(-15, 15, 3), 0.1, pan_sign=-1.0)
     with pytest.raises(HeadCalibrationError, match="the pan axis turns the wrong way.*direction"):
-        solve_head(views, CAM, _start(views))
+        solve_head(views, CAM, _start(views), fix_directions=False)
 
 
-def test_a_reversed_tilt_is_named_too() -> None:
+def test_a_reversed_pan_is_found_and_the_rest_solved_as_usual() -> None:
+    views = _views(np.linspace(-20, 20, 5), np.linspace(-15, 15, 3), 0.1, pan_sign=-1.0)
+    fit = solve_head(views, CAM, _start(views))
+    assert fit.reversed == ("pan",)
+    rpy_eq, tau = absorb_pitch(RPY)
+    assert math.degrees(abs(fit.tilt_offset_rad - (ZERO[1] + tau))) < 0.02
+    assert math.degrees(abs(fit.roll_rad - rpy_eq[0])) < 0.02
+    assert fit.rms_px < 0.2
+    # the pan's zero stays the configured one; its direction flips
+    assert corrected_axis("pan", 0.1, 1, fit) == (0.1, -1)
+
+
+def test_a_reversed_tilt_is_found_with_its_zero() -> None:
+    # the encoders read q = z + d·s with a configured zero z of 3° and d = +1; the servo's
+    # true direction is -1: the true tilt is ZERO + τ - s = (ZERO + τ + z) - q
+    z = math.radians(3.0)
     views = _views(np.linspace(-20, 20, 5), np.linspace(-15, 15, 3), 0.1)
-    flipped = [HeadView(v.q_rad * [1.0, -1.0], v.object_m, v.image_px) for v in views]
+    flipped = [HeadView(v.q_rad * [1.0, -1.0] + [0.0, z], v.object_m, v.image_px) for v in views]
+    fit = solve_head(flipped, CAM, _start(flipped))
+    assert fit.reversed == ("tilt",)
+    rpy_eq, tau = absorb_pitch(RPY)
+    zero, direction = corrected_axis("tilt", z, 1, fit)
+    assert direction == -1
+    # calibrated: joint = zero - s must be the true ZERO + τ - s
+    assert math.degrees(abs(zero - (ZERO[1] + tau))) < 0.02
+    assert math.degrees(abs(fit.yaw_rad - rpy_eq[2])) < 0.02
     with pytest.raises(HeadCalibrationError, match="the tilt axis turns the wrong way"):
-        solve_head(flipped, CAM, _start(flipped))
+        solve_head(flipped, CAM, _start(flipped), fix_directions=False)
+
+
+def test_a_head_with_no_reversed_axis_keeps_its_directions() -> None:
+    views = _views(np.linspace(-20, 20, 5), np.linspace(-15, 15, 3), 0.1)
+    fit = solve_head(views, CAM, _start(views))
+    assert fit.reversed == ()
+    assert corrected_axis("tilt", 0.01, -1, fit) == (0.01 + fit.tilt_offset_rad, -1)
