@@ -1,16 +1,20 @@
 """Regenerate ``docs/benchmarks.md`` and the README's figures table from fresh runs.
 
-Run: ``python benchmarks/report.py`` (about 10 minutes on 2 cores);
-``python benchmarks/report.py --from FILE`` re-renders from the JSON line a run printed. It runs
-``bench_control.py``, ``bench_plant.py``, ``bench_drivers.py`` (each's last line is a JSON
-object) and ``foveate bench --realtime --faults`` plus the scoreboard, then rewrites
-``docs/benchmarks.md`` and the table between ``<!-- figures:start -->`` and
-``<!-- figures:end -->`` in ``README.md``, naming the machine it ran on. Last line: one
-JSON object with every figure.
+Run: ``python benchmarks/report.py`` (all parts: an hour or more on 2 cores). Each part is one
+benchmark (:data:`PARTS`): ``control``, ``plant``, ``drivers``, ``bench`` (``foveate bench``:
+the scoreboard, ``--realtime`` and ``--faults``), ``calibration``, ``tick``,
+``plant_fidelity``, ``status``, ``record``, ``dashboard``; each script's last line is one
+JSON object. ``--only NAME[,NAME]`` runs those parts alone; ``--from FILE`` starts from the
+JSON line an earlier run printed, so ``--from OLD --only tick`` re-measures one part and keeps
+the others (``--from FILE`` alone re-renders, no new measurement). A part never measured is
+shown as "—". The report rewrites ``docs/benchmarks.md`` and the table between
+``<!-- figures:start -->`` and ``<!-- figures:end -->`` in ``README.md``, naming the machine
+it ran on (``--no-write``: neither). Last line: one JSON object with every part.
 """
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import os
@@ -18,52 +22,149 @@ import platform
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from foveate.daemon.bench.realtime import TABLE_COLUMNS as REALTIME_COLUMNS
+from foveate.daemon.bench.realtime import TABLE_COLUMNS
 from foveate.daemon.bench.scoreboard import table
 
 ROOT = Path(__file__).resolve().parents[1]
+DASH = "—"
+#: The real-time table: the bench's own columns, then the ones a newer bench adds.
+REALTIME_COLUMNS = (
+    *TABLE_COLUMNS,
+    *(c for c in ("detections_per_s", "latency_arrival_p99_ms") if c not in TABLE_COLUMNS),
+)
+Doc = dict[str, Any]
 
 
-def _script(name: str) -> dict[str, Any]:
+def _script(name: str, *args: str) -> Doc:
     out = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / name)],
+        [sys.executable, str(ROOT / "benchmarks" / name), *args],
         check=True,
         capture_output=True,
         text=True,
     ).stdout
-    figures: dict[str, Any] = json.loads(out.strip().splitlines()[-1])
+    figures: Doc = json.loads(out.strip().splitlines()[-1])
     return figures
 
 
-def _bench() -> dict[str, Any]:
+def _bench() -> Doc:
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "bench.json"
-        subprocess.run(
-            [sys.executable, "-m", "foveate.daemon", "bench", "--json", str(path)],
-            check=True,
-            capture_output=True,
-        )
+        foveate = [sys.executable, "-m", "foveate.daemon", "bench", "--json", str(path)]
+        subprocess.run(foveate, check=True, capture_output=True)
         runs = json.loads(path.read_text())["runs"]
-        subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "foveate.daemon",
-                "bench",
-                "--realtime",
-                "--faults-only",
-                "--json",
-                str(path),
-            ],
-            check=True,
-            capture_output=True,
-        )
-        doc: dict[str, Any] = json.loads(path.read_text())
+        subprocess.run([*foveate, "--realtime", "--faults-only"], check=True, capture_output=True)
+        doc: Doc = json.loads(path.read_text())
     doc["runs"] = runs
     return doc
+
+
+def _runner(script: str) -> Callable[[], Doc]:
+    return lambda: _script(script)
+
+
+#: Every part of the report, in the order of its sections: how to measure it.
+PARTS: dict[str, Callable[[], Doc]] = {
+    "control": _runner("bench_control.py"),
+    "plant": _runner("bench_plant.py"),
+    "drivers": _runner("bench_drivers.py"),
+    "bench": _bench,
+    "calibration": _runner("bench_calibration.py"),
+    "tick": _runner("bench_tick.py"),
+    "plant_fidelity": _runner("bench_plant_fidelity.py"),
+    "status": _runner("bench_status.py"),
+    "record": _runner("bench_record.py"),
+    "dashboard": _runner("bench_dashboard.py"),
+}
+
+
+def parts_arg(text: str) -> list[str]:
+    """``--only``'s value: known part names, comma-separated."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PARTS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"--only {text!r}: unknown part {', '.join(unknown) or '(none given)'}; "
+            f"the parts are {', '.join(PARTS)}"
+        )
+    return names
+
+
+def load_saved(path: Path) -> Doc:
+    """The parts of a report's JSON line (its last line)."""
+    saved: Doc = json.loads(path.read_text().strip().splitlines()[-1])
+    return {k: v for k, v in saved.items() if k in PARTS}
+
+
+# -- formatting --------------------------------------------------------------------------
+
+
+def get(d: Doc | None, *path: str) -> Any:
+    """``d[path[0]][path[1]]…``, or None where any step is missing."""
+    v: Any = d
+    for k in path:
+        if not isinstance(v, dict) or v.get(k) is None:
+            return None
+        v = v[k]
+    return v
+
+
+def fmt(v: Any, unit: str = "", what: str = "") -> str:
+    """A measured value as shown: ``—`` when absent, large numbers to 3 digits, with its
+    unit and ``what`` it is (``"median"``: only when there is a value)."""
+    if v is None:
+        return DASH
+    if what:
+        return f"{fmt(v, unit)} {what}"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, float)):
+        s = str(v) if abs(v) < 1e5 else f"{v:.3g}"
+    elif isinstance(v, (list, tuple)):
+        s = " / ".join(fmt(x) for x in v)
+    elif isinstance(v, dict):
+        s = ", ".join(f"{k} {fmt(x)}" for k, x in v.items())
+    else:
+        s = str(v)
+    return s + unit if unit == "°" else f"{s} {unit}".rstrip()
+
+
+def _row(*cells: str) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+@dataclass(frozen=True)
+class Goal:
+    """One goal as its issue states it, the figure that judges it and whether it is met."""
+
+    text: str
+    measured: str
+    met: bool | None  # None: not measured
+
+    def line(self) -> str:
+        verdict = {True: "met", False: "**missed**", None: "not measured"}[self.met]
+        return _row(self.text, self.measured, verdict)
+
+
+def _le(v: Any, limit: float) -> bool | None:
+    return None if v is None else bool(v <= limit)
+
+
+def _ge(v: Any, limit: float) -> bool | None:
+    return None if v is None else bool(v >= limit)
+
+
+def _all(*flags: bool | None) -> bool | None:
+    if any(f is None for f in flags):
+        return None
+    return all(flags)
+
+
+# -- the sections -------------------------------------------------------------------------
 
 
 def machine() -> str:
@@ -82,84 +183,330 @@ def machine() -> str:
     )
 
 
-def render(c: dict[str, Any], p: dict[str, Any], d: dict[str, Any], b: dict[str, Any]) -> str:
-    today = datetime.date.today().isoformat()
-    lines = [
-        "# Benchmarks",
-        "",
-        "Every script in `benchmarks/` prints a readable summary and, as its last line, one",
-        "JSON object. None of them is a test. This file and the README's figures table are",
-        "regenerated by `python benchmarks/report.py`.",
-        "",
-        f"Measured {today} on {machine()}.",
-        "",
+def _control(c: Doc | None) -> list[str]:
+    return [
         "## Control laws (`bench_control.py`)",
         "",
         "| figure | measured | target |",
         "|---|---|---|",
-        f"| one tick (target angles + position + velocity command, one point) | "
-        f"{c['tick_median_us']} µs median, {c['tick_p99_us']} µs p99 | ≤ 30 µs median |",
-        f"| vectorised over 10⁶ points | {c['vector_points_per_s']:.3g} points/s | "
-        "≥ 5·10⁶ points/s |",
-        "",
+        _row(
+            "one tick (target angles + position + velocity command, one point)",
+            f"{fmt(get(c, 'tick_median_us'), 'µs', 'median')}, "
+            f"{fmt(get(c, 'tick_p99_us'), 'µs', 'p99')}",
+            "≤ 30 µs median",
+        ),
+        _row(
+            "vectorised over 10⁶ points",
+            f"{fmt(get(c, 'vector_points_per_s'), 'points/s')}",
+            "≥ 5·10⁶ points/s",
+        ),
+    ]
+
+
+def _plant(p: Doc | None) -> list[str]:
+    return [
         "## Mock plant (`bench_plant.py`, emulator in its own process)",
         "",
-        "| figure | measured |",
-        "|---|---|",
-        f"| 2-servo cycle, wire model off | {p['cycle_median_us']} µs median, "
-        f"{p['cycle_p99_us']} µs p99 (target ≤ 1 ms median) |",
-        f"| emulator CPU per cycle | {p['cpu_us_per_cycle']} µs |",
-        f"| cycle at 1 Mbps / wire-time limit | {p['wire_1M_cycle_us']} / "
-        f"{p['wire_1M_limit_us']} µs |",
-        f"| cycle at 4 Mbps / wire-time limit | {p['wire_4M_cycle_us']} / "
-        f"{p['wire_4M_limit_us']} µs |",
-        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        _row(
+            "2-servo cycle, wire model off",
+            f"{fmt(get(p, 'cycle_median_us'), 'µs', 'median')}, {fmt(get(p, 'cycle_p99_us'), 'µs')}"
+            " p99",
+            "≤ 1 ms median",
+        ),
+        _row("emulator CPU per 2-servo cycle", fmt(get(p, "cpu_us_per_cycle"), "µs"), "≤ 150 µs"),
+        _row(
+            "cycle at 1 Mbps / wire-time limit",
+            f"{fmt(get(p, 'wire_1M_cycle_us'))} / {fmt(get(p, 'wire_1M_limit_us'), 'µs')}",
+            "≤ 1.25 × the limit",
+        ),
+        _row(
+            "cycle at 4 Mbps / wire-time limit",
+            f"{fmt(get(p, 'wire_4M_cycle_us'))} / {fmt(get(p, 'wire_4M_limit_us'), 'µs')}",
+            "",
+        ),
+    ]
+
+
+def _drivers(d: Doc | None) -> list[str]:
+    return [
         "## Head and detectors (`bench_drivers.py`)",
         "",
         "| figure | measured |",
         "|---|---|",
-        f"| head cycles/s, wire model off | {d['cycles_per_s_nowire']} |",
-        f"| at 1 Mbps / limit | {d['cycles_per_s_1M']} / {d['limit_per_s_1M']} |",
-        f"| at 4 Mbps / limit | {d['cycles_per_s_4M']} / {d['limit_per_s_4M']} |",
-        f"| CPU of the head's thread at the 1 Mbps rate | {d['cpu_pct_per_cycle_rate']} % |",
-        f"| colour blob at 640×480 | {d['blob_median_ms']} ms median, centroid error "
-        f"{d['blob_centroid_err_px']} px (target ≤ 2 ms) |",
-        f"| ArUco at 640×480 | {d['aruco_median_ms']} ms median |",
-        "",
+        _row("head cycles/s, wire model off", fmt(get(d, "cycles_per_s_nowire"))),
+        _row(
+            "at 1 Mbps / limit",
+            f"{fmt(get(d, 'cycles_per_s_1M'))} / {fmt(get(d, 'limit_per_s_1M'))}",
+        ),
+        _row(
+            "at 4 Mbps / limit",
+            f"{fmt(get(d, 'cycles_per_s_4M'))} / {fmt(get(d, 'limit_per_s_4M'))}",
+        ),
+        _row(
+            "CPU of the head's thread at the 1 Mbps rate",
+            fmt(get(d, "cpu_pct_per_cycle_rate"), "%"),
+        ),
+        _row(
+            "colour blob at 640×480",
+            f"{fmt(get(d, 'blob_median_ms'), 'ms', 'median')}, centroid error "
+            f"{fmt(get(d, 'blob_centroid_err_px'), 'px')} (target ≤ 2 ms)",
+        ),
+        _row("ArUco at 640×480", f"{fmt(get(d, 'aruco_median_ms'), 'ms', 'median')}"),
+    ]
+
+
+def _bench_sections(b: Doc | None) -> list[str]:
+    lines = [
         "## Tracking scoreboard (`foveate bench`)",
         "",
         "Every scenario × controller through the full production path in simulated time,",
         "seed 1; errors are the true distance of the target from the desired point on every",
         "frame while it is visible, acquisition included.",
         "",
-    ]
-    lines += [table(b["runs"])]
-    lines += [
+        table(get(b, "runs") or []) if get(b, "runs") else "Not measured.",
         "",
         "## The loop on the real clock (`foveate bench --realtime`)",
         "",
-        table(b["realtime"], REALTIME_COLUMNS),
-    ]
-    lines += [
+        table(get(b, "realtime"), REALTIME_COLUMNS) if get(b, "realtime") else "Not measured.",
         "",
         "## Fault injection (`foveate bench --faults`)",
         "",
-        "| case | passed | figures |",
-        "|---|---|---|",
     ]
-    for f in b["faults"]:
-        figures = ", ".join(f"{k} {v}" for k, v in f.items() if k not in ("name", "passed"))
-        lines.append(f"| `{f['name']}` | {'yes' if f['passed'] else '**no**'} | {figures} |")
-    if b.get("soak"):
-        lines += ["", *soak_lines(b["soak"])]
-    lines += (
-        ["", "## Against the goals", ""] + goals(b) + ["", "## Why, where a goal is missed", ""]
-    )
-    lines += NOTES
+    faults = get(b, "faults") or []
+    if faults:
+        lines += ["| case | passed | figures |", "|---|---|---|"]
+    else:
+        lines.append("Not measured.")
+    for f in faults:
+        figures = ", ".join(f"{k} {fmt(v)}" for k, v in f.items() if k not in ("name", "passed"))
+        lines.append(_row(f"`{f['name']}`", "yes" if f["passed"] else "**no**", figures))
+    if get(b, "soak"):
+        lines += ["", *soak_lines(b["soak"])]  # type: ignore[index]
+    return lines
+
+
+def _calibration(k: Doc | None) -> list[str]:
+    def pair(med: str, mx: str) -> str:
+        return f"{fmt(get(k, med), 'px', 'median')}, {fmt(get(k, mx), 'px', 'max')}"
+
+    return [
+        "## Rig bring-up on the imperfect simulated rig (`bench_calibration.py`)",
+        "",
+        "`foveate calibrate camera` and `calibrate head` on `config/sim-imperfect.toml` (pixel",
+        "noise on), errors against the simulator's truth; saccade residuals on the scoreboard's",
+        "saccade grid (exact controller), measured on the simulated camera's true pose.",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        _row("focal length error (worst axis)", fmt(get(k, "focal_err_pct"), "%"), "≤ 0.5 %"),
+        _row("principal point error (worst axis)", fmt(get(k, "pp_err_px"), "px"), "≤ 2 px"),
+        _row("camera reprojection RMS", fmt(get(k, "reproj_rms_px"), "px"), "≤ 0.5 px"),
+        _row(
+            "tilt offset error (tilt zero + camera pitch)",
+            fmt(get(k, "tilt_offset_err_deg"), "°"),
+            "≤ 0.05°",
+        ),
+        _row(
+            "camera roll / yaw error",
+            f"{fmt(get(k, 'roll_err_deg'))} / {fmt(get(k, 'yaw_err_deg'), '°')}",
+            "≤ 0.1° each",
+        ),
+        _row("camera offset error (worst axis)", fmt(get(k, "offset_err_mm"), "mm"), ""),
+        _row(
+            "saccade residual, uncalibrated",
+            pair("saccade_residual_uncalibrated_px", "saccade_residual_uncalibrated_max_px"),
+            "(reported)",
+        ),
+        _row(
+            "saccade residual, calibrated, range known",
+            pair("saccade_residual_calibrated_px", "saccade_residual_calibrated_max_px"),
+            "≤ 1 px median, ≤ 2 px max",
+        ),
+        _row(
+            "saccade residual, calibrated, no range (parallax left)",
+            pair(
+                "saccade_residual_calibrated_no_range_px",
+                "saccade_residual_calibrated_no_range_max_px",
+            ),
+            "(reported)",
+        ),
+        _row(
+            "saccade residual, calibrated, range from the target's size",
+            pair(
+                "saccade_residual_calibrated_size_range_px",
+                "saccade_residual_calibrated_size_range_max_px",
+            ),
+            "(reported)",
+        ),
+    ]
+
+
+def _tick(t: Doc | None) -> list[str]:
+    stages = get(t, "stage_cpu_median_us")
+    return [
+        "## The loop thread's CPU per tick (`bench_tick.py`)",
+        "",
+        "The daemon on the real clock at 200 Hz against `foveate sim` in its own process (wire",
+        "model off); CPU time of the loop thread (`time.thread_time`) per tick and by stage.",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        _row(
+            "tick CPU",
+            f"{fmt(get(t, 'tick_cpu_median_us'), 'µs', 'median')}, "
+            f"{fmt(get(t, 'tick_cpu_p99_us'), 'µs', 'p99')}",
+            "≤ 250 µs median",
+        ),
+        _row("by stage (median, µs)", fmt(stages) if stages else DASH, ""),
+        _row("whole process's CPU per tick", fmt(get(t, "process_cpu_per_tick_us"), "µs"), ""),
+        _row("bus backend", fmt(get(t, "backend")), ""),
+    ]
+
+
+def _fidelity(f: Doc | None) -> list[str]:
+    return [
+        "## Fidelity of the physical plant (`bench_plant_fidelity.py`)",
+        "",
+        "BAM's sixteen XL330 recordings replayed through `foveate sim-bus` in real time; mean",
+        "absolute error between the emulated and the recorded positions.",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        _row(
+            "MAE averaged over all sixteen logs", fmt(get(f, "mae_rad_mean"), "rad"), "≤ 0.10 rad"
+        ),
+        _row(
+            "MAE averaged over the eight untuned logs",
+            fmt(get(f, "mae_rad_mean_untuned"), "rad"),
+            "≤ 0.10 rad",
+        ),
+        _row("MAE on the worst log", fmt(get(f, "mae_rad_max"), "rad"), "≤ 0.2 rad"),
+        _row("an ideal follower's MAE", fmt(get(f, "ideal_follower_mae_rad_mean"), "rad"), ""),
+    ]
+
+
+def _status(s: Doc | None) -> list[str]:
+    lines = [
+        "## The status stream's cost (`bench_status.py`)",
+        "",
+        "Lateness p99 with 100 subscribers and a stalled one over the unloaded run, median over",
+        "interleaved pairs, for each way of publishing.",
+        "",
+        "| approach | lateness p99 ratio | loop thread CPU ratio | p99 alone / loaded, µs |",
+        "|---|---|---|---|",
+    ]
+    approaches = [k for k, v in (s or {}).items() if isinstance(v, dict)]
+    for name in approaches or ["publisher_thread"]:
+        lines.append(
+            _row(
+                f"`{name}`",
+                fmt(get(s, name, "ratio_median")),
+                fmt(get(s, name, "loop_thread_cpu_ratio_median")),
+                f"{fmt(get(s, name, 'lateness_p99_us_alone_median'))} / "
+                f"{fmt(get(s, name, 'lateness_p99_us_loaded_median'))}",
+            )
+        )
+    return lines
+
+
+def _record(r: Doc | None) -> list[str]:
+    return [
+        "## Recording (`bench_record.py`)",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        _row(
+            "daemon CPU without / with recording (200 Hz, frames at 15 fps)",
+            f"{fmt(get(r, 'cpu_pct_without'))} / {fmt(get(r, 'cpu_pct_with'), '%')} "
+            f"(added {fmt(get(r, 'cpu_pp_added_median'), 'points')})",
+            "≤ 5 points added",
+        ),
+        _row(
+            "lateness p99 without / with",
+            f"{fmt(get(r, 'lateness_p99_us_without'))} / "
+            f"{fmt(get(r, 'lateness_p99_us_with'), 'µs')}"
+            f" (ratio {fmt(get(r, 'lateness_p99_ratio_median'))})",
+            "ratio ≤ 1.10",
+        ),
+        _row(
+            "file size with / without frames",
+            f"{fmt(get(r, 'mb_per_min_with_frames'))} / "
+            f"{fmt(get(r, 'mb_per_min_without_frames'), 'MB/min')}",
+            "",
+        ),
+        _row(
+            "replay of one recorded minute", fmt(get(r, "replay_s_per_recorded_min"), "s"), "≤ 20 s"
+        ),
+        _row("messages dropped", fmt(get(r, "dropped")), ""),
+    ]
+
+
+def _dashboard(d: Doc | None) -> list[str]:
+    return [
+        "## The dashboard's cost (`bench_dashboard.py`)",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        _row(
+            "lateness p99 alone / with three pages open",
+            f"{fmt(get(d, 'lateness_p99_us_alone'))} / "
+            f"{fmt(get(d, 'lateness_p99_us_with_dashboard'), 'µs')} (median ratio "
+            f"{fmt(get(d, 'lateness_ratio_median'))} over {fmt(get(d, 'pairs'))} pairs)",
+            "ratio ≤ 1.10",
+        ),
+        _row(
+            "daemon CPU alone / with dashboard",
+            f"{fmt(get(d, 'daemon_cpu_pct_alone'))} / "
+            f"{fmt(get(d, 'daemon_cpu_pct_with_dashboard'), '%')}",
+            "",
+        ),
+        _row("preview frames per second", fmt(get(d, "preview_fps")), ""),
+        _row(
+            "state change → pixels",
+            fmt(get(d, "change_to_pixels_ms_median"), "ms"),
+            "≤ 100 ms median",
+        ),
+    ]
+
+
+def render(parts: Doc, when: str | None = None, where: str | None = None) -> str:
+    """docs/benchmarks.md from the parts' JSON (any part may be missing)."""
+    when = when or datetime.date.today().isoformat()
+    where = where or machine()
+    measured = [n for n in PARTS if parts.get(n)]
+    lines = [
+        "# Benchmarks",
+        "",
+        "Every script in `benchmarks/` prints a readable summary and, as its last line, one",
+        "JSON object. None of them is a test. This file and the README's figures table are",
+        "regenerated by `python benchmarks/report.py` (`--only NAME` re-measures one part).",
+        "",
+        f"Rendered {when} on {where}; parts measured: {', '.join(measured) or 'none'}.",
+        "",
+    ]
+    sections: list[list[str]] = [
+        _control(parts.get("control")),
+        _plant(parts.get("plant")),
+        _drivers(parts.get("drivers")),
+        _bench_sections(parts.get("bench")),
+        _calibration(parts.get("calibration")),
+        _tick(parts.get("tick")),
+        _fidelity(parts.get("plant_fidelity")),
+        _status(parts.get("status")),
+        _record(parts.get("record")),
+        _dashboard(parts.get("dashboard")),
+    ]
+    for s in sections:
+        lines += [*s, ""]
+    lines += ["## Against the goals", "", "| goal | measured | |", "|---|---|---|"]
+    lines += [g.line() for g in goals(parts)]
+    lines += ["", "## Why, where a goal is missed", "", *NOTES]
     return "\n".join(lines) + "\n"
 
 
-def soak_lines(soak: dict[str, Any]) -> list[str]:
+def soak_lines(soak: Doc) -> list[str]:
     """The soak section, labelled with the run's duration."""
     minutes = soak["seconds"] / 60.0
     lines = [
@@ -186,125 +533,263 @@ NOTES = [
     "- **exact vs oracle:** the feedforward uses the Kalman estimate of the target's rate,",
     "  whose noise the position loop turns into position error (see `docs/controllers.md`);",
     "  the gap is widest at 30 fps, where the filter has half the measurements.",
-    "- **500 Hz and the bus cycle:** a tick costs 1.6–1.9 ms at the median, most of it the",
-    "  Python head cycle through `dynamixel-sdk` and the emulator's Python servo model",
-    "  (~80 µs per goal write, ~35 µs per read); both run on the same 2 cores as the loop.",
     "- **exposure → command latency:** the simulated camera delivers a frame 8 ms after its",
-    "  exposure starts, and a frame waits up to one frame period for the next tick to use it.",
-    "- **subscribers:** lateness p99 on a shared machine varies from pair to pair far more",
-    "  than 10 %; `benchmarks/bench_status.py` compares the ways of publishing in",
-    "  interleaved pairs (the publisher thread, the default, kept every pair within 1.1× in",
-    "  a run at load average 4.6; sending on the loop thread did not).",
+    "  exposure starts, and a frame waits up to one frame period for the next tick to use it;",
+    "  the part the daemon owns is frame arrival → command (`latency_arrival_p99_ms`).",
+    "- **wall-clock figures** (lateness, cycles, CPU shares) are from a machine shared with",
+    "  other work: pairs of runs are interleaved and their ratio is the median over pairs;",
+    "  simulated-clock figures (the scoreboard, the calibration) are deterministic.",
 ]
 
+PURSUIT = (
+    "sine-pan",
+    "figure-eight",
+    "fast-crossing",
+    "high-tilt",
+    "occlusion",
+    "noisy-detector",
+    "camera-30fps",
+    "camera-120fps",
+)
 
-def _rms(b: dict[str, Any], scenario: str, controller: str) -> float | None:
-    for r in b["runs"]:
+
+def _rms(b: Doc | None, scenario: str, controller: str) -> float | None:
+    for r in get(b, "runs") or []:
         if r["scenario"] == scenario and r["controller"] == controller:
             v: float | None = r["rms_px"]
             return v
     return None
 
 
-def goals(b: dict[str, Any]) -> list[str]:
-    out = []
-    pursuit = [
-        "sine-pan",
-        "figure-eight",
-        "fast-crossing",
-        "high-tilt",
-        "occlusion",
-        "noisy-detector",
-        "camera-30fps",
-        "camera-120fps",
+def _realtime(b: Doc | None, hz: float, baud: int | None = None) -> list[Doc]:
+    return [
+        r
+        for r in get(b, "realtime") or []
+        if r.get("loop_hz_target") == hz and (baud is None or r.get("baud") == baud)
     ]
-    ratios = []
-    for s in pursuit:
-        e, o = _rms(b, s, "exact"), _rms(b, s, "oracle")
-        if e is not None and o:
-            ratios.append((s, e / o))
-    if ratios:
-        worst = max(ratios, key=lambda t: t[1])
-        met = all(r <= 1.5 for _, r in ratios)
-        out.append(
-            f"- exact within 1.5 × oracle on every pan-tilt pursuit scenario: "
-            f"{'met' if met else 'missed'} (worst {worst[0]}: {worst[1]:.2f} ×)."
+
+
+def _worst(rows: Sequence[Doc], key: str) -> Any:
+    vals = [r[key] for r in rows if r.get(key) is not None]
+    return max(vals) if vals else None
+
+
+def _at_most(text: str, d: Doc | None, key: str, limit: float, unit: str = "") -> Goal:
+    """The goal ``d[key] ≤ limit``."""
+    return Goal(text, fmt(get(d, key), unit), _le(get(d, key), limit))
+
+
+def _at_least(text: str, d: Doc | None, key: str, limit: float, unit: str = "") -> Goal:
+    """The goal ``d[key] ≥ limit``."""
+    return Goal(text, fmt(get(d, key), unit), _ge(get(d, key), limit))
+
+
+def goals(parts: Doc) -> list[Goal]:
+    """Every goal the issues set, judged on the parts that were measured."""
+    c, p, b = parts.get("control"), parts.get("plant"), parts.get("bench")
+    k, t, f = parts.get("calibration"), parts.get("tick"), parts.get("plant_fidelity")
+    s, r, d = parts.get("status"), parts.get("record"), parts.get("dashboard")
+    out = [
+        _at_most("control tick ≤ 30 µs median", c, "tick_median_us", 30, "µs"),
+        _at_least("vectorised ≥ 5·10⁶ points/s", c, "vector_points_per_s", 5e6),
+    ]
+    # tracking (the scoreboard)
+    ratios = [
+        (sc, e / o)
+        for sc in PURSUIT
+        if (e := _rms(b, sc, "exact")) is not None and (o := _rms(b, sc, "oracle"))
+    ]
+    worst = max(ratios, key=lambda x: x[1]) if ratios else None
+    out.append(
+        Goal(
+            "exact rms ≤ 1.5 × oracle on every pan-tilt pursuit scenario",
+            f"worst {worst[0]}: {worst[1]:.2f} ×" if worst else DASH,
+            all(x <= 1.5 for _, x in ratios) if ratios else None,
         )
-    for s in ("fast-crossing", "high-tilt"):
-        e, p = _rms(b, s, "exact"), _rms(b, s, "pixel-pid")
-        if e is not None and p:
-            out.append(
-                f"- exact ≤ ⅓ pixel-pid on {s}: {'met' if e / p <= 1 / 3 else 'missed'} "
-                f"({e / p:.2f} ×)."
-            )
-    sg = [r for r in b["runs"] if r["scenario"] == "saccade-grid"]
-    for r in sg:
-        if r["controller"] in ("exact", "decoupled") and r["saccade_residual_px"] is not None:
-            out.append(
-                f"- saccade residual over the grid, {r['controller']}: "
-                f"{r['saccade_residual_px']} px (exact goal ≤ 1 px)."
-            )
-    for r in b["realtime"]:
-        if r["loop_hz_target"] == 500.0 and r["baud"] == 1_000_000:
-            out.append(
-                f"- 500 Hz at 1 Mbps: {r['loop_hz']} Hz achieved, p99 lateness "
-                f"{r['lateness_p99_us']} µs (goal 500 Hz, < 500 µs); bus cycle "
-                f"{r['bus_cycle_us'] / r['wire_limit_us']:.2f} × the wire limit (goal ≤ 1.25 ×);"
-                f" exposure → command p99 {r['latency_p99_ms']} ms (goal < 5 ms + one tick; the "
-                "simulated camera itself has 8 ms of latency)."
-            )
+    )
+    for sc in ("fast-crossing", "high-tilt"):
+        e, pid = _rms(b, sc, "exact"), _rms(b, sc, "pixel-pid")
+        q = round(e / pid, 3) if e is not None and pid else None
+        out.append(Goal(f"exact ≤ ⅓ pixel-pid on {sc}", fmt(q, "×"), _le(q, 1 / 3)))
+    sg = {
+        row["controller"]: row.get("saccade_residual_px")
+        for row in get(b, "runs") or []
+        if row["scenario"] == "saccade-grid"
+    }
+    out.append(
+        Goal(
+            "saccade residual over the grid (perfect rig), exact ≤ 1 px",
+            f"exact {fmt(sg.get('exact'), 'px')}, decoupled {fmt(sg.get('decoupled'), 'px')}",
+            _le(sg.get("exact"), 1.0),
+        )
+    )
+    # rig bring-up
+    med, mx = get(k, "saccade_residual_calibrated_px"), get(k, "saccade_residual_calibrated_max_px")
+    out += [
+        _at_most("camera: focal length within 0.5 %", k, "focal_err_pct", 0.5, "%"),
+        _at_most("camera: principal point within 2 px", k, "pp_err_px", 2.0, "px"),
+        _at_most("camera: reprojection RMS ≤ 0.5 px", k, "reproj_rms_px", 0.5, "px"),
+        _at_most("head: tilt offset within 0.05°", k, "tilt_offset_err_deg", 0.05, "°"),
+        Goal(
+            "head: camera roll and yaw within 0.1° each",
+            f"{fmt(get(k, 'roll_err_deg'))} / {fmt(get(k, 'yaw_err_deg'), '°')}",
+            _all(_le(get(k, "roll_err_deg"), 0.1), _le(get(k, "yaw_err_deg"), 0.1)),
+        ),
+        Goal(
+            "calibrated imperfect rig, range known: saccade residual ≤ 1 px median, ≤ 2 px max",
+            f"{fmt(med)} / {fmt(mx, 'px')}",
+            _all(_le(med, 1.0), _le(mx, 2.0)),
+        ),
+    ]
+    # the plant
+    w1, lim = get(p, "wire_1M_cycle_us"), get(p, "wire_1M_limit_us")
+    wr = round(w1 / lim, 3) if w1 is not None and lim else None
+    out += [
+        _at_most("plant fidelity: MAE ≤ 0.10 rad over all sixteen logs", f, "mae_rad_mean",
+                 0.10, "rad"),
+        _at_most("plant fidelity: MAE ≤ 0.10 rad over the eight untuned logs", f,
+                 "mae_rad_mean_untuned", 0.10, "rad"),
+        _at_most("plant fidelity: MAE ≤ 0.2 rad on the worst log", f, "mae_rad_max", 0.2, "rad"),
+        _at_most("emulator CPU ≤ 150 µs per 2-servo cycle", p, "cpu_us_per_cycle", 150, "µs"),
+        Goal("cycle at 1 Mbps ≤ 1.25 × the wire limit", fmt(wr, "×"), _le(wr, 1.25)),
+    ]  # fmt: skip
+    # the loop on the real clock
+    out.append(
+        _at_most("tick CPU ≤ 250 µs median (loop thread)", t, "tick_cpu_median_us", 250, "µs")
+    )
+    for hz in (200.0, 500.0):
+        late = _worst(_realtime(b, hz), "lateness_p99_us")
+        text = f"p99 lateness ≤ 1 ms at {hz:.0f} Hz (worst row)"
+        out.append(Goal(text, fmt(late, "µs"), _le(late, 1000)))
+    arrival = _worst(_realtime(b, 200.0), "latency_arrival_p99_ms")
+    out.append(
+        Goal(
+            "frame arrival → command p99 ≤ one tick + 2 ms at 200 Hz (7 ms)",
+            fmt(arrival, "ms"),
+            _le(arrival, 1000 / 200 + 2),
+        )
+    )
+    hz500 = [x["loop_hz"] for x in _realtime(b, 500.0, 1_000_000) if x.get("loop_hz") is not None]
+    achieved = min(hz500, default=None)
+    out.append(Goal("500 Hz at 1 Mbps holds ≥ 495 Hz", fmt(achieved, "Hz"), _ge(achieved, 495)))
+    # robustness and observability
+    faults = get(b, "faults") or []
+    failed = [x["name"] for x in faults if not x["passed"]]
+    shown = f"{len(faults) - len(failed)} of {len(faults)}" + (
+        f" (failed: {', '.join(failed)})" if failed else ""
+    )
+    out.append(
+        Goal("every fault case passes", shown if faults else DASH, not failed if faults else None)
+    )
+    out += [
+        Goal("100 subscribers: lateness p99 ratio ≤ 1.10 (publisher thread)",
+             fmt(get(s, "publisher_thread", "ratio_median")),
+             _le(get(s, "publisher_thread", "ratio_median"), 1.10)),
+        _at_most("recording adds ≤ 5 points of a core", r, "cpu_pp_added_median", 5, "points"),
+        _at_most("recording: lateness p99 ratio ≤ 1.10", r, "lateness_p99_ratio_median", 1.10),
+        _at_most("replay of one recorded minute ≤ 20 s", r, "replay_s_per_recorded_min", 20, "s"),
+        _at_most("dashboard: lateness p99 ratio ≤ 1.10", d, "lateness_ratio_median", 1.10),
+        _at_most("dashboard: state change → pixels ≤ 100 ms median", d,
+                 "change_to_pixels_ms_median", 100, "ms"),
+    ]  # fmt: skip
     return out
 
 
-def readme_table(c: dict[str, Any], p: dict[str, Any], d: dict[str, Any], b: dict[str, Any]) -> str:
+def readme_table(parts: Doc) -> str:
+    """The README's figures table (a digest of docs/benchmarks.md)."""
+    c, p, d, b = (parts.get(n) for n in ("control", "plant", "drivers", "bench"))
+    k, t = parts.get("calibration"), parts.get("tick")
     rows = [
         "| benchmark | measured | target |",
         "|---|---|---|",
-        f"| `bench_control.py`: per-tick control computation (one point) | "
-        f"{c['tick_median_us']} µs median | ≤ 30 µs median |",
-        f"| `bench_control.py`: vectorised over 10⁶ points | {c['vector_points_per_s']:.3g} "
-        "points/s | ≥ 5·10⁶ points/s |",
-        f"| `bench_plant.py`: 2-servo SDK cycle over the pty, wire model off | "
-        f"{p['cycle_median_us']} µs median | ≤ 1 ms median |",
-        f"| `bench_drivers.py`: colour blob at 640×480 | {d['blob_median_ms']} ms median | "
-        "≤ 2 ms median |",
+        _row(
+            "`bench_control.py`: per-tick control computation (one point)",
+            f"{fmt(get(c, 'tick_median_us'), 'µs', 'median')}",
+            "≤ 30 µs median",
+        ),
+        _row(
+            "`bench_control.py`: vectorised over 10⁶ points",
+            fmt(get(c, "vector_points_per_s"), "points/s"),
+            "≥ 5·10⁶ points/s",
+        ),
+        _row(
+            "`bench_plant.py`: 2-servo SDK cycle over the pty, wire model off",
+            f"{fmt(get(p, 'cycle_median_us'), 'µs', 'median')}",
+            "≤ 1 ms median",
+        ),
+        _row(
+            "`bench_plant.py`: emulator CPU per 2-servo cycle",
+            fmt(get(p, "cpu_us_per_cycle"), "µs"),
+            "≤ 150 µs",
+        ),
+        _row(
+            "`bench_tick.py`: the loop thread's CPU per tick",
+            f"{fmt(get(t, 'tick_cpu_median_us'), 'µs', 'median')}",
+            "≤ 250 µs median",
+        ),
+        _row(
+            "`bench_drivers.py`: colour blob at 640×480",
+            f"{fmt(get(d, 'blob_median_ms'), 'ms', 'median')}",
+            "≤ 2 ms median",
+        ),
     ]
     residual = {
-        r["controller"]: r["saccade_residual_px"]
-        for r in b["runs"]
+        r["controller"]: r.get("saccade_residual_px")
+        for r in get(b, "runs") or []
         if r["scenario"] == "saccade-grid"
     }
-    if residual.get("exact") is not None:
-        rows.append(
-            "| `foveate bench`: worst saccade residual over ±60° errors at tilts ±23°, 0° "
-            f"(k·f = 225 px) | exact {residual['exact']} px, decoupled "
-            f"{residual.get('decoupled')} px | exact ≤ 1 px |"
+    rows.append(
+        _row(
+            "`foveate bench`: worst saccade residual over ±60° errors at tilts ±23°, 0° "
+            "(k·f = 225 px)",
+            f"exact {fmt(residual.get('exact'), 'px')}, decoupled "
+            f"{fmt(residual.get('decoupled'), 'px')}",
+            "exact ≤ 1 px",
         )
-    for s in ("high-tilt", "fast-crossing"):
-        vals = {k: _rms(b, s, k) for k in ("exact", "decoupled", "pixel-pid", "oracle")}
-        rows.append(
-            f"| `foveate bench`: pursuit rms on `{s}` | "
-            + ", ".join(f"{k} {v} px" for k, v in vals.items() if v is not None)
-            + " | |"
+    )
+    rows.append(
+        _row(
+            "`bench_calibration.py`: saccade residual on the calibrated imperfect rig, range known",
+            f"{fmt(get(k, 'saccade_residual_calibrated_px'), 'px', 'median')}, "
+            f"{fmt(get(k, 'saccade_residual_calibrated_max_px'), 'px', 'max')} (uncalibrated "
+            f"{fmt(get(k, 'saccade_residual_uncalibrated_px'), 'px')})",
+            "≤ 1 px median, ≤ 2 px max",
         )
+    )
+    for sc in ("high-tilt", "fast-crossing"):
+        vals = {n: _rms(b, sc, n) for n in ("exact", "decoupled", "pixel-pid", "oracle")}
+        shown = ", ".join(f"{n} {v} px" for n, v in vals.items() if v is not None)
+        rows.append(_row(f"`foveate bench`: pursuit rms on `{sc}`", shown or DASH, ""))
     return "\n".join(rows) + "\n"
 
 
-def main() -> None:
-    if len(sys.argv) == 3 and sys.argv[1] == "--from":
-        # Re-render from the JSON line an earlier run printed (no new measurement).
-        saved = json.loads(Path(sys.argv[2]).read_text().strip().splitlines()[-1])
-        c, p, d, b = saved["control"], saved["plant"], saved["drivers"], saved["bench"]
-    else:
-        c, p = _script("bench_control.py"), _script("bench_plant.py")
-        d, b = _script("bench_drivers.py"), _bench()
-    (ROOT / "docs" / "benchmarks.md").write_text(render(c, p, d, b))
-    readme = (ROOT / "README.md").read_text()
+def write(parts: Doc, root: Path | None = None) -> None:
+    """Rewrite ``docs/benchmarks.md`` and the README's figures table (under ``root``,
+    default the repository)."""
+    root = root or ROOT
+    (root / "docs" / "benchmarks.md").write_text(render(parts))
+    readme = (root / "README.md").read_text()
     start, end = "<!-- figures:start -->\n", "<!-- figures:end -->"
     i, j = readme.index(start) + len(start), readme.index(end)
-    (ROOT / "README.md").write_text(readme[:i] + readme_table(c, p, d, b) + readme[j:])
-    print(json.dumps({"control": c, "plant": p, "drivers": d, "bench": b}))
+    (root / "README.md").write_text(readme[:i] + readme_table(parts) + readme[j:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--from", dest="from_file", type=Path, help="a previous report's JSON line")
+    ap.add_argument("--only", type=parts_arg, help=f"parts to run: {','.join(PARTS)}")
+    ap.add_argument("--no-write", action="store_true", help="print the JSON only")
+    args = ap.parse_args(argv)
+    parts: Doc = load_saved(args.from_file) if args.from_file else {}
+    run = args.only if args.only is not None else ([] if args.from_file else list(PARTS))
+    for name in run:
+        print(f"running {name} …", file=sys.stderr, flush=True)
+        parts[name] = PARTS[name]()
+    if not args.no_write:
+        write(parts)
+    print(json.dumps({n: parts[n] for n in PARTS if n in parts}))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
