@@ -380,15 +380,6 @@ class SimMountSection:
         max=30,
     )
     tilt_zero_deg: float = key(0.0, "the tilt servo's true zero offset", min=-30, max=30)
-    pan_direction: int = key(
-        0,
-        "the pan servo's true direction (+1 or -1, as axes.direction; 0: the configured one); "
-        "the opposite of axes.direction is an axis mounted reversed",
-        choices=(0, 1, -1),
-    )
-    tilt_direction: int = key(
-        0, "the tilt servo's true direction (as sim.mount.pan_direction)", choices=(0, 1, -1)
-    )
     camera_rpy_deg: list[float] = key(
         [0.0, 0.0, 0.0],
         "the camera's true rotation on the tilt link (as camera.mount.rpy_deg)",
@@ -402,6 +393,15 @@ class SimMountSection:
         length=3,
         min=-500,
         max=500,
+    )
+    pan_direction: int = key(
+        0,
+        "the pan servo's true direction (+1 or -1, as axes.direction; 0: the configured one); "
+        "the opposite of axes.direction is an axis mounted reversed",
+        choices=(0, 1, -1),
+    )
+    tilt_direction: int = key(
+        0, "the tilt servo's true direction (as sim.mount.pan_direction)", choices=(0, 1, -1)
     )
 
 
