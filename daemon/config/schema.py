@@ -394,6 +394,15 @@ class SimMountSection:
         min=-500,
         max=500,
     )
+    pan_direction: int = key(
+        0,
+        "the pan servo's true direction (+1 or -1, as axes.direction; 0: the configured one); "
+        "the opposite of axes.direction is an axis mounted reversed",
+        choices=(0, 1, -1),
+    )
+    tilt_direction: int = key(
+        0, "the tilt servo's true direction (as sim.mount.pan_direction)", choices=(0, 1, -1)
+    )
 
 
 @dataclass(frozen=True)
