@@ -358,7 +358,7 @@ class Bus:
             return [], request_len  # another device's status packet: ignore
         sid, inst, params = pkt.id, pkt.instruction, bytes(pkt.params)
         if self.timing.enabled:
-            request_len = len(self._codec.encode_instruction(sid, inst, params))
+            request_len = self._codec.instruction_length(inst, params)
         if self.protocol == 2:
             return self._dispatch2(sid, inst, params), request_len
         return self._dispatch1(sid, inst, params), request_len
@@ -549,39 +549,38 @@ class Bus:
                 if fast:
                     segments.append((0, sid, bytes(length)))
                 continue
-            self._note(servo)
-            if fast and not servo.model.supports_fast_sync_read:
-                broken = True
-                segments.append((0, sid, bytes(length)))
-                continue
             inst = Opcode.FAST_SYNC_READ if fast else Opcode.SYNC_READ
-            if not self._answers(servo, inst):
+            if (fast and not servo.model.supports_fast_sync_read) or not self._answers(
+                servo, inst
+            ):
+                self._note(servo)
                 broken = True
                 if fast:
                     segments.append((0, sid, bytes(length)))
                 continue
-            try:
-                data = bytes(servo.read(addr, length))
-                error = 0
-            except ServoError as exc:
+            # the packet restarts the watchdog, and the servo reads, at one instant
+            read, refused, alert, return_delay_s = servo.packet_read(addr, length)
+            if read is None:
                 data = bytes(length) if fast else b""
-                error = self._error_code(exc.kind)
-            if self.protocol == 2 and servo.alert:
+                error = self._error_code(refused) if refused is not None else 0
+            else:
+                data, error = read, 0
+            if self.protocol == 2 and alert:
                 error |= ALERT_BIT
             if fast:
                 segments.append((error, sid, data))
-                rdts.append(servo.return_delay_s)
+                rdts.append(return_delay_s)
             else:
                 packet = bytes(p2.encode_status(sid, error, data))
-                outs.append(_Out(packet, sid, servo.return_delay_s, (sid,)))
+                outs.append(_Out(packet, sid, return_delay_s, (sid,)))
         if not fast:
             return outs
         answered = len(rdts)
         if answered == 0:
             return []
-        full = bytes(p2.encode_fast_read_status(segments))
+        full = p2.encode_fast_read_status(segments)
         if answered < len(segments):
-            cut = len(bytes(p2.encode_fast_read_status(segments[:answered])))
+            cut = len(p2.encode_fast_read_status(segments[:answered]))
             full = full[:cut]
         ids = tuple(seg[1] for seg in segments[:answered])
         return [_Out(full, BROADCAST_ID, sum(rdts), ids)]
@@ -611,9 +610,8 @@ class Bus:
         servo = self._reachable(sid)
         if servo is None:
             return
-        self._note(servo)
         try:
-            servo.write(addr, data)
+            servo.packet_write(addr, data)  # restarts the watchdog and writes, at one instant
         except ServoError as exc:
             logger.debug("%s to servo %d refused: %s", what, sid, exc)
 

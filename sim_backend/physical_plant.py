@@ -25,10 +25,12 @@ driven by the mean of I² over each interval.
 from __future__ import annotations
 
 import logging
+import math
 
 from foveate.sim_backend.dc_motor import DcMotor
 from foveate.sim_backend.firmware_control import (
     CONTROL_PERIOD_S,
+    PWM_FULL_SCALE,
     DriveInputs,
     DriveLaw,
     FirmwareController,
@@ -41,7 +43,7 @@ from foveate.sim_backend.motion import (
     first_order_value,
     hold,
 )
-from foveate.sim_backend.payload import Payload
+from foveate.sim_backend.payload import GRAVITY_M_S2, Payload
 from foveate.sim_backend.plant import (
     AMBIENT_C,
     SUPPLY_V,
@@ -199,8 +201,11 @@ class PhysicalPlant:
             self._t += n * dt
             self._i2_integral += self.current_a * self.current_a * n * dt
             return
-        for _ in range(n):
-            self._step(dt)
+        if self.inputs.law is DriveLaw.POSITION:
+            self._position_steps(n, dt)
+        else:
+            for _ in range(n):
+                self._step(dt)
 
     def _stationary(self) -> bool:
         sp = self.setpoint
@@ -259,3 +264,120 @@ class PhysicalPlant:
         self._i2_integral += current * current * dt
         self._t = t + dt
         self.steps += 1
+
+    def _position_steps(self, n: int, dt: float) -> None:
+        """``n`` steps of :meth:`_step` under the Position Control law, with every quantity
+        that is constant over them hoisted out of the loop. The arithmetic is that of
+        :meth:`_step` with :meth:`FirmwareController.duty`, :meth:`DcMotor.current_a`,
+        :meth:`Payload.gravity_torque_nm` and :meth:`Friction.budget_nm` written out,
+        operation for operation, so the result is bit-identical (tests check it)."""
+        inputs = self.inputs
+        ctl = self.controller
+        dc = self.dc
+        fr = self.friction
+        payload = self.payload
+        setpoint = self.setpoint
+        segments = setpoint.segments
+        goal = setpoint.goal_rad
+        end_s = setpoint.end_s
+        volts = self.voltage_v * self.physics.drive_voltage_ratio
+        kt, resistance = dc.kt_nm_a, dc.resistance_ohm
+        inertia = dc.armature_kgm2 + payload.total_inertia_kgm2()
+        gravity = -payload.mass_kg * GRAVITY_M_S2 * payload.arm_m
+        phase = payload.phase_rad
+        load = self.load_nm
+        k = ctl.ticks_per_rad
+        ctl_dt = CONTROL_PERIOD_S
+        kp = inputs.p_gain / inputs.p_divisor
+        ki = inputs.i_gain / 65536.0
+        kd = inputs.d_gain / 16.0
+        kff1 = inputs.ff1_gain / 4.0
+        kff2 = inputs.ff2_gain / 4.0
+        lim = inputs.pwm_limit
+        f_base, f_visc, f_strib = fr.friction_base, fr.friction_viscous, fr.friction_stribeck
+        f_lm, f_le = fr.load_friction_motor, fr.load_friction_external
+        f_lms, f_les = fr.load_friction_motor_stribeck, fr.load_friction_external_stribeck
+        f_lmq, f_leq = fr.load_friction_motor_quad, fr.load_friction_external_quad
+        f_ds, f_alpha = fr.dtheta_stribeck, fr.alpha
+        exp, sin = math.exp, math.sin
+        integral, last_error = ctl.integral, ctl.last_error
+        t, q, w = self._t, self.position_rad, self.velocity_rad_s
+        i2 = self._i2_integral
+        acc = self.acceleration_rad_s2
+        duty = self.duty
+        tau_m = self.motor_torque_nm
+        current = self.current_a
+        stuck = self._stuck
+        for _ in range(n):
+            # setpoint (Trajectory.state_at)
+            if goal is not None and t >= end_s:
+                sp_p, sp_v, sp_a = goal, 0.0, 0.0
+            else:
+                for seg in segments:
+                    if t < seg.t1_s:
+                        break
+                else:
+                    seg = segments[-1]
+                tau = max(0.0, t - seg.t0_s)
+                if math.isfinite(seg.duration_s):
+                    tau = min(tau, seg.duration_s)
+                sp_a = seg.a_rad_s2
+                sp_p = seg.p0_rad + seg.v0_rad_s * tau + 0.5 * sp_a * tau * tau
+                sp_v = seg.v0_rad_s + sp_a * tau
+            # firmware position loop (FirmwareController.duty)
+            e = (sp_p - q) * k
+            integral += e
+            de = e - last_error
+            last_error = e
+            u = (
+                kp * e
+                + ki * integral
+                + kd * de
+                + kff1 * sp_v * k * ctl_dt
+                + kff2 * sp_a * k * ctl_dt * ctl_dt
+            )
+            duty = u / PWM_FULL_SCALE
+            if duty > lim:
+                duty = lim
+            elif duty < -lim:
+                duty = -lim
+            # motor, payload, friction budget
+            current = (duty * volts - kt * w) / resistance
+            tau_m = kt * current
+            tau_e = gravity * sin(q + phase) - load
+            net = tau_m + tau_e
+            stop = inertia / dt * w + net
+            aw = abs(w)
+            s_f = exp(-((aw / f_ds) ** f_alpha))
+            tau_g = abs(tau_e * f_le - tau_m * f_lm)
+            tau_gs = abs(tau_e * f_les - tau_m * f_lms)
+            budget = f_base + tau_g + s_f * (f_strib + tau_gs)
+            if (tau_e > 0.0) != (tau_m > 0.0) and tau_e != 0.0 and tau_m != 0.0:
+                if abs(tau_e) < abs(tau_m):
+                    budget += s_f * f_leq * tau_e * tau_e
+                elif abs(tau_e) > abs(tau_m):
+                    budget += s_f * f_lmq * tau_m * tau_m
+            budget = budget + f_visc * aw
+            fric = -budget if stop > budget else budget if stop < -budget else -stop
+            stuck = fric == -stop
+            net += fric
+            acc = net / inertia
+            if stuck:
+                w_new = 0.0
+                acc = -w / dt
+            else:
+                w_new = max(-MAX_SPEED_RAD_S, min(MAX_SPEED_RAD_S, w + acc * dt))
+            if not stuck:
+                q = q + w_new * dt + 0.5 * acc * dt * dt
+            w = w_new
+            i2 += current * current * dt
+            t = t + dt
+        ctl.integral, ctl.last_error = integral, last_error
+        self._t, self.position_rad, self.velocity_rad_s = t, q, w
+        self._i2_integral = i2
+        self.acceleration_rad_s2 = acc
+        self.duty = duty
+        self.motor_torque_nm = tau_m
+        self.current_a = current
+        self._stuck = stuck
+        self.steps += n

@@ -61,6 +61,7 @@ __all__ = [
     "WriteParams",
     "checksum",
     "encode_instruction",
+    "instruction_length",
     "encode_status",
     "make_bulk_read_params",
     "make_read_params",
@@ -107,6 +108,11 @@ def encode_instruction(
     if not 0 <= instruction <= 0xFF:
         raise ValueError(f"invalid instruction code {instruction} for ID {id}")
     return _frame(id, instruction, params, max_length)
+
+
+def instruction_length(instruction: int, params: bytes) -> int:
+    """Length on the wire of the instruction packet :func:`encode_instruction` would build."""
+    return 6 + len(params)
 
 
 def encode_status(

@@ -88,6 +88,7 @@ __all__ = [
     "encode_instruction",
     "encode_status",
     "fast_read_chunks",
+    "instruction_length",
     "make_bulk_read_params",
     "make_bulk_write_params",
     "make_read_params",
@@ -228,6 +229,12 @@ def encode_instruction(
     if not 0 <= instruction <= 0xFF:
         raise ValueError(f"invalid instruction code {instruction} for ID {id}")
     return _frame(id, bytes((instruction,)) + bytes(params), max_length)
+
+
+def instruction_length(instruction: int, params: bytes) -> int:
+    """Length on the wire of the instruction packet :func:`encode_instruction` would build
+    (header, ID, LEN, the stuffed instruction and parameters, CRC)."""
+    return 9 + len(stuff(bytes((instruction,)) + bytes(params)))
 
 
 def encode_status(

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Iterable
+import struct
+from collections.abc import Callable, Iterable
 
 from foveate.drivers.control_tables import Access, Area, ErrorNumber, Field, ModelSpec
 from foveate.sim_backend.firmware_errors import ServoError
@@ -23,6 +24,12 @@ __all__ = ["RegisterFile", "unit_value"]
 
 _INDIRECT_DATA = "indirect_data_"
 _FLOAT_RE = re.compile(r"[-+]?\d+(?:\.\d+)?")
+#: Little-endian struct of a field by (size, signed).
+_STRUCTS = {
+    (size, signed): struct.Struct("<" + (code.lower() if signed else code))
+    for size, code in ((1, "B"), (2, "H"), (4, "I"))
+    for signed in (False, True)
+}
 
 
 def unit_value(field: Field | None, default: float) -> float:
@@ -43,7 +50,20 @@ class RegisterFile:
         self.model = model
         self.fields = {f.name: f for f in model.fields}
         self.mem = bytearray(model.table_size)
+        # Per field, precomputed once: its struct's unpack / pack and the clamp bounds of
+        # :meth:`encode` (the register file is read and written on every request).
+        self._readers: dict[str, tuple[Callable[[bytearray, int], tuple[int]], int]] = {}
+        self._writers: dict[str, tuple[Callable[..., None], int, int, int, bool]] = {}
+        for f in model.fields:
+            st = _STRUCTS[(f.size, f.signed)]
+            bits = 8 * f.size
+            lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if f.signed else (0, (1 << bits) - 1)
+            self._readers[f.name] = (st.unpack_from, f.address)
+            self._writers[f.name] = (st.pack_into, f.address, lo, hi, f.signed)
         self._indirect = self._build_indirect_map()
+        # byte range holding Indirect Data (empty if none): reads/writes outside skip it
+        self._indirect_lo = min(self._indirect, default=0)
+        self._indirect_hi = max(self._indirect, default=-1) + 1
         self.fill_defaults(keep=())
 
     # -- fields ----------------------------------------------------------------------
@@ -54,22 +74,32 @@ class RegisterFile:
 
     def get(self, name: str) -> int:
         """Value of field ``name`` (signed where the field is)."""
-        f = self.fields[name]
-        return int.from_bytes(self.mem[f.address : f.address + f.size], "little", signed=f.signed)
+        unpack, address = self._readers[name]
+        return unpack(self.mem, address)[0]
 
     def get_or(self, name: str, default: int) -> int:
         """Value of field ``name``, or ``default`` if the model has no such field."""
-        return self.get(name) if name in self.fields else default
+        reader = self._readers.get(name)
+        if reader is None:
+            return default
+        return reader[0](self.mem, reader[1])[0]
 
     def set(self, name: str, value: int) -> None:
         """Store ``value`` in field ``name`` (clamped to its width, see :meth:`encode`)."""
-        f = self.fields[name]
-        self.mem[f.address : f.address + f.size] = self.encode(f, value)
+        self._store(self._writers[name], value)
 
     def set_if(self, name: str, value: int) -> None:
         """:meth:`set` if the model has the field."""
-        if name in self.fields:
-            self.set(name, value)
+        writer = self._writers.get(name)
+        if writer is not None:
+            self._store(writer, value)
+
+    def _store(self, writer: tuple[Callable[..., None], int, int, int, bool], value: int) -> None:
+        pack, address, lo, hi, signed = writer
+        value = int(value)
+        if not signed and value < 0:  # two's complement bit pattern, as :meth:`encode`
+            value &= hi
+        pack(self.mem, address, lo if value < lo else hi if value > hi else value)
 
     @staticmethod
     def encode(f: Field, value: int) -> bytes:
@@ -123,6 +153,8 @@ class RegisterFile:
         """
         self.check_read(address, length)
         mem = self.mem
+        if address >= self._indirect_hi or address + length <= self._indirect_lo:
+            return bytes(mem[address : address + length])
         out = bytearray(mem[address : address + length])
         if self._indirect:
             for i in range(length):
@@ -219,6 +251,8 @@ class RegisterFile:
 
     def _resolve_indirect(self, address: int, data: bytes) -> list[tuple[int, bytes]]:
         """Split a write into direct blocks, following Indirect Data redirections."""
+        if address >= self._indirect_hi or address + len(data) <= self._indirect_lo:
+            return [(address, bytes(data))]
         blocks: list[tuple[int, bytearray]] = []
         for i, byte in enumerate(data):
             a = address + i

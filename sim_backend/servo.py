@@ -170,6 +170,9 @@ _TICK_WRAP = 32768
 _CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
 _P1_GOAL_FIELDS = ("goal_position", "moving_speed", "goal_acceleration")
 _REPLAN_FIELDS = ("operating_mode", "cw_angle_limit", "ccw_angle_limit", "drive_mode")
+#: Fields that change the profile but none of the control loop's inputs (drive_registers):
+#: a write of only these re-plans without handing the loop its registers again.
+_PROFILE_ONLY_FIELDS = frozenset(("goal_position", "profile_velocity", "profile_acceleration"))
 
 
 class _Event(enum.Enum):
@@ -243,6 +246,9 @@ class EmulatedServo:
             else:
                 plant = IdealFollower(motor_for(model.name), now, initial_angle_rad)
         self._plant: Plant = plant
+        self._physical = isinstance(plant, PhysicalPlant)
+        current_field = self._fields.get("present_current")
+        self._current_unit_a = unit_value(current_field, 2.69) / 1000.0 if current_field else 0.0
         self._motor = self._plant.motor
         self._encoder = Encoder(regs)
         self._profile_type = ProfileType.STEP
@@ -346,6 +352,33 @@ class EmulatedServo:
             if self._dirty or self._t != self._refresh_t:
                 self._refresh()
             return self._regs.read(address, length)
+
+    def packet_read(
+        self, address: int, length: int
+    ) -> tuple[bytes | None, ErrorNumber | None, bool, float]:
+        """A read instruction for this servo as the bus hands it over, at one instant:
+        :meth:`note_packet`, then :meth:`read`. Returns the data (None if refused), the
+        refusal's error, :attr:`alert` and :attr:`return_delay_s` for the status packet."""
+        with self._lock:
+            self._advance()
+            self._watchdog.last_s = self._t
+            try:
+                self._regs.check_read(address, length)
+                if self._dirty or self._t != self._refresh_t:
+                    self._refresh()
+                data: bytes | None = self._regs.read(address, length)
+                kind = None
+            except ServoError as exc:
+                data, kind = None, exc.kind
+            return data, kind, self._errors.bits != 0, self.return_delay_s
+
+    def packet_write(self, address: int, data: bytes) -> None:
+        """A write instruction for this servo as the bus hands it over, at one instant:
+        :meth:`note_packet`, then :meth:`write` (raises :class:`ServoError` if refused)."""
+        with self._lock:
+            self._advance()
+            self._watchdog.last_s = self._t
+            self._write_block(address, bytes(data), apply=True)
 
     def write(self, address: int, data: bytes) -> None:
         """WRITE ``data`` at ``address``; atomic; raises :class:`ServoError` if refused."""
@@ -572,10 +605,11 @@ class EmulatedServo:
             self._update_overload_watch()
             self._replan()
         elif goal_written or any(n in values for n in _REPLAN_FIELDS):
-            self._replan()
+            self._replan(sync_drive=not values.keys() <= _PROFILE_ONLY_FIELDS)
         else:
             self._sync_drive()
-        self._refresh()
+        # the present values are written into the register image at the next READ
+        self._dirty = True
 
     # ------------------------------------------------------------------ state helpers
 
@@ -606,8 +640,11 @@ class EmulatedServo:
         if self._has("goal_position") and self.protocol == 2:
             self._set("goal_position", self._get("present_position"))
 
-    def _replan(self) -> None:
-        """Hand the plant the setpoint the firmware runs now (from the present state)."""
+    def _replan(self, *, sync_drive: bool = True) -> None:
+        """Hand the plant the setpoint the firmware runs now (from the present state).
+
+        ``sync_drive=False``: the control loop's registers are known unchanged since they
+        were last handed over (only profile registers were written)."""
         self._dirty = True
         t = self._t
         # The profile continues from the firmware's own setpoint while the loop runs; it
@@ -643,7 +680,8 @@ class EmulatedServo:
                 multi_turn_capable=self._multi_turn_capable,
             )
         self._plant.command(traj)
-        self._sync_drive()
+        if sync_drive:
+            self._sync_drive()
 
     def _sync_drive(self) -> None:
         """Hand the plant's control loop the registers in force now."""
@@ -698,7 +736,7 @@ class EmulatedServo:
             elif event is _Event.OVERLOAD:
                 logger.warning("servo %d: persistent overload", self.id)
                 self._latch(HardwareFault.OVERLOAD)
-        if isinstance(self._plant, PhysicalPlant):
+        if self._physical:
             # The motor's own torque: sampled at every access, as the firmware watches its
             # current (a load it cannot hold keeps it at the stall torque while it sags).
             self._update_overload_watch()
@@ -736,9 +774,10 @@ class EmulatedServo:
             self._latch(HardwareFault.INPUT_VOLTAGE)
 
     def _update_overload_watch(self) -> None:
-        over = self._torque() and abs(self._plant.load_nm) > self._motor.stall_torque_nm
-        if isinstance(self._plant, PhysicalPlant) and self._torque():
-            over = over or self._plant.at_stall()
+        torque = self._torque()
+        over = torque and abs(self._plant.load_nm) > self._motor.stall_torque_nm
+        if torque and not over and self._physical:
+            over = self._plant.at_stall()  # type: ignore[attr-defined]
         self._overload.update(self._t, over)
 
     def _do_reboot(self) -> None:
@@ -785,90 +824,100 @@ class EmulatedServo:
         """Write the measured/derived values into the register image."""
         self._dirty = False
         self._refresh_t = self._t
-        s = self._state()
-        rev = self._encoder.reverse()
+        plant = self._plant
+        encoder = self._encoder
+        s = plant.state_at(self._t)
+        rev = encoder.reverse()
         torque_on = self._torque()
-        torque_nm = self._plant.torque_nm(s.acceleration_rad_s2, torque_on)
-        measured = self._plant.measured()
-        pos_f = self._encoder.raw_ticks(s.position_rad)
+        torque_nm = plant.torque_nm(s.acceleration_rad_s2, torque_on)
+        measured = plant.measured()
+        pos_f = encoder.raw_ticks(s.position_rad)
         if measured is None:
             current_a = motor_current_a(self._motor, torque_nm)
         else:
             current_a = measured.current_a if torque_on else 0.0
             if measured.position_noise_ticks > 0.0:
                 pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
-        vel_reg = _round(rev * s.velocity_rad_s / self._encoder.velocity_unit_rad_s)
-        if self.protocol == 2:
-            self._refresh2(s, pos_f, vel_reg, torque_nm, current_a)
+        vel_reg = _round(rev * s.velocity_rad_s / encoder.velocity_unit_rad_s)
+        if self._protocol2:
+            self._refresh2(s, pos_f, vel_reg, torque_nm, current_a, rev, torque_on)
             if measured is not None:
-                self._refresh_measured2(measured.duty if torque_on else 0.0)
+                self._refresh_measured2(measured.duty if torque_on else 0.0, rev, torque_on)
         else:
             self._refresh1(s, pos_f, torque_nm)
-        self._set_if("present_temperature", _round(self._plant.temperature_c))
+        self._set_if("present_temperature", _round(plant.temperature_c))
 
-    def _refresh_measured2(self, duty: float) -> None:
+    def _refresh_measured2(self, duty: float, rev: int, torque_on: bool) -> None:
         """Present PWM and the trajectory registers of a physical plant; the following error."""
-        rev = self._encoder.reverse()
+        set_if = self._set_if
+        encoder = self._encoder
         sp = self._plant.setpoint_state(self._t)
-        traj_pos = _round(self._encoder.raw_ticks(sp.position_rad))
-        self._set_if("position_trajectory", traj_pos)
-        vel_unit = self._encoder.velocity_unit_rad_s
-        self._set_if("velocity_trajectory", _round(rev * sp.velocity_rad_s / vel_unit))
-        self._set_if("present_pwm", _round(rev * duty * 885.0))
+        traj_pos = _round(encoder.raw_ticks(sp.position_rad))
+        set_if("position_trajectory", traj_pos)
+        vel_unit = encoder.velocity_unit_rad_s
+        set_if("velocity_trajectory", _round(rev * sp.velocity_rad_s / vel_unit))
+        set_if("present_pwm", _round(rev * duty * 885.0))
         if (
-            self._torque()
+            torque_on
             and self._mode() in POSITION_MODES
             and self._has("present_position")
             and abs(traj_pos - self._get("present_position")) > FOLLOWING_ERROR_TICKS
         ):
-            self._set_if("moving_status", self._get_or("moving_status", 0) | 0x08)
+            set_if("moving_status", self._get_or("moving_status", 0) | 0x08)
 
     def _refresh2(
-        self, s: State, pos_f: float, vel_reg: int, torque_nm: float, current_a: float
+        self,
+        s: State,
+        pos_f: float,
+        vel_reg: int,
+        torque_nm: float,
+        current_a: float,
+        rev: int,
+        torque_on: bool,
     ) -> None:
-        rev = self._encoder.reverse()
+        set_if, get_or, has = self._set_if, self._get_or, self._has
+        motor = self._motor
         pos = _round(pos_f)
-        self._set_if("present_position", pos)
-        self._set_if("position_trajectory", pos)
-        self._set_if("present_velocity", vel_reg)
-        self._set_if("velocity_trajectory", vel_reg)
-        if self._has("present_current"):
-            unit_a = unit_value(self._fields["present_current"], 2.69) / 1000.0
-            noise = self._rng.choice((-1, 0, 1)) if self._torque() else 0
-            reg = _round(rev * current_a / unit_a) + noise
-            lim = self._get_or("current_limit", 0)
+        set_if("present_position", pos)
+        set_if("position_trajectory", pos)
+        set_if("present_velocity", vel_reg)
+        set_if("velocity_trajectory", vel_reg)
+        if has("present_current"):
+            noise = self._rng.choice((-1, 0, 1)) if torque_on else 0
+            reg = _round(rev * current_a / self._current_unit_a) + noise
+            lim = get_or("current_limit", 0)
             if lim > 0:
                 reg = max(-lim, min(lim, reg))
             self._set("present_current", reg)
-        if self._has("present_load"):
-            pct = rev * torque_nm / self._motor.stall_torque_nm * 100.0
-            noise = self._rng.choice((-1, 0, 1)) if self._torque() else 0
+        if has("present_load"):
+            pct = rev * torque_nm / motor.stall_torque_nm * 100.0
+            noise = self._rng.choice((-1, 0, 1)) if torque_on else 0
             self._set("present_load", max(-1000, min(1000, _round(pct * 10.0) + noise)))
-        pwm_lim = self._get_or("pwm_limit", 885)
-        frac = s.velocity_rad_s / (self._motor.no_load_speed_rpm * RPM_TO_RAD_S)
-        frac += current_a / self._motor.stall_current_a
-        frac = max(-1.0, min(1.0, frac)) if self._torque() else 0.0
-        self._set_if("present_pwm", _round(rev * frac * pwm_lim))
-        self._set_if("present_input_voltage", _round(self._plant.voltage_v * 10.0))
-        self._set_if("realtime_tick", int((self._t - self._boot_s) * 1000.0) % _TICK_WRAP)
-        self._set_if("hardware_error_status", self._errors.bits)
-        self._set_if("registered_instruction", 1 if self._pending is not None else 0)
-        moving = abs(vel_reg) > self._get_or("moving_threshold", 10)
-        self._set_if("moving", 1 if moving else 0)
+        pwm_lim = get_or("pwm_limit", 885)
+        frac = s.velocity_rad_s / (motor.no_load_speed_rpm * RPM_TO_RAD_S)
+        frac += current_a / motor.stall_current_a
+        frac = max(-1.0, min(1.0, frac)) if torque_on else 0.0
+        set_if("present_pwm", _round(rev * frac * pwm_lim))
+        set_if("present_input_voltage", _round(self._plant.voltage_v * 10.0))
+        set_if("realtime_tick", int((self._t - self._boot_s) * 1000.0) % _TICK_WRAP)
+        set_if("hardware_error_status", self._errors.bits)
+        set_if("registered_instruction", 1 if self._pending is not None else 0)
+        moving = abs(vel_reg) > get_or("moving_threshold", 10)
+        set_if("moving", 1 if moving else 0)
         if self._watchdog.error:
-            self._set_if("bus_watchdog", -1)
+            set_if("bus_watchdog", -1)
         status = 0
-        if self._torque():
+        if torque_on:
             ongoing = self._plant.ongoing(self._t)
             if ongoing:
                 status |= 0x02
             elif self._mode() in POSITION_MODES:
-                if self._has("goal_position") and abs(self._get("goal_position") - pos) <= 1:
+                if has("goal_position") and abs(self._get("goal_position") - pos) <= 1:
                     status |= 0x01
             else:
                 status |= 0x01
             status |= int(self._profile_type) << 4
-        self._set_if("moving_status", status)
+        set_if("moving_status", status)
 
     def _refresh1(self, s: State, pos_f: float, torque_nm: float) -> None:
         cw, ccw = self._get_or("cw_angle_limit", 0), self._get_or("ccw_angle_limit", 0)
