@@ -550,9 +550,7 @@ class Bus:
                     segments.append((0, sid, bytes(length)))
                 continue
             inst = Opcode.FAST_SYNC_READ if fast else Opcode.SYNC_READ
-            if (fast and not servo.model.supports_fast_sync_read) or not self._answers(
-                servo, inst
-            ):
+            if (fast and not servo.model.supports_fast_sync_read) or not self._answers(servo, inst):
                 self._note(servo)
                 broken = True
                 if fast:

@@ -262,17 +262,19 @@ def fast_read_chunks(
     if length > max_length:
         raise ValueError(f"fast read reply too long: LEN={length} exceeds {max_length} bytes")
     chunks: list[bytes] = []
-    prefix = HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, Opcode.STATUS))
-    crc = crc16(prefix)
+    # ``head`` is what the running CRC has not covered yet: the header before the first
+    # segment, the previous segment's CRC bytes before the others (one crc16 call each).
+    head = HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, Opcode.STATUS))
+    prefix = head
+    crc = 0
     for error, servo_id, data in segments:
         _check_id(servo_id, allow_broadcast=False)
         if not 0 <= error <= 0xFF:
             raise ValueError(f"invalid error byte {error} in fast read segment of ID {servo_id}")
         piece = bytes((error, servo_id)) + bytes(data)
-        crc = crc16(piece, crc)
-        tail = bytes((crc & 0xFF, crc >> 8))
-        crc = crc16(tail, crc)
-        chunks.append(prefix + piece + tail)
+        crc = crc16(head + piece, crc)
+        head = bytes((crc & 0xFF, crc >> 8))
+        chunks.append(prefix + piece + head)
         prefix = b""
     return chunks
 

@@ -57,7 +57,9 @@ class RegisterFile:
         for f in model.fields:
             st = _STRUCTS[(f.size, f.signed)]
             bits = 8 * f.size
-            lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if f.signed else (0, (1 << bits) - 1)
+            lo, hi = (
+                (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if f.signed else (0, (1 << bits) - 1)
+            )
             self._readers[f.name] = (st.unpack_from, f.address)
             self._writers[f.name] = (st.pack_into, f.address, lo, hi, f.signed)
         self._indirect = self._build_indirect_map()

@@ -126,6 +126,7 @@ from foveate.drivers.control_tables import (
     PROTOCOL1_FAULT_BITS,
     Area,
     ErrorNumber,
+    Field,
     HardwareFault,
     ModelSpec,
     OperatingMode,
@@ -184,6 +185,16 @@ class _Event(enum.Enum):
 
 def _round(x: float) -> int:
     return math.floor(x + 0.5)
+
+
+def _adjacent_span(fields: dict[str, Field], names: tuple[str, ...]) -> tuple[int, int]:
+    """[first, end) byte span of the named fields if they exist and are adjacent, else empty."""
+    found = [fields[n] for n in names if n in fields]
+    if len(found) != len(names):
+        return (0, 0)
+    lo = min(f.address for f in found)
+    hi = max(f.address + f.size for f in found)
+    return (lo, hi) if hi - lo == sum(f.size for f in found) else (0, 0)
 
 
 class EmulatedServo:
@@ -260,6 +271,13 @@ class EmulatedServo:
         self._setpoint_live = False
         self._dirty = True
         self._refresh_t = now
+        # Present Position/Velocity alone are refreshed for a READ of just them (the
+        # control loop's read); ``_pv_t`` is the time they were last written.
+        self._pv_t = -math.inf
+        self._pv = (0.0, 0)  # (position in float ticks with its noise, velocity register)
+        self._pv_lo, self._pv_hi = _adjacent_span(
+            self._fields, ("present_velocity", "present_position")
+        )
         self._reset_turns()
         self._refresh()
         self._goal_from_present()
@@ -349,8 +367,7 @@ class EmulatedServo:
         with self._lock:
             self._advance()
             self._regs.check_read(address, length)
-            if self._dirty or self._t != self._refresh_t:
-                self._refresh()
+            self._refresh_for(address, length)
             return self._regs.read(address, length)
 
     def packet_read(
@@ -364,8 +381,7 @@ class EmulatedServo:
             self._watchdog.last_s = self._t
             try:
                 self._regs.check_read(address, length)
-                if self._dirty or self._t != self._refresh_t:
-                    self._refresh()
+                self._refresh_for(address, length)
                 data: bytes | None = self._regs.read(address, length)
                 kind = None
             except ServoError as exc:
@@ -609,7 +625,7 @@ class EmulatedServo:
         else:
             self._sync_drive()
         # the present values are written into the register image at the next READ
-        self._dirty = True
+        self._stale()
 
     # ------------------------------------------------------------------ state helpers
 
@@ -645,18 +661,15 @@ class EmulatedServo:
 
         ``sync_drive=False``: the control loop's registers are known unchanged since they
         were last handed over (only profile registers were written)."""
-        self._dirty = True
+        self._stale()
         t = self._t
         # The profile continues from the firmware's own setpoint while the loop runs; it
         # starts from the shaft when the torque comes on (equal for an ideal plant).
-        s = (
-            self._plant.setpoint_state(t)
-            if self._setpoint_live and self._torque()
-            else self._state()
-        )
-        self._setpoint_live = self._torque()
+        torque = self._torque()
+        s = self._plant.setpoint_state(t) if self._setpoint_live and torque else self._state()
+        self._setpoint_live = torque
         p, v = s.position_rad, s.velocity_rad_s
-        if not self._torque():
+        if not torque:
             self._plant.command(plan_velocity(t, p, v, 0.0, COAST_DECELERATION_RAD_S2))
             self._sync_drive()
             return
@@ -700,10 +713,10 @@ class EmulatedServo:
 
     # ------------------------------------------------------------------ time evolution
 
-    def _watchdog_expiry_s(self) -> float | None:
+    def _watchdog_expiry_s(self, torque_on: bool) -> float | None:
         if not self._protocol2 or not self._has("bus_watchdog"):
             return None
-        return self._watchdog.expiry_s(self._get("bus_watchdog"), self._torque())
+        return self._watchdog.expiry_s(self._get("bus_watchdog"), torque_on)
 
     def _advance(self) -> None:
         target = self._clock.now_s()
@@ -716,7 +729,8 @@ class EmulatedServo:
                 break
             t_next = target
             event: _Event | None = None
-            wd = self._watchdog_expiry_s()
+            torque = self._torque()
+            wd = self._watchdog_expiry_s(torque)
             if wd is not None and wd <= t_next:
                 t_next, event = max(wd, self._t), _Event.WATCHDOG
             t_ol = self._overload.due_s()
@@ -724,7 +738,7 @@ class EmulatedServo:
                 t_next, event = max(t_ol, self._t), _Event.OVERLOAD
             watch = not self._errors.has(HardwareFault.OVERHEATING)
             limit = float(self._get_or("temperature_limit", 1000)) if watch else None
-            t_cross = self._plant.advance_temperature(self._t, t_next, self._torque(), limit)
+            t_cross = self._plant.advance_temperature(self._t, t_next, torque, limit)
             if t_cross is not None:
                 self._t = t_cross
                 logger.warning("servo %d: temperature limit reached", self.id)
@@ -744,12 +758,12 @@ class EmulatedServo:
     def _expire_watchdog(self) -> None:
         logger.warning("servo %d (%s): bus watchdog expired", self.id, self.model.name)
         self._watchdog.error = True
-        self._dirty = True
+        self._stale()
         self._set("bus_watchdog", -1)
         self._replan()
 
     def _latch(self, fault: HardwareFault) -> None:
-        self._dirty = True
+        self._stale()
         self._errors.latch(fault)
         self._set_if("hardware_error_status", self._errors.bits)
         shutdown = self._get_or("shutdown", 0)
@@ -820,25 +834,55 @@ class EmulatedServo:
 
     # ------------------------------------------------------------------ present values
 
-    def _refresh(self) -> None:
-        """Write the measured/derived values into the register image."""
-        self._dirty = False
-        self._refresh_t = self._t
+    def _stale(self) -> None:
+        """The register image no longer matches the state: refresh at the next READ."""
+        self._dirty = True
+        self._pv_t = -math.inf
+
+    def _refresh_for(self, address: int, length: int) -> None:
+        """Bring the registers a READ of ``length`` bytes at ``address`` sees up to date."""
+        if not self._dirty and self._t == self._refresh_t:
+            return
+        if self._pv_lo <= address and address + length <= self._pv_hi:
+            if self._pv_t != self._t:
+                self._refresh_pv()
+        else:
+            self._refresh(reuse_pv=True)
+
+    def _refresh_pv(self) -> None:
+        """Present Position and Present Velocity (Protocol 2.0: written to the registers)."""
+        self._pv_t = self._t
         plant = self._plant
         encoder = self._encoder
         s = plant.state_at(self._t)
-        rev = encoder.reverse()
+        pos_f = encoder.raw_ticks(s.position_rad)
+        measured = plant.measured()
+        if measured is not None and measured.position_noise_ticks > 0.0:
+            pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
+        vel_reg = _round(encoder.reverse() * s.velocity_rad_s / encoder.velocity_unit_rad_s)
+        self._pv = (pos_f, vel_reg)
+        if self._protocol2:
+            self._set_if("present_position", _round(pos_f))
+            self._set_if("present_velocity", vel_reg)
+
+    def _refresh(self, *, reuse_pv: bool = False) -> None:
+        """Write the measured/derived values into the register image (``reuse_pv``: keep
+        Present Position/Velocity if they were refreshed at this instant)."""
+        if not (reuse_pv and self._pv_t == self._t):
+            self._refresh_pv()
+        self._dirty = False
+        self._refresh_t = self._t
+        plant = self._plant
+        s = plant.state_at(self._t)
+        rev = self._encoder.reverse()
         torque_on = self._torque()
         torque_nm = plant.torque_nm(s.acceleration_rad_s2, torque_on)
         measured = plant.measured()
-        pos_f = encoder.raw_ticks(s.position_rad)
         if measured is None:
             current_a = motor_current_a(self._motor, torque_nm)
         else:
             current_a = measured.current_a if torque_on else 0.0
-            if measured.position_noise_ticks > 0.0:
-                pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
-        vel_reg = _round(rev * s.velocity_rad_s / encoder.velocity_unit_rad_s)
+        pos_f, vel_reg = self._pv
         if self._protocol2:
             self._refresh2(s, pos_f, vel_reg, torque_nm, current_a, rev, torque_on)
             if measured is not None:
@@ -877,10 +921,8 @@ class EmulatedServo:
     ) -> None:
         set_if, get_or, has = self._set_if, self._get_or, self._has
         motor = self._motor
-        pos = _round(pos_f)
-        set_if("present_position", pos)
+        pos = _round(pos_f)  # Present Position/Velocity are written by _refresh_pv
         set_if("position_trajectory", pos)
-        set_if("present_velocity", vel_reg)
         set_if("velocity_trajectory", vel_reg)
         if has("present_current"):
             noise = self._rng.choice((-1, 0, 1)) if torque_on else 0

@@ -249,6 +249,7 @@ class PtyBus:
     def _run(self) -> None:
         pending: list[tuple[float, int, bytes]] = []  # (deadline, seq, data) heap
         seq = 0
+        _precise_timeouts()
         try:
             while not self._stop.is_set():
                 if self._unplug_s is not None:
@@ -273,6 +274,9 @@ class PtyBus:
                         t = t_rx
                         for reply in self._bus.feed(data):
                             t += reply.delay_s
+                            if not pending and reply.delay_s <= 0.0:
+                                self._write_master(reply.data)  # due now, nothing before it
+                                continue
                             heapq.heappush(pending, (t, seq, reply.data))
                             seq += 1
                 now = time.monotonic()
@@ -307,6 +311,22 @@ class PtyBus:
                 continue
             self.bytes_out += n
             view = view[n:]
+
+
+def _precise_timeouts() -> None:
+    """Set this thread's timer slack to 1 µs (Linux; default 50 µs), so a reply scheduled
+    by the wire-time model leaves at its deadline rather than up to 50 µs after it."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_timerslack = 29
+        if libc.prctl(pr_set_timerslack, 1000, 0, 0, 0) != 0:
+            logger.debug("prctl(PR_SET_TIMERSLACK) failed: errno %d", ctypes.get_errno())
+    except (OSError, AttributeError) as exc:  # pragma: no cover - no libc prctl
+        logger.debug("timer slack unchanged: %s", exc)
 
 
 # --------------------------------------------------------------------------- registry

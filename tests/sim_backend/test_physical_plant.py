@@ -138,3 +138,52 @@ def test_a_voltage_change_wakes_a_held_shaft() -> None:
     servo.set_environment(input_voltage_v=4.0)  # less torque: the arm sags
     clock.advance(2.0)
     assert servo.read_field("present_position") < held - 20
+
+
+@pytest.mark.parametrize(
+    ("payload", "load_nm"),
+    [(Payload(), 0.0), (Payload.pendulum(0.49, 0.1), 0.0), (Payload.pendulum(0.3, 0.05), 0.05)],
+)
+def test_position_law_fast_integration_is_bit_identical_to_the_reference_step(
+    payload: Payload, load_nm: float
+) -> None:
+    """The hoisted Position Control loop equals :meth:`PhysicalPlant._step`, bit for bit,
+    through moves, reversals, stiction at rest and the PWM limit."""
+    from foveate.sim_backend.firmware_control import DriveInputs, DriveLaw
+    from foveate.sim_backend.motion import plan_position
+    from foveate.sim_backend.physical_plant import PhysicalPlant
+    from foveate.sim_backend.plant import motor_for
+    from foveate.sim_backend.servo_physics import physics_for
+
+    def plant() -> PhysicalPlant:
+        p = PhysicalPlant(
+            motor_for("XL330-M288"), physics_for("XL330-M288"), 0.0, 0.0,
+            ticks_per_rad=TPR, payload=payload,
+        )  # fmt: skip
+        p.load_nm = load_nm
+        p.voltage_v = 7.4
+        p.drive(
+            DriveInputs(
+                law=DriveLaw.POSITION, p_gain=400, i_gain=300, d_gain=80, ff1_gain=20,
+                ff2_gain=10, p_divisor=256.0, pwm_limit=0.6,
+            )
+        )  # fmt: skip
+        return p
+
+    fast, ref = plant(), plant()
+    t = 0.0
+    for k, goal_rad in enumerate((1.0, -0.5, -0.5, 0.2, 2.5, 0.0)):
+        for p in (fast, ref):
+            p.command(plan_position(t, p.position_rad, p.velocity_rad_s, goal_rad, 6.0, 40.0))
+        t += 0.25 + 0.05 * k
+        n = fast.steps
+        fast.advance(t)
+        for _ in range(fast.steps - n):
+            ref._step(1e-3)
+        for name in (
+            "position_rad", "velocity_rad_s", "acceleration_rad_s2", "duty", "current_a",
+            "motor_torque_nm", "_i2_integral", "_t", "_stuck", "steps",
+        ):  # fmt: skip
+            assert getattr(fast, name) == getattr(ref, name), name
+        assert fast.controller.integral == ref.controller.integral
+        assert fast.controller.last_error == ref.controller.last_error
