@@ -5,8 +5,12 @@ One cycle = Fast Sync Read of Present Velocity + Present Position (the 8 bytes a
 daemon does every control period. Measured:
 
 1. wire model off: median and p99 round trip of the cycle, and the emulator's CPU time
-   per cycle (utime + stime of the ``foveate sim-bus`` process from ``/proc``, or
-   ``time.thread_time`` of the transport thread with ``--in-thread``);
+   per cycle (the ``foveate sim-bus`` process's threads' time on the CPU, in ns, from
+   ``/proc/PID/task/*/schedstat``; utime + stime in clock ticks where that is missing; or
+   ``time.thread_time`` of the transport thread with ``--in-thread``). The client's
+   CPU is not counted. With the physical plant the figure includes the integration of
+   the plant time that passes during a cycle, so it grows with the cycle period (a
+   loaded machine stretches the cycles);
 2. wire model on at 1 Mbps and 4 Mbps (Return Delay Time 0, no USB latency): the median
    cycle, beside the wire-time limit computed by
    :func:`foveate.sim_backend.bus.transaction_time_s`.
@@ -79,9 +83,19 @@ class _Emulator:
         if self._pty is not None:
             return self._pty.cpu_time_s
         assert self._proc is not None
-        fields = Path(f"/proc/{self._proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        ticks = int(fields[11]) + int(fields[12])  # utime + stime
-        return ticks / os.sysconf("SC_CLK_TCK")
+        proc = Path(f"/proc/{self._proc.pid}")
+        try:  # nanoseconds on the CPU of each live thread (the emulator's never exit)
+            return (
+                sum(
+                    int((task / "schedstat").read_text().split()[0])
+                    for task in (proc / "task").iterdir()
+                )
+                * 1e-9
+            )
+        except (OSError, ValueError, IndexError):
+            # utime + stime, in clock ticks (10 ms: 5-10 µs per cycle at these cycle counts)
+            fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     def close(self) -> None:
         if self._pty is not None:

@@ -10,6 +10,7 @@ the documented range → DATA_RANGE). What a value *means* is not its business.
 
 from __future__ import annotations
 
+import functools
 import logging
 import re
 import struct
@@ -36,7 +37,12 @@ def unit_value(field: Field | None, default: float) -> float:
     """First number in the field's unit text (e.g. "2.69 mA" → 2.69), else ``default``."""
     if field is None or not field.unit:
         return default
-    m = _FLOAT_RE.search(field.unit)
+    return _unit_number(field.unit, default)
+
+
+@functools.lru_cache(maxsize=512)
+def _unit_number(unit: str, default: float) -> float:
+    m = _FLOAT_RE.search(unit)
     if m is None:
         return default
     value = float(m.group(0))
