@@ -126,6 +126,7 @@ from foveate.drivers.control_tables import (
     PROTOCOL1_FAULT_BITS,
     Area,
     ErrorNumber,
+    Field,
     HardwareFault,
     ModelSpec,
     OperatingMode,
@@ -170,6 +171,9 @@ _TICK_WRAP = 32768
 _CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
 _P1_GOAL_FIELDS = ("goal_position", "moving_speed", "goal_acceleration")
 _REPLAN_FIELDS = ("operating_mode", "cw_angle_limit", "ccw_angle_limit", "drive_mode")
+#: Fields that change the profile but none of the control loop's inputs (drive_registers):
+#: a write of only these re-plans without handing the loop its registers again.
+_PROFILE_ONLY_FIELDS = frozenset(("goal_position", "profile_velocity", "profile_acceleration"))
 
 
 class _Event(enum.Enum):
@@ -181,6 +185,16 @@ class _Event(enum.Enum):
 
 def _round(x: float) -> int:
     return math.floor(x + 0.5)
+
+
+def _adjacent_span(fields: dict[str, Field], names: tuple[str, ...]) -> tuple[int, int]:
+    """[first, end) byte span of the named fields if they exist and are adjacent, else empty."""
+    found = [fields[n] for n in names if n in fields]
+    if len(found) != len(names):
+        return (0, 0)
+    lo = min(f.address for f in found)
+    hi = max(f.address + f.size for f in found)
+    return (lo, hi) if hi - lo == sum(f.size for f in found) else (0, 0)
 
 
 class EmulatedServo:
@@ -243,6 +257,9 @@ class EmulatedServo:
             else:
                 plant = IdealFollower(motor_for(model.name), now, initial_angle_rad)
         self._plant: Plant = plant
+        self._physical = isinstance(plant, PhysicalPlant)
+        current_field = self._fields.get("present_current")
+        self._current_unit_a = unit_value(current_field, 2.69) / 1000.0 if current_field else 0.0
         self._motor = self._plant.motor
         self._encoder = Encoder(regs)
         self._profile_type = ProfileType.STEP
@@ -254,6 +271,13 @@ class EmulatedServo:
         self._setpoint_live = False
         self._dirty = True
         self._refresh_t = now
+        # Present Position/Velocity alone are refreshed for a READ of just them (the
+        # control loop's read); ``_pv_t`` is the time they were last written.
+        self._pv_t = -math.inf
+        self._pv = (0.0, 0)  # (position in float ticks with its noise, velocity register)
+        self._pv_lo, self._pv_hi = _adjacent_span(
+            self._fields, ("present_velocity", "present_position")
+        )
         self._reset_turns()
         self._refresh()
         self._goal_from_present()
@@ -343,9 +367,34 @@ class EmulatedServo:
         with self._lock:
             self._advance()
             self._regs.check_read(address, length)
-            if self._dirty or self._t != self._refresh_t:
-                self._refresh()
+            self._refresh_for(address, length)
             return self._regs.read(address, length)
+
+    def packet_read(
+        self, address: int, length: int
+    ) -> tuple[bytes | None, ErrorNumber | None, bool, float]:
+        """A read instruction for this servo as the bus hands it over, at one instant:
+        :meth:`note_packet`, then :meth:`read`. Returns the data (None if refused), the
+        refusal's error, :attr:`alert` and :attr:`return_delay_s` for the status packet."""
+        with self._lock:
+            self._advance()
+            self._watchdog.last_s = self._t
+            try:
+                self._regs.check_read(address, length)
+                self._refresh_for(address, length)
+                data: bytes | None = self._regs.read(address, length)
+                kind = None
+            except ServoError as exc:
+                data, kind = None, exc.kind
+            return data, kind, self._errors.bits != 0, self.return_delay_s
+
+    def packet_write(self, address: int, data: bytes) -> None:
+        """A write instruction for this servo as the bus hands it over, at one instant:
+        :meth:`note_packet`, then :meth:`write` (raises :class:`ServoError` if refused)."""
+        with self._lock:
+            self._advance()
+            self._watchdog.last_s = self._t
+            self._write_block(address, bytes(data), apply=True)
 
     def write(self, address: int, data: bytes) -> None:
         """WRITE ``data`` at ``address``; atomic; raises :class:`ServoError` if refused."""
@@ -572,10 +621,11 @@ class EmulatedServo:
             self._update_overload_watch()
             self._replan()
         elif goal_written or any(n in values for n in _REPLAN_FIELDS):
-            self._replan()
+            self._replan(sync_drive=not values.keys() <= _PROFILE_ONLY_FIELDS)
         else:
             self._sync_drive()
-        self._refresh()
+        # the present values are written into the register image at the next READ
+        self._stale()
 
     # ------------------------------------------------------------------ state helpers
 
@@ -606,20 +656,20 @@ class EmulatedServo:
         if self._has("goal_position") and self.protocol == 2:
             self._set("goal_position", self._get("present_position"))
 
-    def _replan(self) -> None:
-        """Hand the plant the setpoint the firmware runs now (from the present state)."""
-        self._dirty = True
+    def _replan(self, *, sync_drive: bool = True) -> None:
+        """Hand the plant the setpoint the firmware runs now (from the present state).
+
+        ``sync_drive=False``: the control loop's registers are known unchanged since they
+        were last handed over (only profile registers were written)."""
+        self._stale()
         t = self._t
         # The profile continues from the firmware's own setpoint while the loop runs; it
         # starts from the shaft when the torque comes on (equal for an ideal plant).
-        s = (
-            self._plant.setpoint_state(t)
-            if self._setpoint_live and self._torque()
-            else self._state()
-        )
-        self._setpoint_live = self._torque()
+        torque = self._torque()
+        s = self._plant.setpoint_state(t) if self._setpoint_live and torque else self._state()
+        self._setpoint_live = torque
         p, v = s.position_rad, s.velocity_rad_s
-        if not self._torque():
+        if not torque:
             self._plant.command(plan_velocity(t, p, v, 0.0, COAST_DECELERATION_RAD_S2))
             self._sync_drive()
             return
@@ -643,7 +693,8 @@ class EmulatedServo:
                 multi_turn_capable=self._multi_turn_capable,
             )
         self._plant.command(traj)
-        self._sync_drive()
+        if sync_drive:
+            self._sync_drive()
 
     def _sync_drive(self) -> None:
         """Hand the plant's control loop the registers in force now."""
@@ -662,10 +713,10 @@ class EmulatedServo:
 
     # ------------------------------------------------------------------ time evolution
 
-    def _watchdog_expiry_s(self) -> float | None:
+    def _watchdog_expiry_s(self, torque_on: bool) -> float | None:
         if not self._protocol2 or not self._has("bus_watchdog"):
             return None
-        return self._watchdog.expiry_s(self._get("bus_watchdog"), self._torque())
+        return self._watchdog.expiry_s(self._get("bus_watchdog"), torque_on)
 
     def _advance(self) -> None:
         target = self._clock.now_s()
@@ -678,7 +729,8 @@ class EmulatedServo:
                 break
             t_next = target
             event: _Event | None = None
-            wd = self._watchdog_expiry_s()
+            torque = self._torque()
+            wd = self._watchdog_expiry_s(torque)
             if wd is not None and wd <= t_next:
                 t_next, event = max(wd, self._t), _Event.WATCHDOG
             t_ol = self._overload.due_s()
@@ -686,7 +738,7 @@ class EmulatedServo:
                 t_next, event = max(t_ol, self._t), _Event.OVERLOAD
             watch = not self._errors.has(HardwareFault.OVERHEATING)
             limit = float(self._get_or("temperature_limit", 1000)) if watch else None
-            t_cross = self._plant.advance_temperature(self._t, t_next, self._torque(), limit)
+            t_cross = self._plant.advance_temperature(self._t, t_next, torque, limit)
             if t_cross is not None:
                 self._t = t_cross
                 logger.warning("servo %d: temperature limit reached", self.id)
@@ -698,7 +750,7 @@ class EmulatedServo:
             elif event is _Event.OVERLOAD:
                 logger.warning("servo %d: persistent overload", self.id)
                 self._latch(HardwareFault.OVERLOAD)
-        if isinstance(self._plant, PhysicalPlant):
+        if self._physical:
             # The motor's own torque: sampled at every access, as the firmware watches its
             # current (a load it cannot hold keeps it at the stall torque while it sags).
             self._update_overload_watch()
@@ -706,12 +758,12 @@ class EmulatedServo:
     def _expire_watchdog(self) -> None:
         logger.warning("servo %d (%s): bus watchdog expired", self.id, self.model.name)
         self._watchdog.error = True
-        self._dirty = True
+        self._stale()
         self._set("bus_watchdog", -1)
         self._replan()
 
     def _latch(self, fault: HardwareFault) -> None:
-        self._dirty = True
+        self._stale()
         self._errors.latch(fault)
         self._set_if("hardware_error_status", self._errors.bits)
         shutdown = self._get_or("shutdown", 0)
@@ -736,9 +788,10 @@ class EmulatedServo:
             self._latch(HardwareFault.INPUT_VOLTAGE)
 
     def _update_overload_watch(self) -> None:
-        over = self._torque() and abs(self._plant.load_nm) > self._motor.stall_torque_nm
-        if isinstance(self._plant, PhysicalPlant) and self._torque():
-            over = over or self._plant.at_stall()
+        torque = self._torque()
+        over = torque and abs(self._plant.load_nm) > self._motor.stall_torque_nm
+        if torque and not over and self._physical:
+            over = self._plant.at_stall()  # type: ignore[attr-defined]
         self._overload.update(self._t, over)
 
     def _do_reboot(self) -> None:
@@ -781,94 +834,132 @@ class EmulatedServo:
 
     # ------------------------------------------------------------------ present values
 
-    def _refresh(self) -> None:
-        """Write the measured/derived values into the register image."""
+    def _stale(self) -> None:
+        """The register image no longer matches the state: refresh at the next READ."""
+        self._dirty = True
+        self._pv_t = -math.inf
+
+    def _refresh_for(self, address: int, length: int) -> None:
+        """Bring the registers a READ of ``length`` bytes at ``address`` sees up to date."""
+        if not self._dirty and self._t == self._refresh_t:
+            return
+        if self._pv_lo <= address and address + length <= self._pv_hi:
+            if self._pv_t != self._t:
+                self._refresh_pv()
+        else:
+            self._refresh(reuse_pv=True)
+
+    def _refresh_pv(self) -> None:
+        """Present Position and Present Velocity (Protocol 2.0: written to the registers)."""
+        self._pv_t = self._t
+        plant = self._plant
+        encoder = self._encoder
+        s = plant.state_at(self._t)
+        pos_f = encoder.raw_ticks(s.position_rad)
+        measured = plant.measured()
+        if measured is not None and measured.position_noise_ticks > 0.0:
+            pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
+        vel_reg = _round(encoder.reverse() * s.velocity_rad_s / encoder.velocity_unit_rad_s)
+        self._pv = (pos_f, vel_reg)
+        if self._protocol2:
+            self._set_if("present_position", _round(pos_f))
+            self._set_if("present_velocity", vel_reg)
+
+    def _refresh(self, *, reuse_pv: bool = False) -> None:
+        """Write the measured/derived values into the register image (``reuse_pv``: keep
+        Present Position/Velocity if they were refreshed at this instant)."""
+        if not (reuse_pv and self._pv_t == self._t):
+            self._refresh_pv()
         self._dirty = False
         self._refresh_t = self._t
-        s = self._state()
+        plant = self._plant
+        s = plant.state_at(self._t)
         rev = self._encoder.reverse()
         torque_on = self._torque()
-        torque_nm = self._plant.torque_nm(s.acceleration_rad_s2, torque_on)
-        measured = self._plant.measured()
-        pos_f = self._encoder.raw_ticks(s.position_rad)
+        torque_nm = plant.torque_nm(s.acceleration_rad_s2, torque_on)
+        measured = plant.measured()
         if measured is None:
             current_a = motor_current_a(self._motor, torque_nm)
         else:
             current_a = measured.current_a if torque_on else 0.0
-            if measured.position_noise_ticks > 0.0:
-                pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
-        vel_reg = _round(rev * s.velocity_rad_s / self._encoder.velocity_unit_rad_s)
-        if self.protocol == 2:
-            self._refresh2(s, pos_f, vel_reg, torque_nm, current_a)
+        pos_f, vel_reg = self._pv
+        if self._protocol2:
+            self._refresh2(s, pos_f, vel_reg, torque_nm, current_a, rev, torque_on)
             if measured is not None:
-                self._refresh_measured2(measured.duty if torque_on else 0.0)
+                self._refresh_measured2(measured.duty if torque_on else 0.0, rev, torque_on)
         else:
             self._refresh1(s, pos_f, torque_nm)
-        self._set_if("present_temperature", _round(self._plant.temperature_c))
+        self._set_if("present_temperature", _round(plant.temperature_c))
 
-    def _refresh_measured2(self, duty: float) -> None:
+    def _refresh_measured2(self, duty: float, rev: int, torque_on: bool) -> None:
         """Present PWM and the trajectory registers of a physical plant; the following error."""
-        rev = self._encoder.reverse()
+        set_if = self._set_if
+        encoder = self._encoder
         sp = self._plant.setpoint_state(self._t)
-        traj_pos = _round(self._encoder.raw_ticks(sp.position_rad))
-        self._set_if("position_trajectory", traj_pos)
-        vel_unit = self._encoder.velocity_unit_rad_s
-        self._set_if("velocity_trajectory", _round(rev * sp.velocity_rad_s / vel_unit))
-        self._set_if("present_pwm", _round(rev * duty * 885.0))
+        traj_pos = _round(encoder.raw_ticks(sp.position_rad))
+        set_if("position_trajectory", traj_pos)
+        vel_unit = encoder.velocity_unit_rad_s
+        set_if("velocity_trajectory", _round(rev * sp.velocity_rad_s / vel_unit))
+        set_if("present_pwm", _round(rev * duty * 885.0))
         if (
-            self._torque()
+            torque_on
             and self._mode() in POSITION_MODES
             and self._has("present_position")
             and abs(traj_pos - self._get("present_position")) > FOLLOWING_ERROR_TICKS
         ):
-            self._set_if("moving_status", self._get_or("moving_status", 0) | 0x08)
+            set_if("moving_status", self._get_or("moving_status", 0) | 0x08)
 
     def _refresh2(
-        self, s: State, pos_f: float, vel_reg: int, torque_nm: float, current_a: float
+        self,
+        s: State,
+        pos_f: float,
+        vel_reg: int,
+        torque_nm: float,
+        current_a: float,
+        rev: int,
+        torque_on: bool,
     ) -> None:
-        rev = self._encoder.reverse()
-        pos = _round(pos_f)
-        self._set_if("present_position", pos)
-        self._set_if("position_trajectory", pos)
-        self._set_if("present_velocity", vel_reg)
-        self._set_if("velocity_trajectory", vel_reg)
-        if self._has("present_current"):
-            unit_a = unit_value(self._fields["present_current"], 2.69) / 1000.0
-            noise = self._rng.choice((-1, 0, 1)) if self._torque() else 0
-            reg = _round(rev * current_a / unit_a) + noise
-            lim = self._get_or("current_limit", 0)
+        set_if, get_or, has = self._set_if, self._get_or, self._has
+        motor = self._motor
+        pos = _round(pos_f)  # Present Position/Velocity are written by _refresh_pv
+        set_if("position_trajectory", pos)
+        set_if("velocity_trajectory", vel_reg)
+        if has("present_current"):
+            noise = self._rng.choice((-1, 0, 1)) if torque_on else 0
+            reg = _round(rev * current_a / self._current_unit_a) + noise
+            lim = get_or("current_limit", 0)
             if lim > 0:
                 reg = max(-lim, min(lim, reg))
             self._set("present_current", reg)
-        if self._has("present_load"):
-            pct = rev * torque_nm / self._motor.stall_torque_nm * 100.0
-            noise = self._rng.choice((-1, 0, 1)) if self._torque() else 0
+        if has("present_load"):
+            pct = rev * torque_nm / motor.stall_torque_nm * 100.0
+            noise = self._rng.choice((-1, 0, 1)) if torque_on else 0
             self._set("present_load", max(-1000, min(1000, _round(pct * 10.0) + noise)))
-        pwm_lim = self._get_or("pwm_limit", 885)
-        frac = s.velocity_rad_s / (self._motor.no_load_speed_rpm * RPM_TO_RAD_S)
-        frac += current_a / self._motor.stall_current_a
-        frac = max(-1.0, min(1.0, frac)) if self._torque() else 0.0
-        self._set_if("present_pwm", _round(rev * frac * pwm_lim))
-        self._set_if("present_input_voltage", _round(self._plant.voltage_v * 10.0))
-        self._set_if("realtime_tick", int((self._t - self._boot_s) * 1000.0) % _TICK_WRAP)
-        self._set_if("hardware_error_status", self._errors.bits)
-        self._set_if("registered_instruction", 1 if self._pending is not None else 0)
-        moving = abs(vel_reg) > self._get_or("moving_threshold", 10)
-        self._set_if("moving", 1 if moving else 0)
+        pwm_lim = get_or("pwm_limit", 885)
+        frac = s.velocity_rad_s / (motor.no_load_speed_rpm * RPM_TO_RAD_S)
+        frac += current_a / motor.stall_current_a
+        frac = max(-1.0, min(1.0, frac)) if torque_on else 0.0
+        set_if("present_pwm", _round(rev * frac * pwm_lim))
+        set_if("present_input_voltage", _round(self._plant.voltage_v * 10.0))
+        set_if("realtime_tick", int((self._t - self._boot_s) * 1000.0) % _TICK_WRAP)
+        set_if("hardware_error_status", self._errors.bits)
+        set_if("registered_instruction", 1 if self._pending is not None else 0)
+        moving = abs(vel_reg) > get_or("moving_threshold", 10)
+        set_if("moving", 1 if moving else 0)
         if self._watchdog.error:
-            self._set_if("bus_watchdog", -1)
+            set_if("bus_watchdog", -1)
         status = 0
-        if self._torque():
+        if torque_on:
             ongoing = self._plant.ongoing(self._t)
             if ongoing:
                 status |= 0x02
             elif self._mode() in POSITION_MODES:
-                if self._has("goal_position") and abs(self._get("goal_position") - pos) <= 1:
+                if has("goal_position") and abs(self._get("goal_position") - pos) <= 1:
                     status |= 0x01
             else:
                 status |= 0x01
             status |= int(self._profile_type) << 4
-        self._set_if("moving_status", status)
+        set_if("moving_status", status)
 
     def _refresh1(self, s: State, pos_f: float, torque_nm: float) -> None:
         cw, ccw = self._get_or("cw_angle_limit", 0), self._get_or("ccw_angle_limit", 0)
