@@ -10,13 +10,24 @@ extension points: ``setupPort`` opens any pyserial URL (a device path, the emula
 ``socket://host:port``, ``foveate-sim://NAME``); ``readPort`` blocks in pyserial (which
 waits in ``select``) until at least one byte arrives or the packet deadline passes; and the
 clock is ``time.monotonic`` with a configurable latency allowance.
+
+On a local serial device or pty (a pyserial ``Serial`` with a file descriptor) the three
+calls of every transaction go straight to the descriptor: ``clearPort`` is one
+``tcflush``, ``writePort`` one ``write`` and ``readPort`` one non-blocking ``read``, with a
+``select`` only while nothing has arrived yet. pyserial's own ``read`` with a timeout
+reconfigures the terminal (``tcgetattr`` + ``tcsetattr``) whenever the timeout changes and
+adds a ``select`` and an ``ioctl`` around every read; the bytes and the failures are the
+same either way (a vanished device is a :class:`PortError`). Other URLs (``socket://``,
+``foveate-sim://``) go through pyserial.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import re
+import select
 import socket
 import termios
 import time
@@ -54,6 +65,7 @@ class PortHandler(_SdkPortHandler):
         self.latency_ms = float(latency_ms)
         self.margin_ms = float(margin_ms)
         self.read_calls = 0
+        self._fd: int | None = None  # the descriptor of a local device, for the fast path
 
     # -- opening ---------------------------------------------------------------------
 
@@ -72,16 +84,29 @@ class PortHandler(_SdkPortHandler):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        fd = getattr(self.ser, "fd", None)
+        self._fd = fd if isinstance(self.ser, serial.Serial) and isinstance(fd, int) else None
         return True
+
+    def closePort(self) -> None:
+        self._fd = None
+        super().closePort()
 
     def clearPort(self) -> None:
         """Discard unread input; a vanished device (``termios.error``) is a PortError."""
         try:
-            self.ser.reset_input_buffer()
+            if self._fd is not None:
+                termios.tcflush(self._fd, termios.TCIFLUSH)
+            else:
+                self.ser.reset_input_buffer()
         except (serial.SerialException, OSError, termios.error) as exc:
-            self.is_open = False
-            self.is_using = False  # the SDK clears it only on a normal return
-            raise PortError(f"serial port {self.port_name!r} failed: {exc}") from exc
+            raise self._failed(exc) from exc
+
+    def _failed(self, exc: BaseException) -> PortError:
+        """The port failed: mark it closed for the SDK and describe the failure."""
+        self.is_open = False
+        self.is_using = False  # the SDK clears it only on a normal return
+        return PortError(f"serial port {self.port_name!r} failed: {exc}")
 
     def getCFlagBaud(self, baudrate: int) -> int:
         # Any positive rate: pyserial and the emulator take custom rates.
@@ -102,6 +127,9 @@ class PortHandler(_SdkPortHandler):
     def readPort(self, length: int) -> bytes:
         """Read up to ``length`` bytes, blocking until one arrives or the packet deadline."""
         self.read_calls += 1
+        fd = self._fd
+        if fd is not None:
+            return self._read_fd(fd, length)
         try:
             waiting = self.ser.in_waiting
             if waiting:
@@ -119,18 +147,52 @@ class PortHandler(_SdkPortHandler):
                     first += self.ser.read(min(length - 1, more))
             return first
         except (serial.SerialException, OSError) as exc:
-            self.is_open = False
-            self.is_using = False  # the SDK clears it only on a normal return
-            raise PortError(f"serial port {self.port_name!r} failed: {exc}") from exc
+            raise self._failed(exc) from exc
+
+    def _read_fd(self, fd: int, length: int) -> bytes:
+        # pyserial leaves the terminal with VMIN = VTIME = 0: a read returns at once with
+        # what has arrived (up to ``length``), or nothing. Only when nothing has arrived
+        # does the handler wait in select; a device that is then "ready" but reads empty
+        # has hung up (as pyserial's read concludes).
+        try:
+            try:
+                data = os.read(fd, length)
+                if data:
+                    return data
+            except BlockingIOError:
+                pass
+            now_ms = time.monotonic() * 1000.0
+            remaining_ms = self.packet_timeout - (now_ms - self.packet_start_time)
+            if remaining_ms <= 0:
+                return b""
+            ready, _, _ = select.select((fd,), (), (), remaining_ms / 1000.0)
+            if not ready:
+                return b""
+            data = os.read(fd, length)
+        except BlockingIOError:
+            return b""  # woken without data: the caller checks its deadline
+        except OSError as exc:
+            raise self._failed(exc) from exc
+        if not data:
+            raise self._failed(OSError(errno.EIO, "device reports readiness but returned no data"))
+        return data
 
     def writePort(self, packet: list[int] | bytes) -> int:
+        fd = self._fd
         try:
-            written: int = self.ser.write(bytes(packet))
-            return written
+            if fd is None:
+                written: int = self.ser.write(bytes(packet))
+                return written
+            data = bytes(packet)
+            n = os.write(fd, data)
+            while n < len(data):  # the output buffer was full: wait for room (rare)
+                select.select((), (fd,), (), 0.1)
+                n += os.write(fd, data[n:])
+            return n
+        except BlockingIOError:
+            return 0  # not written: the SDK reports COMM_TX_FAIL
         except (serial.SerialException, OSError) as exc:
-            self.is_open = False
-            self.is_using = False  # the SDK clears it only on a normal return
-            raise PortError(f"serial port {self.port_name!r} failed: {exc}") from exc
+            raise self._failed(exc) from exc
 
 
 _TTY_USB = re.compile(r"ttyUSB\d+$")
