@@ -20,6 +20,7 @@ import contextlib
 import logging
 import math
 import os
+import struct
 import termios
 import time
 from collections.abc import Iterator, Sequence
@@ -34,6 +35,14 @@ from dynamixel_sdk import (
     GroupSyncWrite,
     PacketHandler,
 )
+from dynamixel_sdk.protocol2_packet_handler import (
+    PKT_ID,
+    PKT_INSTRUCTION,
+    PKT_LENGTH_H,
+    PKT_LENGTH_L,
+    PKT_PARAMETER0,
+)
+from dynamixel_sdk.robotis_def import INST_FAST_SYNC_READ, INST_SYNC_WRITE
 
 from foveate.control.errors import FoveateError
 from foveate.control.types import FloatArray
@@ -60,11 +69,16 @@ from foveate.drivers.interfaces import (
     HeadState,
     MonotonicClock,
 )
-from foveate.drivers.limits import clamp_positions, clamp_velocity
+from foveate.drivers.limits import clamp_position_axes, clamp_velocity_axes
 
 log = logging.getLogger(__name__)
 
 _PROFILE_ACCEL_RAD_S2 = 214.577 * 2.0 * math.pi / 3600.0  # one Profile Acceleration unit
+
+#: One servo's part of a fast sync read reply of Present Velocity + Present Position:
+#: error, id, velocity (int32), position (int32).
+_FAST_SEGMENT = struct.Struct("<BBii")
+_READ_LENGTH = 8  # Present Velocity (4) + Present Position (4), adjacent on Protocol 2.0
 
 
 class BusError(FoveateError, ConnectionError):
@@ -126,20 +140,28 @@ class _Axis:
         self.cfg = cfg
         self.fam = fam
         self.k = cfg.direction * cfg.gear_ratio  # servo rad per joint rad
+        self.id = cfg.id
+        self.min_rad = cfg.min_rad
+        self.max_rad = cfg.max_rad
+        self.max_velocity_rad_s = cfg.max_velocity_rad_s
+        self._zero = cfg.zero_offset_rad
+        self._center = fam.center_tick
+        self._rad_per_tick = fam.rad_per_tick
+        self._rad_s_per_unit = fam.rad_s_per_velocity_unit
 
     def to_ticks(self, q: float) -> int:
-        servo = self.k * (q - self.cfg.zero_offset_rad)
-        return int(round(self.fam.center_tick + servo / self.fam.rad_per_tick))
+        servo = self.k * (q - self._zero)
+        return round(self._center + servo / self._rad_per_tick)
 
     def from_ticks(self, ticks: int) -> float:
-        servo = (ticks - self.fam.center_tick) * self.fam.rad_per_tick
-        return self.cfg.zero_offset_rad + servo / self.k
+        servo = (ticks - self._center) * self._rad_per_tick
+        return self._zero + servo / self.k
 
     def speed_units(self, qdot_abs: float) -> int:
-        return int(math.ceil(abs(self.k) * qdot_abs / self.fam.rad_s_per_velocity_unit))
+        return math.ceil(abs(self.k) * qdot_abs / self._rad_s_per_unit)
 
     def from_velocity_units(self, units: int) -> float:
-        return units * self.fam.rad_s_per_velocity_unit / self.k
+        return units * self._rad_s_per_unit / self.k
 
 
 def _signed(data: Sequence[int], size: int) -> int:
@@ -191,7 +213,31 @@ class DynamixelHead:
         self.port: PortHandler | None = None
         self.ph: Any = None
         self._last = np.zeros(len(axes)), np.zeros(len(axes))
+        self._last_q: list[float] = [0.0] * len(axes)  # the last positions read, as floats
         self._last_t = 0.0
+        self._lo = [a.min_rad for a in axes]
+        self._hi = [a.max_rad for a in axes]
+        self._vmax = [a.max_velocity_rad_s for a in axes]
+        # The two packets of every cycle (Protocol 2.0), built once: the fast sync read
+        # request never changes, and the sync write changes only in its data bytes. The
+        # SDK frames them (header, CRC), writes and receives them as its own group calls
+        # would (see _read_fast and _send).
+        self._fast_read_packet: list[int] | None = None
+        self._write_packet: list[int] | None = None
+        if self.family.protocol == 2:
+            read_start = self.family.reg("present_velocity").address
+            assert self.family.reg("present_position").address == read_start + 4
+            write_start = self.family.reg("profile_velocity").address
+            assert self.family.reg("goal_position").address == write_start + 4
+            if self.fast_sync_read:
+                self._fast_read_packet = self._sync_packet(
+                    INST_FAST_SYNC_READ, read_start, _READ_LENGTH, list(ids)
+                )
+            params = [b for i in ids for b in (i, *[0] * 8)]
+            self._write_packet = self._sync_packet(INST_SYNC_WRITE, write_start, 8, params)
+        #: Where each axis's 8 data bytes sit in the sync write packet.
+        self._write_offsets = [PKT_PARAMETER0 + 4 + 9 * i + 1 for i in range(len(ids))]
+        self._rx_timeout_length = (11 + _READ_LENGTH) * len(ids)  # as the SDK's syncReadTx
         self.errors = {
             BusErrorKind.TIMEOUT: 0,
             BusErrorKind.CORRUPT: 0,
@@ -202,6 +248,24 @@ class DynamixelHead:
         self.latency_timer_ms: int | None = None
         # Error bits that mean "instruction refused" (not a latched hardware state).
         self._refusal_mask = ERROR_NUMBER_MASK if bus.protocol == 2 else int(P1_REFUSAL_BITS)
+
+    @staticmethod
+    def _sync_packet(instruction: int, start: int, length: int, params: list[int]) -> list[int]:
+        """A Protocol 2.0 sync instruction to the broadcast id, as the SDK's syncReadTx
+        and syncWriteTxOnly lay it out (header and CRC are filled in by its txPacket)."""
+        packet = [0] * (len(params) + 14)
+        packet[PKT_ID] = BROADCAST_ID
+        packet[PKT_LENGTH_L] = (len(params) + 7) & 0xFF
+        packet[PKT_LENGTH_H] = (len(params) + 7) >> 8
+        packet[PKT_INSTRUCTION] = instruction
+        packet[PKT_PARAMETER0 : PKT_PARAMETER0 + 4] = [
+            start & 0xFF,
+            start >> 8,
+            length & 0xFF,
+            length >> 8,
+        ]
+        packet[PKT_PARAMETER0 + 4 : PKT_PARAMETER0 + 4 + len(params)] = params
+        return packet
 
     # -- properties --------------------------------------------------------------------
 
@@ -477,7 +541,9 @@ class DynamixelHead:
             )
         t0 = self.clock.now_s()
         try:
-            if self.family.protocol == 2:
+            if self._fast_read_packet is not None:
+                ticks, vel, alert = self._read_fast()
+            elif self.family.protocol == 2:
                 ticks, vel, alert = self._read_p2()
             else:
                 ticks, vel, alert = self._read_p1()
@@ -491,35 +557,75 @@ class DynamixelHead:
             pos, v = self._last
             return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc), kind)
         t1 = self.clock.now_s()
-        pos = np.array([ax.from_ticks(t) for ax, t in zip(self.axes, ticks, strict=True)])
+        q = [ax.from_ticks(t) for ax, t in zip(self.axes, ticks, strict=True)]
+        pos = np.array(q)
         v = np.array([ax.from_velocity_units(u) for ax, u in zip(self.axes, vel, strict=True)])
         self._last = pos, v
+        self._last_q = q
         self._last_t = 0.5 * (t0 + t1)
         return HeadState(pos, v, self._last_t, True, alert)
 
+    def _read_fast(self) -> tuple[list[int], list[int], bool]:
+        """Fast sync read of Present Velocity + Present Position (Protocol 2.0): the
+        prebuilt request through the SDK's txPacket, the reply through its rxPacket,
+        exactly as its syncReadTx + fastSyncReadRx send and receive them."""
+        ph = self._ph()
+        port = self._port()
+        packet = self._fast_read_packet
+        assert packet is not None
+        last = COMM_RX_TIMEOUT
+        try:
+            for _ in range(self.bus.retries + 1):
+                result = ph.txPacket(port, packet)
+                if result != COMM_SUCCESS:
+                    last = result
+                    continue
+                port.setPacketTimeout(self._rx_timeout_length)
+                rx, result = ph.rxPacket(port, True)
+                if result != COMM_SUCCESS:
+                    last = result
+                    continue
+                return self._parse_fast(rx)
+        except PortError as exc:
+            raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
+        raise self._comm_error(last, "sync read")
+
+    def _parse_fast(self, rx: list[int]) -> tuple[list[int], list[int], bool]:
+        """The servos' parts of a fast sync read status packet: per servo error, id,
+        Present Velocity, Present Position and a CRC (checked by the SDK for the whole
+        packet)."""
+        seg = _READ_LENGTH + 4
+        ids = self.ids
+        raw = bytes(rx) if rx[PKT_ID] == BROADCAST_ID else b""
+        found: dict[int, tuple[int, int, int]] = {}
+        for i in range(len(ids)):
+            off = PKT_PARAMETER0 + i * seg
+            if len(raw) < off + _FAST_SEGMENT.size:
+                break
+            err, sid, vel, pos = _FAST_SEGMENT.unpack_from(raw, off)
+            found[sid] = (err, vel, pos)
+        if len(found) != len(ids) or any(i not in found for i in ids):
+            raise BusError(
+                f"fast sync read answered ids {sorted(found)}, expected {self.ids}",
+                BusErrorKind.CORRUPT,
+            )
+        parts = [found[i] for i in ids]
+        return [p[2] for p in parts], [p[1] for p in parts], any(p[0] & ALERT_BIT for p in parts)
+
     def _read_p2(self) -> tuple[list[int], list[int], bool]:
+        """Sync read (Protocol 2.0 servos without fast sync read): one reply per servo."""
         fam = self.family
         start = fam.reg("present_velocity").address
-        length = 8
+        length = _READ_LENGTH
         ph = self._ph()
         port = self._port()
         last = COMM_RX_TIMEOUT
         for _ in range(self.bus.retries + 1):
             try:
-                result = ph.syncReadTx(
-                    port, start, length, list(self.ids), len(self.ids), self.fast_sync_read
-                )
+                result = ph.syncReadTx(port, start, length, list(self.ids), len(self.ids), False)
                 if result != COMM_SUCCESS:
                     last = result
                     continue
-                if self.fast_sync_read:
-                    raw, result, _err = ph.fastSyncReadRx(
-                        port, BROADCAST_ID, (length + 4) * len(self.ids)
-                    )
-                    if result != COMM_SUCCESS:
-                        last = result
-                        continue
-                    return self._parse_fast(bytes(raw), length)
                 out = []
                 for sid in self.ids:
                     data, result, err = ph.readRx(port, sid, length)
@@ -532,21 +638,6 @@ class DynamixelHead:
             except PortError as exc:
                 raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
         raise self._comm_error(last, "sync read")
-
-    def _parse_fast(self, raw: bytes, length: int) -> tuple[list[int], list[int], bool]:
-        seg = length + 4
-        found: dict[int, tuple[int, bytes]] = {}
-        for i in range(len(self.ids)):
-            s = raw[i * seg : (i + 1) * seg]
-            if len(s) < length + 2:
-                break
-            found[s[1]] = (s[0], s[2 : 2 + length])
-        if set(found) != set(self.ids):
-            raise BusError(
-                f"fast sync read answered ids {sorted(found)}, expected {self.ids}",
-                BusErrorKind.CORRUPT,
-            )
-        return self._decode([found[i][0] for i in self.ids], [found[i][1] for i in self.ids])
 
     def _decode(self, errors: list[int], data: list[bytes]) -> tuple[list[int], list[int], bool]:
         vel = [_signed(d[0:4], 4) for d in data]
@@ -582,75 +673,79 @@ class DynamixelHead:
 
     # -- commands ----------------------------------------------------------------------
 
-    def _clamp_positions(self, q: FloatArray) -> tuple[FloatArray, list[bool]]:
-        lo = np.array([a.cfg.min_rad for a in self.axes])
-        hi = np.array([a.cfg.max_rad for a in self.axes])
-        return clamp_positions(q, lo, hi)
-
     def command_position(
         self, positions_rad: FloatArray, max_velocity_rad_s: float | None = None
     ) -> CommandReport:
         """Saccade: goal positions (clamped to the limits) at up to ``max_velocity_rad_s``."""
-        q = np.asarray(positions_rad, dtype=float)
-        bad = ~np.isfinite(q)
-        if np.any(bad):
-            q = np.where(bad, self._last[0], q)
-        q, clamped = self._clamp_positions(q)
-        speeds = []
-        for ax in self.axes:
-            vmax = ax.cfg.max_velocity_rad_s
-            v = vmax if max_velocity_rad_s is None else min(vmax, abs(max_velocity_rad_s))
-            speeds.append(v)
-        return self._send(q, np.array(speeds), clamped, ok=not np.any(bad))
+        q = np.asarray(positions_rad, dtype=float).tolist()
+        ok = all(map(math.isfinite, q))
+        if not ok:
+            q = [x if math.isfinite(x) else last for x, last in zip(q, self._last_q, strict=True)]
+        goal, clamped = clamp_position_axes(q, self._lo, self._hi)
+        if max_velocity_rad_s is None:
+            speeds = self._vmax
+        else:
+            speeds = [min(vmax, abs(max_velocity_rad_s)) for vmax in self._vmax]
+        sent = self._send(goal, speeds, clamped, ok=ok)
+        return CommandReport(np.array(goal), tuple(clamped), sent)
 
     def command_velocity(self, velocities_rad_s: FloatArray) -> CommandReport:
         """Pursuit: move at the given joint velocities (clamped to limits)."""
-        vc, goal_c, clamped, bad = clamp_velocity(
-            velocities_rad_s,
-            self._last[0],
-            np.array([a.cfg.max_velocity_rad_s for a in self.axes]),
-            np.array([a.cfg.min_rad for a in self.axes]),
-            np.array([a.cfg.max_rad for a in self.axes]),
+        vc, goal, clamped, bad = clamp_velocity_axes(
+            np.asarray(velocities_rad_s, dtype=float).tolist(),
+            self._last_q,
+            self._vmax,
+            self._lo,
+            self._hi,
             self.bus.pursuit_lead_s,
         )
-        report = self._send(goal_c, np.abs(vc), clamped, ok=not bad)
-        return CommandReport(vc, report.clamped, report.ok)
+        sent = self._send(goal, [abs(x) for x in vc], clamped, ok=not bad)
+        return CommandReport(np.array(vc), tuple(clamped), sent)
 
     def _send(
-        self, goal_rad: FloatArray, speed_rad_s: FloatArray, clamped: list[bool], ok: bool
-    ) -> CommandReport:
-        if any(clamped):
+        self, goal_rad: Sequence[float], speed_rad_s: Sequence[float], clamped: list[bool], ok: bool
+    ) -> bool:
+        """One sync write of (speed, goal) per axis; whether it went out and ``ok``."""
+        if True in clamped:
             self.clamp_count += 1
             log.debug(
                 "command clamped on axes %s",
                 [a.cfg.name for a, c in zip(self.axes, clamped, strict=True) if c],
             )
-        fam = self.family
-        if fam.protocol == 2:
-            start = fam.reg("profile_velocity").address
-            group = GroupSyncWrite(self._port(), self._ph(), start, 8)
-            for ax, g, s in zip(self.axes, goal_rad, speed_rad_s, strict=True):
-                pv = max(1, ax.speed_units(float(s)))
-                payload = pv.to_bytes(4, "little") + (ax.to_ticks(float(g)) & 0xFFFFFFFF).to_bytes(
-                    4, "little"
-                )
-                group.addParam(ax.cfg.id, list(payload))
+        packet = self._write_packet
+        if packet is not None:
+            # Protocol 2.0: (Profile Velocity, Goal Position) per axis into the prebuilt
+            # packet, sent through the SDK's txRxPacket as its syncWriteTxOnly does.
+            for ax, off, g, sp in zip(
+                self.axes, self._write_offsets, goal_rad, speed_rad_s, strict=True
+            ):
+                pv = max(1, ax.speed_units(sp))
+                packet[off : off + 4] = pv.to_bytes(4, "little")
+                packet[off + 4 : off + 8] = (ax.to_ticks(g) & 0xFFFFFFFF).to_bytes(4, "little")
+            try:
+                result = self._ph().txRxPacket(self._port(), packet)[1]
+            except PortError as exc:
+                self.errors[BusErrorKind.PORT_GONE] += 1
+                self._release_if_gone()
+                raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
         else:
-            start = fam.reg("goal_position").address
+            start = self.family.reg("goal_position").address
             group = GroupSyncWrite(self._port(), self._ph(), start, 4)
-            for ax, g, s in zip(self.axes, goal_rad, speed_rad_s, strict=True):
-                ms = min(1023, max(1, ax.speed_units(float(s))))
-                payload = ax.to_ticks(float(g)).to_bytes(2, "little") + ms.to_bytes(2, "little")
+            for ax, g, sp in zip(self.axes, goal_rad, speed_rad_s, strict=True):
+                ms = min(1023, max(1, ax.speed_units(sp)))
+                payload = ax.to_ticks(g).to_bytes(2, "little") + ms.to_bytes(2, "little")
                 group.addParam(ax.cfg.id, list(payload))
-        with self._port_errors():
-            result = group.txPacket()
+            with self._port_errors():
+                result = group.txPacket()
         if result != COMM_SUCCESS:
             self.errors[BusErrorKind.TIMEOUT] += 1
-            ok = False
-        return CommandReport(np.asarray(goal_rad, dtype=float), tuple(clamped), ok)
+            return False
+        return ok
 
     def _hold(self, q: FloatArray) -> None:
-        self._send(q, np.full(self.n_axes, 1e-9), [False] * self.n_axes, True)
+        self._send(
+            np.asarray(q, dtype=float).tolist(), [1e-9] * self.n_axes, [False] * self.n_axes, True
+        )
 
     def stop(self) -> None:
         """Hold the present position (zero velocity) on every axis."""
