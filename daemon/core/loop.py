@@ -24,7 +24,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -114,9 +114,13 @@ class LoopStats:
         return float(np.percentile(np.fromiter(data, float), p) * 1e6)
 
 
-@dataclass(frozen=True)
-class TickRecord:
-    """What happened on one tick (for the status stream and for benches)."""
+class TickRecord(NamedTuple):
+    """What happened on one tick (for the status stream and for benches).
+
+    Immutable, and a named tuple rather than a frozen dataclass: one is made every tick,
+    and a frozen dataclass's ``__init__`` costs several times as much. ``command`` is the
+    loop's last command as it was sent; the loop replaces that dict, never changes it.
+    """
 
     t_s: float
     state: State
@@ -258,7 +262,7 @@ class TrackingLoop:
             action,
             state.positions_rad,
             state.velocities_rad_s,
-            dict(self._last_command),
+            self._last_command,
             self._px,
             self._x,
             res.t_capture_s if res is not None else None,

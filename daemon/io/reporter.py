@@ -17,6 +17,11 @@ from foveate.daemon.io.status import SCHEMA_ID, StatusPublisher
 
 log = logging.getLogger(__name__)
 
+#: How often the status's loop percentiles (over the last 2000 ticks) are recomputed, s:
+#: a percentile of a window that long changes slowly, and computing one costs the loop
+#: thread tens of microseconds.
+PERCENTILE_REFRESH_S = 1.0
+
 
 class StatusReporter:
     """Publishes ``status`` at a fixed rate, ``snapshot`` periodically and ``event``s.
@@ -54,6 +59,18 @@ class StatusReporter:
         #: The recording's part of the status (``record``), when a recorder is attached.
         self.record_status: Callable[[], dict[str, Any]] | None = None
         self.link: Any = None  # the daemon's bus Reconnector, if any
+        self._p99_us = (0.0, 0.0)  # lateness, compute
+        self._next_p99 = -math.inf
+
+    def _loop_p99_us(self, t_s: float) -> tuple[float, float]:
+        if t_s >= self._next_p99:
+            stats = self.loop.stats
+            self._p99_us = (
+                round(stats.percentile_us("lateness", 99), 1),
+                round(stats.percentile_us("compute", 99), 1),
+            )
+            self._next_p99 = t_s + PERCENTILE_REFRESH_S
+        return self._p99_us
 
     def message(self, rec: TickRecord) -> dict[str, Any]:
         loop = self.loop
@@ -76,6 +93,7 @@ class StatusReporter:
             except ValueError:
                 delta = None
         faults = [] if loop.fault_reason is None else [loop.fault_reason]
+        lateness_p99_us, compute_p99_us = self._loop_p99_us(rec.t_s)
         return {
             "schema": SCHEMA_ID,
             "seq": self.seq,
@@ -94,8 +112,8 @@ class StatusReporter:
             "command": rec.command,
             "loop": {
                 "hz": round(loop.loop_hz(), 2),
-                "lateness_p99_us": round(loop.stats.percentile_us("lateness", 99), 1),
-                "compute_p99_us": round(loop.stats.percentile_us("compute", 99), 1),
+                "lateness_p99_us": lateness_p99_us,
+                "compute_p99_us": compute_p99_us,
                 "overruns": loop.stats.overruns,
                 "ticks": loop.stats.ticks,
             },
