@@ -15,8 +15,12 @@ stage of the tick is wrapped to measure the loop thread's CPU time
 ``process_cpu_per_tick_us`` is the whole daemon process's CPU per tick (detection thread,
 status publisher, command channel included).
 
-Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ]``; last line one JSON
-object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``, ``stage_cpu_median_us``,
+Every wrapper costs two ``thread_time_ns`` system calls, which the tick total includes:
+the breakdown of ``control`` (``--detail``: pose history, error, behaviour, control law)
+adds eight more per tick and is off by default.
+
+Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ] [--detail] [--profile]``;
+last line one JSON object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``, ``stage_cpu_median_us``,
 ``backend``, ``process_cpu_per_tick_us``.
 """
 
@@ -83,7 +87,9 @@ class _Meter:
         return timed
 
 
-def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, Any]:
+def run(
+    duration_s: float, rate_hz: float, profile: bool = False, detail: bool = False
+) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sim, _link, _frames = start_sim(tmp, "tick", 1_000_000, wire_model=False)
@@ -102,11 +108,12 @@ def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, A
             if loop.on_tick is not None:
                 loop.on_tick = meter.wrap("status", loop.on_tick)
             loop.tick = meter.wrap_tick(loop.tick)  # type: ignore[method-assign]
-            loop.history.add = meter.wrap("history", loop.history.add)  # type: ignore[method-assign]
-            ctrl = loop.controller
-            ctrl.angular_error = meter.wrap("error", ctrl.angular_error)  # type: ignore[method-assign]
-            ctrl.pursuit = meter.wrap("law", ctrl.pursuit)  # type: ignore[method-assign]
-            loop.behaviour.step = meter.wrap("behaviour", loop.behaviour.step)  # type: ignore[method-assign]
+            if detail:
+                loop.history.add = meter.wrap("history", loop.history.add)  # type: ignore[method-assign]
+                ctrl = loop.controller
+                ctrl.angular_error = meter.wrap("error", ctrl.angular_error)  # type: ignore[method-assign]
+                ctrl.pursuit = meter.wrap("law", ctrl.pursuit)  # type: ignore[method-assign]
+                loop.behaviour.step = meter.wrap("behaviour", loop.behaviour.step)  # type: ignore[method-assign]
             daemon.run(duration_s=1.0)  # warm-up
             meter.ticks.clear()
             meter.totals.clear()
@@ -118,6 +125,7 @@ def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, A
             if prof is not None:
                 prof.disable()
             r1 = resource.getrusage(resource.RUSAGE_SELF)
+            fault, bus_errors = loop.fault_reason, dict(getattr(head, "errors", {}))
             daemon.shutdown()
             if prof is not None:
                 pstats.Stats(prof, stream=sys.stderr).sort_stats("tottime").print_stats(30)
@@ -134,10 +142,14 @@ def run(duration_s: float, rate_hz: float, profile: bool = False) -> dict[str, A
         },
         "control_detail_median_us": {
             s: round(float(np.median([t[s] for t in meter.ticks])) / 1e3, 1) for s in DETAIL
-        },
+        }
+        if detail
+        else None,
         "backend": cfg.bus.backend if hasattr(cfg.bus, "backend") else "dynamixel-sdk",
         "process_cpu_per_tick_us": round(proc_s / max(n, 1) * 1e6, 1),
         "ticks": n,
+        "fault": fault,  # a run that ended in FAULT measured no bus writes: not comparable
+        "bus_errors": {str(k): v for k, v in bus_errors.items()},
         "rate_hz": rate_hz,
         "goal_tick_cpu_median_us": GOAL_TICK_CPU_US,
     }
@@ -148,8 +160,9 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0, help="seconds measured")
     ap.add_argument("--rate", type=float, default=200.0, help="loop rate, Hz")
     ap.add_argument("--profile", action="store_true", help="cProfile of the loop, on stderr")
+    ap.add_argument("--detail", action="store_true", help="break the control stage down too")
     args = ap.parse_args()
-    out = run(args.duration, args.rate, args.profile)
+    out = run(args.duration, args.rate, args.profile, args.detail)
     print(
         f"tick CPU {out['tick_cpu_median_us']} µs median, {out['tick_cpu_p99_us']} µs p99 "
         f"(goal ≤ {GOAL_TICK_CPU_US:.0f} µs median); stages {out['stage_cpu_median_us']}; "
