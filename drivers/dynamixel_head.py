@@ -597,13 +597,25 @@ class DynamixelHead:
         seg = _READ_LENGTH + 4
         ids = self.ids
         raw = bytes(rx) if rx[PKT_ID] == BROADCAST_ID else b""
+        if len(raw) >= PKT_PARAMETER0 + (len(ids) - 1) * seg + _FAST_SEGMENT.size:
+            ticks, vel, alert = [], [], False
+            unpack = _FAST_SEGMENT.unpack_from
+            for i, sid in enumerate(ids):
+                err, got, v, pos = unpack(raw, PKT_PARAMETER0 + i * seg)
+                if got != sid:
+                    break  # not in the order asked: sorted out below
+                ticks.append(pos)
+                vel.append(v)
+                alert = alert or bool(err & ALERT_BIT)
+            else:
+                return ticks, vel, alert
         found: dict[int, tuple[int, int, int]] = {}
         for i in range(len(ids)):
             off = PKT_PARAMETER0 + i * seg
             if len(raw) < off + _FAST_SEGMENT.size:
                 break
-            err, sid, vel, pos = _FAST_SEGMENT.unpack_from(raw, off)
-            found[sid] = (err, vel, pos)
+            err, sid, v, pos = _FAST_SEGMENT.unpack_from(raw, off)
+            found[sid] = (err, v, pos)
         if len(found) != len(ids) or any(i not in found for i in ids):
             raise BusError(
                 f"fast sync read answered ids {sorted(found)}, expected {self.ids}",
@@ -611,33 +623,6 @@ class DynamixelHead:
             )
         parts = [found[i] for i in ids]
         return [p[2] for p in parts], [p[1] for p in parts], any(p[0] & ALERT_BIT for p in parts)
-
-    def _read_p2(self) -> tuple[list[int], list[int], bool]:
-        """Sync read (Protocol 2.0 servos without fast sync read): one reply per servo."""
-        fam = self.family
-        start = fam.reg("present_velocity").address
-        length = _READ_LENGTH
-        ph = self._ph()
-        port = self._port()
-        last = COMM_RX_TIMEOUT
-        for _ in range(self.bus.retries + 1):
-            try:
-                result = ph.syncReadTx(port, start, length, list(self.ids), len(self.ids), False)
-                if result != COMM_SUCCESS:
-                    last = result
-                    continue
-                out = []
-                for sid in self.ids:
-                    data, result, err = ph.readRx(port, sid, length)
-                    if result != COMM_SUCCESS:
-                        break
-                    out.append((err, bytes(data)))
-                if len(out) == len(self.ids):
-                    return self._decode([e for e, _ in out], [d for _, d in out])
-                last = result
-            except PortError as exc:
-                raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
-        raise self._comm_error(last, "sync read")
 
     def _decode(self, errors: list[int], data: list[bytes]) -> tuple[list[int], list[int], bool]:
         vel = [_signed(d[0:4], 4) for d in data]

@@ -306,3 +306,85 @@ def test_network_serial_bridge_by_socket_url() -> None:
         stop.set()
         server.close()
         t.join(timeout=2)
+
+
+class _CapturePort:
+    """A port for the SDK that records what it writes (no device behind it)."""
+
+    def __init__(self) -> None:
+        self.is_using = False
+        self.written: list[bytes] = []
+
+    def clearPort(self) -> None:  # noqa: N802 - the SDK's name
+        pass
+
+    def writePort(self, packet: list[int]) -> int:  # noqa: N802
+        self.written.append(bytes(packet))
+        return len(packet)
+
+    def setPacketTimeout(self, length: int) -> None:  # noqa: N802
+        pass
+
+
+def test_prebuilt_packets_are_the_bytes_the_sdk_group_calls_send() -> None:
+    """The cycle's two packets, prebuilt and refilled in place, go out byte for byte as
+    the SDK's own syncReadTx (fast) and GroupSyncWrite build them, tick after tick."""
+    from dynamixel_sdk import GroupSyncWrite, PacketHandler
+
+    head = DynamixelHead(BusConfig("/dev/null"), (PAN, TILT))
+    ph = PacketHandler(2.0)
+    port = _CapturePort()
+    head.ph, head.port = ph, port  # type: ignore[assignment]
+    fam = head.family
+    start_read = fam.reg("present_velocity").address
+    assert ph.syncReadTx(port, start_read, 8, [1, 2], 2, True) == 0
+    port.is_using = False  # the reply's rxPacket would clear it
+    assert head._fast_read_packet is not None
+    assert ph.txPacket(port, head._fast_read_packet) == 0
+    port.is_using = False
+    assert port.written[0] == port.written[1]
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        goal = rng.uniform([-2.5, -1.2], [2.5, 1.2]).tolist()
+        speed = rng.uniform(0.0, 4.0, 2).tolist()
+        port.written.clear()
+        assert head._send(goal, speed, [False, False], True)
+        group = GroupSyncWrite(port, ph, fam.reg("profile_velocity").address, 8)
+        for ax, g, s in zip(head.axes, goal, speed, strict=True):
+            pv = max(1, ax.speed_units(s))
+            ticks = ax.to_ticks(g) & 0xFFFFFFFF
+            group.addParam(ax.id, list(pv.to_bytes(4, "little") + ticks.to_bytes(4, "little")))
+        assert group.txPacket() == 0
+        assert port.written[0] == port.written[1]
+
+
+def _fast_reply(parts: list[tuple[int, int, int, int]]) -> list[int]:
+    """A fast sync read status packet body (header fields the parser reads; no CRC check)."""
+    body = b"".join(
+        bytes([err, sid])
+        + vel.to_bytes(4, "little", signed=True)
+        + pos.to_bytes(4, "little", signed=True)
+        + b"\0\0"
+        for err, sid, vel, pos in parts
+    )
+    return [0xFF, 0xFF, 0xFD, 0x00, 0xFE, 0, 0, 0x55, *body]
+
+
+def test_fast_sync_read_reply_parsed_in_any_order_and_incomplete_is_corrupt() -> None:
+    head = DynamixelHead(BusConfig("/dev/null"), (PAN, TILT))
+    assert head._parse_fast(_fast_reply([(0, 1, -5, 2048), (0, 2, 7, 1000)])) == (
+        [2048, 1000],
+        [-5, 7],
+        False,
+    )
+    # Out of the order asked for, with the alert bit on one servo.
+    assert head._parse_fast(_fast_reply([(0x80, 2, 7, 1000), (0, 1, -5, 2048)])) == (
+        [2048, 1000],
+        [-5, 7],
+        True,
+    )
+    with pytest.raises(BusError) as err:
+        head._parse_fast(_fast_reply([(0, 1, -5, 2048)]))
+    assert err.value.kind == "corrupt"
+    with pytest.raises(BusError):
+        head._parse_fast(_fast_reply([(0, 1, -5, 2048), (0, 1, -5, 2048)]))
