@@ -372,7 +372,9 @@ class TrackingLoop:
             log.warning("could not re-arm the head after bus failures: %s", exc)
 
     def _velocity(self, v: FloatArray) -> None:
-        if not np.all(np.isfinite(v)):  # never drive the head with a non-finite command
+        # Never drive the head with a non-finite command (math on the few axes' floats
+        # costs a fraction of numpy's reductions on so small an array).
+        if not all(map(math.isfinite, np.asarray(v, dtype=float).ravel().tolist())):
             self.stats.singular += 1
             v = np.zeros(self.kin.n_axes)
         rep = self.head.command_velocity(v)
