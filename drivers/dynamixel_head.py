@@ -624,6 +624,33 @@ class DynamixelHead:
         parts = [found[i] for i in ids]
         return [p[2] for p in parts], [p[1] for p in parts], any(p[0] & ALERT_BIT for p in parts)
 
+    def _read_p2(self) -> tuple[list[int], list[int], bool]:
+        """Sync read (Protocol 2.0 servos without fast sync read): one reply per servo."""
+        start = self.family.reg("present_velocity").address
+        ph = self._ph()
+        port = self._port()
+        last = COMM_RX_TIMEOUT
+        for _ in range(self.bus.retries + 1):
+            try:
+                result = ph.syncReadTx(
+                    port, start, _READ_LENGTH, list(self.ids), len(self.ids), False
+                )
+                if result != COMM_SUCCESS:
+                    last = result
+                    continue
+                out = []
+                for sid in self.ids:
+                    data, result, err = ph.readRx(port, sid, _READ_LENGTH)
+                    if result != COMM_SUCCESS:
+                        break
+                    out.append((err, bytes(data)))
+                if len(out) == len(self.ids):
+                    return self._decode([e for e, _ in out], [d for _, d in out])
+                last = result
+            except PortError as exc:
+                raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
+        raise self._comm_error(last, "sync read")
+
     def _decode(self, errors: list[int], data: list[bytes]) -> tuple[list[int], list[int], bool]:
         vel = [_signed(d[0:4], 4) for d in data]
         ticks = [_signed(d[4:8], 4) for d in data]

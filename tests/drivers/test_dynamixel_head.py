@@ -388,3 +388,17 @@ def test_fast_sync_read_reply_parsed_in_any_order_and_incomplete_is_corrupt() ->
     assert err.value.kind == "corrupt"
     with pytest.raises(BusError):
         head._parse_fast(_fast_reply([(0, 1, -5, 2048), (0, 1, -5, 2048)]))
+
+
+def test_protocol2_servos_without_fast_sync_read_use_sync_read() -> None:
+    axes = (
+        AxisConfig("pan", 1, "MX-28(2.0)", -2.0, 2.0, 4.0, max_acceleration_rad_s2=40.0),
+        AxisConfig("tilt", 2, "MX-28(2.0)", -1.0, 1.0, 4.0, max_acceleration_rad_s2=40.0),
+    )
+    with rig(axes) as (head, _bus, clock):
+        assert not head.fast_sync_read
+        head.connect()
+        head.command_position(np.array([0.4, -0.3]))
+        state = run(head, clock, 2.0)
+        assert state.fresh
+        assert np.allclose(state.positions_rad, [0.4, -0.3], atol=2e-3)
