@@ -24,6 +24,8 @@ import json
 import logging
 import math
 import threading
+import time
+from collections import deque
 from typing import Any, Literal
 
 import cv2
@@ -338,6 +340,7 @@ class ZmqFrameSource:
         self._thread: threading.Thread | None = None
         # guarded by _cond
         self._pending: Frame | None = None
+        self._arrivals: deque[tuple[int, float]] = deque(maxlen=8)
         self._last_seq: int | None = None
         self._received = 0
         self._superseded = 0
@@ -368,6 +371,14 @@ class ZmqFrameSource:
         missing from the sequence numbers received (lost upstream or in transit)."""
         with self._cond:
             return self._superseded + self._gaps
+
+    def arrival_s(self, seq: int) -> float | None:
+        """When frame ``seq`` was received (``time.monotonic()``), for recent frames."""
+        with self._cond:
+            for s, t in reversed(self._arrivals):
+                if s == seq:
+                    return t
+        return None
 
     def start(self) -> None:
         """Create, connect (or bind) the socket and start the receive thread (idempotent).
@@ -440,6 +451,7 @@ class ZmqFrameSource:
                 if not poller.poll(self._poll_ms):
                     continue
                 newest: tuple[dict[str, Any], bytes] | None = None
+                t_arrival_s = 0.0
                 for _ in range(_MAX_DRAIN):
                     try:
                         parts = sock.recv_multipart(flags=zmq.NOBLOCK)
@@ -447,11 +459,11 @@ class ZmqFrameSource:
                         break
                     checked = self._check(parts)
                     if checked is not None:
-                        newest = checked
+                        newest, t_arrival_s = checked, time.monotonic()
                         with self._cond:
                             self._received += 1
                 if newest is not None:
-                    self._deliver(*newest)
+                    self._deliver(*newest, t_arrival_s)
         except zmq.ZMQError as exc:
             if not self._stop.is_set():
                 logger.error("frame source %s: receive failed: %s", self._endpoint, exc)
@@ -488,7 +500,7 @@ class ZmqFrameSource:
             return None
         return header, payload
 
-    def _deliver(self, header: dict[str, Any], payload: bytes) -> None:
+    def _deliver(self, header: dict[str, Any], payload: bytes, t_arrival_s: float) -> None:
         try:
             image = _decode_image(header, payload)
         except _MalformedError as exc:
@@ -502,4 +514,5 @@ class ZmqFrameSource:
             if self._pending is not None:
                 self._superseded += 1
             self._pending = frame
+            self._arrivals.append((frame.seq, t_arrival_s))
             self._cond.notify_all()

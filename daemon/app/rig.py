@@ -11,6 +11,7 @@ true pose.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from foveate.control.types import FloatArray
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
 from foveate.daemon.core.controllers import Controller, Truth, make_controller
+from foveate.daemon.core.detection_process import ProcessDetector
 from foveate.daemon.core.loop import LoopSettings, TrackingLoop
 from foveate.daemon.core.perception import Perception
 from foveate.drivers.detectors import make_detector
@@ -121,6 +123,15 @@ def detector(cfg: Config, cam: Camera) -> Detector:
         return make_detector("marker", cam, dictionary=d.dictionary, marker_id=d.marker_id)
     except ValueError as exc:
         raise ConfigError(f"detector.{getattr(exc, 'name', 'kind')}", str(exc)) from exc
+
+
+def perception_detector(cfg: Config, cam: Camera, det: Detector, clock: Clock) -> Detector:
+    """What perception runs: ``det`` itself on a simulated clock (in the loop thread, for
+    determinism) or with ``detector.process = false``; else the same detector built in a
+    process of its own."""
+    if clock.simulated or not cfg.detector.process:
+        return det
+    return ProcessDetector(functools.partial(detector, cfg, cam))
 
 
 @dataclass
@@ -495,7 +506,9 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     estimator = ConstantVelocityKalman(
         accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad
     )
-    perception = Perception(source, det, threaded=not clock.simulated)
+    perception = Perception(
+        source, perception_detector(cfg, cam, det, clock), threaded=not clock.simulated
+    )
     settings = loop_settings(cfg, d)
     loop = TrackingLoop(
         head=head,

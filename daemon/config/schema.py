@@ -241,6 +241,11 @@ class DetectorSection:
         min=0,
         max=100,
     )
+    process: bool = key(
+        True,
+        "on the real clock, detect in a process of its own (frames in shared memory), so "
+        "that detection never holds the interpreter the loop thread needs",
+    )
 
 
 @dataclass(frozen=True)

@@ -5,17 +5,30 @@ newest result; the loop takes it without waiting. On a simulated clock the loop 
 synchronously, so that a run is deterministic. Either way a frame is used at most once,
 frames whose sequence number does not advance (a frozen or repeating camera) and frames
 stamped earlier than one already used are discarded and counted.
+
+On the real clock the detector is normally a
+:class:`~foveate.daemon.core.detection_process.ProcessDetector`: the thread here only
+moves frames, and the detection runs in a process of its own, so that it never holds the
+interpreter lock the loop thread needs at its deadlines. :meth:`Perception.start` and
+:meth:`Perception.close` start and stop that process with the camera.
+
+Each result carries the frame's arrival time in the daemon (``t_arrival_s``,
+``time.monotonic()``): the frame source's own stamp where it has one (``arrival_s(seq)``,
+as :class:`~foveate.drivers.zmq_frames.ZmqFrameSource` has), else the time the source
+handed the frame over.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from foveate.daemon.core.detection_process import ProcessDetector
 from foveate.drivers.interfaces import Detector, Frame, FrameSource, Observation
 
 log = logging.getLogger(__name__)
@@ -31,7 +44,8 @@ class FrameResult:
     t_capture_s: float
     seq: int
     observation: Observation | None
-    detect_s: float  # detector run time
+    detect_s: float  # detector run time (with the hand-over, for a detector process)
+    t_arrival_s: float = math.nan  # monotonic time the frame reached the daemon
 
 
 class Perception:
@@ -56,6 +70,7 @@ class Perception:
         #: loop thread on a simulated clock): each must return at once (the preview
         #: stream and the recorder only hand the frame to their own threads).
         self.frame_hooks: list[Callable[[Frame, Observation | None], None]] = []
+        self._arrival: Callable[[int], float | None] | None = getattr(source, "arrival_s", None)
 
     def capture_time(self, seq: int) -> float | None:
         """The capture time of recent frame ``seq`` (None if it is not remembered)."""
@@ -80,22 +95,38 @@ class Perception:
         return self._last_t
 
     def start(self) -> None:
-        self.source.start()
+        if isinstance(self.detector, ProcessDetector):
+            self.detector.start()
+        try:
+            self.source.start()
+        except BaseException:
+            self._close_detector()
+            raise
         if self.threaded and self._thread is None:
             self._thread = threading.Thread(target=self._run, name="perception", daemon=True)
             self._thread.start()
 
     def close(self) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        self.source.close()
+        try:
+            self._close_detector()  # a frame in flight ends at once
+            if self._thread is not None:
+                self._thread.join(timeout=2.0)
+                self._thread = None
+        finally:
+            self.source.close()
+
+    def _close_detector(self) -> None:
+        if isinstance(self.detector, ProcessDetector):
+            self.detector.close()
 
     def _process(self, timeout_s: float) -> FrameResult | None:
         frame = self.source.latest(timeout_s)
         if frame is None:
             return None
+        t_arrival_s = time.monotonic()
+        if self._arrival is not None:
+            t_arrival_s = self._arrival(frame.seq) or t_arrival_s
         if frame.seq <= self._last_seq:
             self.repeated += 1
             return None
@@ -110,9 +141,12 @@ class Perception:
         try:
             obs = self.detector.detect(frame)
         except Exception as exc:  # noqa: BLE001 - a detector bug must not stop tracking
+            if self._stop.is_set():
+                return None  # closing: the detector process ended mid-frame
             self.detector_errors += 1
             log.warning("detector failed on frame %d: %s", frame.seq, exc)
             obs = None
+        detect_s = time.perf_counter() - t0
         with self._lock:
             self._recent.append((frame.seq, frame.t_capture_s))
         for hook in self.frame_hooks:
@@ -120,7 +154,7 @@ class Perception:
                 hook(frame, obs)
             except Exception as exc:  # noqa: BLE001 - a hook must not stop tracking
                 log.warning("frame hook failed on frame %d: %s", frame.seq, exc)
-        return FrameResult(frame.t_capture_s, frame.seq, obs, time.perf_counter() - t0)
+        return FrameResult(frame.t_capture_s, frame.seq, obs, detect_s, t_arrival_s)
 
     def _run(self) -> None:
         while not self._stop.is_set():
