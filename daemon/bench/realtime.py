@@ -3,12 +3,20 @@
 For each loop rate and baud rate, ``foveate sim`` runs the plant in its own process — the
 emulated bus with its wire-time model (Return Delay Time 0) and the camera at 60 fps —
 and the daemon's loop runs in this one, connected to it as to hardware (pty + ZMQ frames).
-Each configuration gives one ``realtime`` entry of the bench JSON.
+Each configuration gives one ``realtime`` entry of the bench JSON: the median, key by key,
+of ``runs`` runs (three by default; the runs of the configurations interleaved, so that
+a change in the machine's load falls on all of them alike).
+
+Latency is measured to the command on the bus (the head's write returned): from the
+frame's exposure (``latency_*``) and from its arrival in the daemon
+(``latency_arrival_*``: the part the daemon owns). ``detections_per_s`` is the rate of
+frames run through the detector.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import resource
 import statistics
@@ -40,6 +48,8 @@ TABLE_COLUMNS = (
     "compute_p99_us",
     "latency_p50_ms",
     "latency_p99_ms",
+    "latency_arrival_p99_ms",
+    "detections_per_s",
     "cpu_pct",
     "bus_cycle_us",
     "wire_limit_us",
@@ -99,7 +109,15 @@ def start_sim(
     return sim, link, frames
 
 
-def hardware_config(tmp: Path, link: Path, frames: str, rate_hz: float, baud: int) -> Config:
+def hardware_config(
+    tmp: Path,
+    link: Path,
+    frames: str,
+    rate_hz: float,
+    baud: int,
+    *,
+    detector_process: bool = True,
+) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
     base = config_mod.load_default()
@@ -109,23 +127,29 @@ def hardware_config(tmp: Path, link: Path, frames: str, rate_hz: float, baud: in
         bus=dataclasses.replace(base.bus, port=str(link), baudrate=baud, latency_ms=5.0),
         camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
         loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
+        detector=dataclasses.replace(base.detector, process=detector_process),
         status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
         commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
         preview=dataclasses.replace(base.preview, endpoint=f"ipc://{tmp}/preview"),
     )
 
 
-def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[str, Any]:
+def run_config(
+    rate_hz: float, baud: int, duration_s: float, tmp: Path, *, detector_process: bool = True
+) -> dict[str, Any]:
+    """One run of one configuration (a row of the table)."""
     from foveate.daemon.app.service import Daemon
 
     sim, link, frames = start_sim(tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True)
     try:
-        cfg = hardware_config(tmp, link, frames, rate_hz, baud)
+        cfg = hardware_config(tmp, link, frames, rate_hz, baud, detector_process=detector_process)
         daemon = Daemon(cfg)
         daemon.start()
         head = daemon.rig.head
         bus_s: list[float] = []
         latency_s: list[float] = []
+        arrival_s: list[float] = []
+        sent_s = [-math.inf]  # when the newest command's write returned
         read, send = head.read_state, head._send
 
         def timed_read() -> Any:
@@ -137,6 +161,7 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
         def timed_send(*a: Any, **k: Any) -> Any:
             t = time.perf_counter()
             out = send(*a, **k)
+            sent_s[0] = time.monotonic()
             bus_s[-1] += time.perf_counter() - t if bus_s else 0.0
             return out
 
@@ -144,17 +169,25 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
         reporter_tick = daemon.rig.loop.on_tick
 
         def on_tick(rec: Any) -> None:
-            if rec.frame_t_s is not None and rec.observation_px is not None:
-                latency_s.append(time.monotonic() - rec.frame_t_s)
+            frame = rec.frame
+            if frame is not None and frame.observation is not None and sent_s[0] >= rec.t_s:
+                latency_s.append(sent_s[0] - frame.t_capture_s)  # this tick's command
+                arrival_s.append(sent_s[0] - frame.t_arrival_s)
             if reporter_tick is not None:
                 reporter_tick(rec)
 
         daemon.rig.loop.on_tick = on_tick
+        perception = daemon.rig.perception
+        det_pid = getattr(perception.detector, "pid", None)
         cpu0, sim_cpu0 = resource.getrusage(resource.RUSAGE_SELF), _proc_cpu_s(sim.pid)
+        det_cpu0 = _proc_cpu_s(det_pid) if det_pid else 0.0
+        frames0 = perception.frames
         wall0 = time.monotonic()
         daemon.run(duration_s=duration_s)
         wall = time.monotonic() - wall0
         cpu1, sim_cpu1 = resource.getrusage(resource.RUSAGE_SELF), _proc_cpu_s(sim.pid)
+        det_cpu = _proc_cpu_s(det_pid) - det_cpu0 if det_pid else 0.0
+        detections = perception.frames - frames0
         stats = daemon.rig.loop.stats
         ticks = stats.ticks
         lateness = list(stats.lateness_s)
@@ -162,7 +195,7 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
         daemon.shutdown()
     finally:
         stop_process(sim)
-    own = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
+    own = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime) + det_cpu
     return {
         "loop_hz_target": rate_hz,
         "loop_hz": round(ticks / wall, 1),
@@ -175,8 +208,13 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
         "compute_p99_us": round(_pct(compute, 99) * 1e6, 1),
         "latency_p50_ms": round(_pct(latency_s, 50) * 1e3, 2),
         "latency_p99_ms": round(_pct(latency_s, 99) * 1e3, 2),
+        "latency_arrival_p50_ms": round(_pct(arrival_s, 50) * 1e3, 2),
+        "latency_arrival_p99_ms": round(_pct(arrival_s, 99) * 1e3, 2),
+        "detections_per_s": round(detections / wall, 1),
+        "detector_process": detector_process,
         "cpu_pct": {
-            "daemon": round(100 * own / wall, 1),
+            "daemon": round(100 * own / wall, 1),  # its detector process included
+            "detector": round(100 * det_cpu / wall, 1),
             "sim": round(100 * (sim_cpu1 - sim_cpu0) / wall, 1),
         },
         "bus_cycle_us": round(statistics.median(bus_s) * 1e6, 1) if bus_s else None,
@@ -184,8 +222,37 @@ def run_config(rate_hz: float, baud: int, duration_s: float, tmp: Path) -> dict[
     }
 
 
+def median_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The key-by-key median of runs of one configuration (numbers, and the numbers of
+    nested objects); ``runs`` and ``lateness_p99_us_runs`` say what it is the median of."""
+
+    def med(values: list[Any]) -> Any:
+        first = values[0]
+        if isinstance(first, dict):
+            return {k: med([v[k] for v in values]) for k in first}
+        if isinstance(first, bool) or not isinstance(first, int | float):
+            return first
+        finite = [v for v in values if v is not None and math.isfinite(v)]
+        return round(statistics.median(finite), 2) if finite else None
+
+    out = {k: med([r[k] for r in rows]) for k in rows[0]}
+    out["runs"] = len(rows)
+    out["lateness_p99_us_runs"] = [r["lateness_p99_us"] for r in rows]
+    return out
+
+
 def run_all(
-    duration_s: float = 10.0, configs: tuple[tuple[float, int], ...] = CONFIGS
+    duration_s: float = 10.0,
+    configs: tuple[tuple[float, int], ...] = CONFIGS,
+    *,
+    runs: int = 3,
+    detector_process: bool = True,
 ) -> list[dict[str, Any]]:
+    """Each configuration ``runs`` times, interleaved; one median row per configuration."""
+    rows: dict[tuple[float, int], list[dict[str, Any]]] = {c: [] for c in configs}
     with tempfile.TemporaryDirectory(prefix="foveate-rt-") as d:
-        return [run_config(rate, baud, duration_s, Path(d)) for rate, baud in configs]
+        for _ in range(runs):
+            for rate, baud in configs:
+                row = run_config(rate, baud, duration_s, Path(d), detector_process=detector_process)
+                rows[(rate, baud)].append(row)
+    return [median_row(rows[c]) for c in configs]
