@@ -6,8 +6,9 @@ Run ``python benchmarks/bench_perception.py [--duration S] [--runs N] [--rates 2
 configuration of :func:`foveate.daemon.bench.realtime.run_config` (``foveate sim`` in its
 own process, the daemon in this one, perception at 60 fps); the runs of all variants are
 interleaved, and each figure is the median over the runs. A variant is ``thread`` or
-``process``, optionally followed by ``-<N>us``: the interpreter's switch interval
-(``sys.setswitchinterval``) for that run. Prints one line per variant and configuration
+``process`` (``detector.process``), optionally followed by ``-<N>us``: the interpreter's
+switch interval for that run (``loop.gil_switch_interval_us``; without it, CPython's
+default of 5000 µs). Prints one line per variant and configuration
 and, last, one JSON object ``{"rows": [...], "load": [...]}``.
 """
 
@@ -23,7 +24,7 @@ from typing import Any
 
 from foveate.daemon.bench.realtime import median_row, run_config
 
-DEFAULT_SWITCH_S = 0.005
+DEFAULT_SWITCH_US = 5000.0
 KEYS = (
     "loop_hz",
     "lateness_p50_us",
@@ -31,16 +32,17 @@ KEYS = (
     "latency_p99_ms",
     "latency_arrival_p99_ms",
     "detections_per_s",
+    "detect_p99_ms",
     "cpu_pct",
 )
 
 
 def parse_variant(v: str) -> tuple[bool, float]:
-    """``"process-200us"`` → (in a process, switch interval in s)."""
+    """``"process-200us"`` → (in a process, switch interval in µs)."""
     kind, _, switch = v.partition("-")
     if kind not in ("thread", "process") or (switch and not switch.endswith("us")):
         raise ValueError(f"bad variant {v!r}: thread or process, optionally -<N>us")
-    return kind == "process", float(switch[:-2]) * 1e-6 if switch else DEFAULT_SWITCH_S
+    return kind == "process", float(switch[:-2]) if switch else DEFAULT_SWITCH_US
 
 
 def main() -> None:
@@ -56,19 +58,19 @@ def main() -> None:
         parse_variant(v)
     configs = [(float(r), int(b)) for r in args.rates.split(",") for b in args.bauds.split(",")]
     rows: dict[tuple[str, float, int], list[dict[str, Any]]] = {}
-    default_switch = sys.getswitchinterval()
     with tempfile.TemporaryDirectory(prefix="foveate-percep-") as d:
         for i in range(args.runs):
             for rate, baud in configs:
                 for v in variants:
-                    process, switch_s = parse_variant(v)
-                    sys.setswitchinterval(switch_s)
-                    try:
-                        row = run_config(
-                            rate, baud, args.duration, Path(d), detector_process=process
-                        )
-                    finally:
-                        sys.setswitchinterval(default_switch)
+                    process, switch_us = parse_variant(v)
+                    row = run_config(
+                        rate,
+                        baud,
+                        args.duration,
+                        Path(d),
+                        detector_process=process,
+                        switch_interval_us=switch_us,
+                    )
                     rows.setdefault((v, rate, baud), []).append(row)
                     brief = {k: row[k] for k in KEYS}
                     print(f"run {i + 1} {v} {rate:.0f} Hz {baud}: {brief}", file=sys.stderr)

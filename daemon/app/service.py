@@ -16,6 +16,7 @@ import logging
 import math
 import queue
 import socket
+import sys
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -60,6 +61,7 @@ class Daemon:
         self.link: Any = None  # the bus reconnect state machine (a Reconnector)
         self._resume_clears_fault = False
         self._next_ram_check_s = -math.inf
+        self._switch_interval_s: float | None = None  # the interpreter's, before start
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -138,6 +140,10 @@ class Daemon:
             except (CommandError, OSError) as exc:
                 log.error("recording not started: %s", exc)
                 self._event("record_error", error=str(exc))
+        # A thread running Python hands the interpreter to the loop thread within this.
+        if self._switch_interval_s is None:
+            self._switch_interval_s = sys.getswitchinterval()
+        sys.setswitchinterval(cfg.loop.gil_switch_interval_us * 1e-6)
 
     # -- recording -----------------------------------------------------------------------
 
@@ -422,6 +428,9 @@ class Daemon:
             self._close_zmq()
             self.rig = None
             self._fail_pending()
+            if self._switch_interval_s is not None:
+                sys.setswitchinterval(self._switch_interval_s)
+                self._switch_interval_s = None
 
     def _close_zmq(self) -> None:
         if self.curve is not None:

@@ -117,6 +117,7 @@ def hardware_config(
     baud: int,
     *,
     detector_process: bool = True,
+    switch_interval_us: float | None = None,
 ) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
@@ -126,7 +127,11 @@ def hardware_config(
         rig=dataclasses.replace(base.rig, simulated=False),
         bus=dataclasses.replace(base.bus, port=str(link), baudrate=baud, latency_ms=5.0),
         camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
-        loop=dataclasses.replace(base.loop, rate_hz=rate_hz),
+        loop=dataclasses.replace(
+            base.loop,
+            rate_hz=rate_hz,
+            gil_switch_interval_us=switch_interval_us or base.loop.gil_switch_interval_us,
+        ),
         detector=dataclasses.replace(base.detector, process=detector_process),
         status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
         commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
@@ -135,20 +140,37 @@ def hardware_config(
 
 
 def run_config(
-    rate_hz: float, baud: int, duration_s: float, tmp: Path, *, detector_process: bool = True
+    rate_hz: float,
+    baud: int,
+    duration_s: float,
+    tmp: Path,
+    *,
+    detector_process: bool = True,
+    switch_interval_us: float | None = None,
 ) -> dict[str, Any]:
-    """One run of one configuration (a row of the table)."""
+    """One run of one configuration (a row of the table); ``detector_process`` and
+    ``switch_interval_us`` override the config's ``detector.process`` and
+    ``loop.gil_switch_interval_us``."""
     from foveate.daemon.app.service import Daemon
 
     sim, link, frames = start_sim(tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True)
     try:
-        cfg = hardware_config(tmp, link, frames, rate_hz, baud, detector_process=detector_process)
+        cfg = hardware_config(
+            tmp,
+            link,
+            frames,
+            rate_hz,
+            baud,
+            detector_process=detector_process,
+            switch_interval_us=switch_interval_us,
+        )
         daemon = Daemon(cfg)
         daemon.start()
         head = daemon.rig.head
         bus_s: list[float] = []
         latency_s: list[float] = []
         arrival_s: list[float] = []
+        detect_s: list[float] = []
         sent_s = [-math.inf]  # when the newest command's write returned
         read, send = head.read_state, head._send
 
@@ -170,6 +192,8 @@ def run_config(
 
         def on_tick(rec: Any) -> None:
             frame = rec.frame
+            if frame is not None:
+                detect_s.append(frame.detect_s)
             if frame is not None and frame.observation is not None and sent_s[0] >= rec.t_s:
                 latency_s.append(sent_s[0] - frame.t_capture_s)  # this tick's command
                 arrival_s.append(sent_s[0] - frame.t_arrival_s)
@@ -211,7 +235,9 @@ def run_config(
         "latency_arrival_p50_ms": round(_pct(arrival_s, 50) * 1e3, 2),
         "latency_arrival_p99_ms": round(_pct(arrival_s, 99) * 1e3, 2),
         "detections_per_s": round(detections / wall, 1),
+        "detect_p99_ms": round(_pct(detect_s, 99) * 1e3, 2),  # hand-over to a process included
         "detector_process": detector_process,
+        "gil_switch_interval_us": cfg.loop.gil_switch_interval_us,
         "cpu_pct": {
             "daemon": round(100 * own / wall, 1),  # its detector process included
             "detector": round(100 * det_cpu / wall, 1),

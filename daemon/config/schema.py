@@ -254,6 +254,14 @@ class LoopSection:
     sched_fifo_priority: int = key(
         0, "SCHED_FIFO priority for the loop thread (0 = normal scheduling)", min=0, max=99
     )
+    gil_switch_interval_us: float = key(
+        500.0,
+        "while the daemon runs, the interpreter's switch interval (sys.setswitchinterval): "
+        "the longest a thread running Python keeps the loop thread waiting at its deadline "
+        "(CPython's own default: 5000)",
+        min=50,
+        max=100000,
+    )
     stale_frame_periods: float = key(
         3.0, "a detection older than this many frame periods never drives motion", min=1, max=30
     )
