@@ -54,6 +54,13 @@ def add_parser(sub: Any) -> None:
         help="the loop on the real clock at 200 and 500 Hz, 1 and 4 Mbps",
     )
     p.add_argument(
+        "--realtime-runs",
+        type=int,
+        default=3,
+        metavar="N",
+        help="runs of each real-time configuration, interleaved; each row is their median",
+    )
+    p.add_argument(
         "--soak",
         type=float,
         metavar="SECONDS",
@@ -114,7 +121,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.realtime:
         from foveate.daemon.bench.realtime import run_all as run_realtime
 
-        realtime = run_realtime(3.0 if args.short else 10.0)
+        realtime = run_realtime(3.0 if args.short else 10.0, runs=max(1, args.realtime_runs))
         for r in realtime:
             print(f"realtime {r['loop_hz_target']:.0f} Hz at {r['baud']} baud: {r}")
     doc: dict[str, Any] = {
