@@ -2,14 +2,15 @@
 or in a process, and with CPython's switch interval at its default or shorter.
 
 Run ``python benchmarks/bench_perception.py [--duration S] [--runs N] [--rates 200,500]
-[--bauds 1000000] [--variants thread,thread-500us,process]``. Each variant is one
-configuration of :func:`foveate.daemon.bench.realtime.run_config` (``foveate sim`` in its
-own process, the daemon in this one, perception at 60 fps); the runs of all variants are
-interleaved, and each figure is the median over the runs. A variant is ``thread`` or
-``process`` (``detector.process``), optionally followed by ``-<N>us``: the interpreter's
-switch interval for that run (``loop.gil_switch_interval_us``; without it, CPython's
-default of 5000 µs). Prints one line per variant and configuration
-and, last, one JSON object ``{"rows": [...], "load": [...]}``.
+[--bauds 1000000] [--variants thread,thread-500us,process] [--detector blob|marker]``.
+Each variant is one configuration of :func:`foveate.daemon.bench.realtime.run_config`
+(``foveate sim`` in its own process, the daemon in this one, perception at 60 fps); the
+runs of all variants are interleaved, and each figure is the median over the runs. A
+variant is ``thread`` or ``process`` (``detector.process``), optionally followed by
+``-<N>us``: the interpreter's switch interval for that run
+(``loop.gil_switch_interval_us``; without it, CPython's default of 5000 µs). Prints one
+line per variant and configuration and, last, one JSON object ``{"rows": [...],
+"load": [...]}``.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def main() -> None:
     ap.add_argument("--rates", default="200,500")
     ap.add_argument("--bauds", default="1000000")
     ap.add_argument("--variants", default="thread,thread-500us,process,process-500us")
+    ap.add_argument("--detector", choices=("blob", "marker"), default="blob")
     args = ap.parse_args()
     variants = args.variants.split(",")
     for v in variants:
@@ -70,6 +72,7 @@ def main() -> None:
                         Path(d),
                         detector_process=process,
                         switch_interval_us=switch_us,
+                        detector_kind=args.detector,
                     )
                     rows.setdefault((v, rate, baud), []).append(row)
                     brief = {k: row[k] for k in KEYS}

@@ -86,16 +86,17 @@ def _pct(data: list[float], p: float) -> float:
 
 
 def start_sim(
-    tmp: Path, tag: str, baud: int, *, wire_model: bool
+    tmp: Path, tag: str, baud: int, *, wire_model: bool, target: str = "disc"
 ) -> tuple[subprocess.Popen[str], Path, str]:
     """``foveate sim`` in its own process (bus on a pty link, frames over ZMQ ipc) under
-    ``tmp``; returns once it is ready, with its link and frame endpoint."""
+    ``tmp``, its camera showing ``target`` (``camera.target``); returns once it is ready,
+    with its link and frame endpoint."""
     link = tmp / f"bus-{tag}"
     frames = f"ipc://{tmp}/frames-{tag}"
     sim_cfg = tmp / f"sim-{tag}.toml"
     sim_cfg.write_text(
         f"[bus]\nbaudrate = {baud}\nwire_model = {str(wire_model).lower()}\n"
-        "[camera]\nfps = 60.0\n[sim]\ntrajectory = 'figure_eight'\n"
+        f"[camera]\nfps = 60.0\ntarget = '{target}'\n[sim]\ntrajectory = 'figure_eight'\n"
     )
     cmd = [sys.executable, "-m", "foveate.daemon", "sim", "--config", str(sim_cfg)]
     sim = subprocess.Popen(
@@ -118,6 +119,7 @@ def hardware_config(
     *,
     detector_process: bool = True,
     switch_interval_us: float | None = None,
+    detector_kind: str = "blob",
 ) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
@@ -126,13 +128,18 @@ def hardware_config(
         base,
         rig=dataclasses.replace(base.rig, simulated=False),
         bus=dataclasses.replace(base.bus, port=str(link), baudrate=baud, latency_ms=5.0),
-        camera=dataclasses.replace(base.camera, source=f"zmq+{frames}", fps=60.0),
+        camera=dataclasses.replace(
+            base.camera,
+            source=f"zmq+{frames}",
+            fps=60.0,
+            target="marker" if detector_kind == "marker" else base.camera.target,
+        ),
         loop=dataclasses.replace(
             base.loop,
             rate_hz=rate_hz,
             gil_switch_interval_us=switch_interval_us or base.loop.gil_switch_interval_us,
         ),
-        detector=dataclasses.replace(base.detector, process=detector_process),
+        detector=dataclasses.replace(base.detector, kind=detector_kind, process=detector_process),
         status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
         commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
         preview=dataclasses.replace(base.preview, endpoint=f"ipc://{tmp}/preview"),
@@ -147,13 +154,18 @@ def run_config(
     *,
     detector_process: bool = True,
     switch_interval_us: float | None = None,
+    detector_kind: str = "blob",
 ) -> dict[str, Any]:
-    """One run of one configuration (a row of the table); ``detector_process`` and
-    ``switch_interval_us`` override the config's ``detector.process`` and
-    ``loop.gil_switch_interval_us``."""
+    """One run of one configuration (a row of the table); ``detector_process``,
+    ``switch_interval_us`` and ``detector_kind`` override the config's
+    ``detector.process``, ``loop.gil_switch_interval_us`` and ``detector.kind`` (a
+    ``"marker"`` detector gets a marker to see)."""
     from foveate.daemon.app.service import Daemon
 
-    sim, link, frames = start_sim(tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True)
+    target = "marker" if detector_kind == "marker" else "disc"
+    sim, link, frames = start_sim(
+        tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True, target=target
+    )
     try:
         cfg = hardware_config(
             tmp,
@@ -163,6 +175,7 @@ def run_config(
             baud,
             detector_process=detector_process,
             switch_interval_us=switch_interval_us,
+            detector_kind=detector_kind,
         )
         daemon = Daemon(cfg)
         daemon.start()
@@ -238,6 +251,7 @@ def run_config(
         "detect_p99_ms": round(_pct(detect_s, 99) * 1e3, 2),  # hand-over to a process included
         "detector_process": detector_process,
         "gil_switch_interval_us": cfg.loop.gil_switch_interval_us,
+        "detector": detector_kind,
         "cpu_pct": {
             "daemon": round(100 * own / wall, 1),  # its detector process included
             "detector": round(100 * det_cpu / wall, 1),

@@ -22,6 +22,9 @@ released; the detector itself runs only in the child.
   counts them.
 - :meth:`ProcessDetector.close` stops the child and unlinks every segment; a segment a
   crashed daemon leaves behind is unlinked by ``multiprocessing``'s resource tracker.
+- As for any ``multiprocessing`` child, the program's main module must be importable
+  without side effects (``if __name__ == "__main__":``); ``foveate`` and
+  ``python -m foveate.daemon`` are.
 """
 
 from __future__ import annotations
