@@ -112,6 +112,21 @@ def test_ipc_frames_arrive_with_seq_and_time(
     _lockstep(pub, src, range(first, first + 20))
 
 
+def test_each_frame_is_stamped_on_arrival(
+    ipc_endpoint: str, closing: list[ZmqFramePublisher | ZmqFrameSource]
+) -> None:
+    pub, src = _pair(ipc_endpoint, closing)
+    seq = _sync(lambda s: pub.send(_frame(s)), src)
+    t_sent = time.monotonic()
+    assert pub.send(_frame(seq))
+    got = src.latest(TIMEOUT_S)
+    t_got = time.monotonic()
+    assert got is not None and got.seq == seq
+    t_arrival = src.arrival_s(seq)
+    assert t_arrival is not None and t_sent <= t_arrival <= t_got
+    assert src.arrival_s(seq + 1) is None  # not received
+
+
 @pytest.mark.parametrize("pub_binds", [True, False], ids=["pub-binds", "source-binds"])
 def test_tcp_frames_arrive_with_seq_and_time(
     closing: list[ZmqFramePublisher | ZmqFrameSource], pub_binds: bool
