@@ -107,20 +107,24 @@ def axis_configs(cfg: Config) -> list[AxisConfig]:
     ]
 
 
-def detector(cfg: Config, cam: Camera) -> Detector:
+def detector_params(cfg: Config) -> tuple[str, dict[str, Any]]:
+    """The detector's kind and constructor parameters (for ``make_detector``)."""
     d = cfg.detector
+    if d.kind == "blob":
+        return "blob", {
+            "hsv_low": d.hsv_low,
+            "hsv_high": d.hsv_high,
+            "min_area_px": d.min_area_px,
+            "max_area_px": d.max_area_px,
+            "min_circularity": d.min_circularity,
+        }
+    return "marker", {"dictionary": d.dictionary, "marker_id": d.marker_id}
+
+
+def detector(cfg: Config, cam: Camera) -> Detector:
+    kind, params = detector_params(cfg)
     try:
-        if d.kind == "blob":
-            return make_detector(
-                "blob",
-                cam,
-                hsv_low=d.hsv_low,
-                hsv_high=d.hsv_high,
-                min_area_px=d.min_area_px,
-                max_area_px=d.max_area_px,
-                min_circularity=d.min_circularity,
-            )
-        return make_detector("marker", cam, dictionary=d.dictionary, marker_id=d.marker_id)
+        return make_detector(kind, cam, **params)
     except ValueError as exc:
         raise ConfigError(f"detector.{getattr(exc, 'name', 'kind')}", str(exc)) from exc
 
@@ -128,10 +132,11 @@ def detector(cfg: Config, cam: Camera) -> Detector:
 def perception_detector(cfg: Config, cam: Camera, det: Detector, clock: Clock) -> Detector:
     """What perception runs: ``det`` itself on a simulated clock (in the loop thread, for
     determinism) or with ``detector.process = false``; else the same detector built in a
-    process of its own."""
+    process of its own (``det`` validated its parameters)."""
     if clock.simulated or not cfg.detector.process:
         return det
-    return ProcessDetector(functools.partial(detector, cfg, cam))
+    kind, params = detector_params(cfg)
+    return ProcessDetector(functools.partial(make_detector, kind, cam, **params))
 
 
 @dataclass
