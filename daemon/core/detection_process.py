@@ -113,7 +113,8 @@ class _Ring:
     def __init__(self, shape: tuple[int, ...], dtype: np.dtype[Any]) -> None:
         self.shape, self.dtype = shape, dtype
         self.slot_bytes = int(math.prod(shape)) * dtype.itemsize
-        self.segment = shared_memory.SharedMemory(create=True, size=self.slot_bytes * SLOTS)
+        size = max(1, self.slot_bytes * SLOTS)  # an empty image still needs a segment
+        self.segment = shared_memory.SharedMemory(create=True, size=size)
         self.next = 0
 
     def fits(self, image: np.ndarray) -> bool:
@@ -225,7 +226,7 @@ class ProcessDetector:
                 self.restarts += 1
                 self._spawn()
             assert self._conn is not None
-            image = np.ascontiguousarray(frame.image)
+            image = np.asarray(frame.image)  # copied into the slot whatever its strides
             if self._ring is None or not self._ring.fits(image):
                 if self._ring is not None:
                     self._retired.append(self._ring)  # the child may still map it

@@ -154,6 +154,14 @@ def test_a_factory_that_fails_is_reported_at_start() -> None:
     assert det.pid is None
 
 
+def test_any_layout_and_an_empty_image_reach_the_child(moody: ProcessDetector) -> None:
+    image = np.arange(64, dtype=np.uint8).reshape(8, 8)[:, ::2]  # not contiguous
+    obs = moody.detect(Frame(image=image, t_capture_s=1.0, seq=1))
+    assert obs is not None and obs.centroid_px[0] == image.sum() and obs.size_px == 32
+    obs = moody.detect(Frame(image=np.empty(0), t_capture_s=2.0, seq=5))
+    assert obs is not None and obs.size_px == 0
+
+
 def test_shared_memory_is_unlinked_on_a_new_shape_and_on_close(moody: ProcessDetector) -> None:
     moody.detect(numbers(1, 16))
     (first,) = moody.segments
