@@ -54,6 +54,9 @@ def main() -> None:
     ap.add_argument("--bauds", default="1000000")
     ap.add_argument("--variants", default="thread,thread-500us,process,process-500us")
     ap.add_argument("--detector", choices=("blob", "marker"), default="blob")
+    ap.add_argument(
+        "--fps", type=float, default=60.0, help="camera rate (below 60: a diagnostic only)"
+    )
     args = ap.parse_args()
     variants = args.variants.split(",")
     for v in variants:
@@ -73,6 +76,7 @@ def main() -> None:
                         detector_process=process,
                         switch_interval_us=switch_us,
                         detector_kind=args.detector,
+                        fps=args.fps,
                     )
                     rows.setdefault((v, rate, baud), []).append(row)
                     brief = {k: row[k] for k in KEYS}

@@ -86,7 +86,13 @@ def _pct(data: list[float], p: float) -> float:
 
 
 def start_sim(
-    tmp: Path, tag: str, baud: int, *, wire_model: bool, target: str = "disc"
+    tmp: Path,
+    tag: str,
+    baud: int,
+    *,
+    wire_model: bool,
+    target: str = "disc",
+    fps: float = 60.0,
 ) -> tuple[subprocess.Popen[str], Path, str]:
     """``foveate sim`` in its own process (bus on a pty link, frames over ZMQ ipc) under
     ``tmp``, its camera showing ``target`` (``camera.target``); returns once it is ready,
@@ -96,7 +102,7 @@ def start_sim(
     sim_cfg = tmp / f"sim-{tag}.toml"
     sim_cfg.write_text(
         f"[bus]\nbaudrate = {baud}\nwire_model = {str(wire_model).lower()}\n"
-        f"[camera]\nfps = 60.0\ntarget = '{target}'\n[sim]\ntrajectory = 'figure_eight'\n"
+        f"[camera]\nfps = {fps}\ntarget = '{target}'\n[sim]\ntrajectory = 'figure_eight'\n"
     )
     cmd = [sys.executable, "-m", "foveate.daemon", "sim", "--config", str(sim_cfg)]
     sim = subprocess.Popen(
@@ -120,6 +126,7 @@ def hardware_config(
     detector_process: bool = True,
     switch_interval_us: float | None = None,
     detector_kind: str = "blob",
+    fps: float = 60.0,
 ) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
@@ -131,7 +138,7 @@ def hardware_config(
         camera=dataclasses.replace(
             base.camera,
             source=f"zmq+{frames}",
-            fps=60.0,
+            fps=fps,
             target="marker" if detector_kind == "marker" else base.camera.target,
         ),
         loop=dataclasses.replace(
@@ -155,16 +162,17 @@ def run_config(
     detector_process: bool = True,
     switch_interval_us: float | None = None,
     detector_kind: str = "blob",
+    fps: float = 60.0,
 ) -> dict[str, Any]:
     """One run of one configuration (a row of the table); ``detector_process``,
     ``switch_interval_us`` and ``detector_kind`` override the config's
     ``detector.process``, ``loop.gil_switch_interval_us`` and ``detector.kind`` (a
-    ``"marker"`` detector gets a marker to see)."""
+    ``"marker"`` detector gets a marker to see); ``fps`` is the camera's rate."""
     from foveate.daemon.app.service import Daemon
 
     target = "marker" if detector_kind == "marker" else "disc"
     sim, link, frames = start_sim(
-        tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True, target=target
+        tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True, target=target, fps=fps
     )
     try:
         cfg = hardware_config(
@@ -176,6 +184,7 @@ def run_config(
             detector_process=detector_process,
             switch_interval_us=switch_interval_us,
             detector_kind=detector_kind,
+            fps=fps,
         )
         daemon = Daemon(cfg)
         daemon.start()
