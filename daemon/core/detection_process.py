@@ -12,6 +12,8 @@ released; the detector itself runs only in the child.
   first frame's shape and dtype and made again (a new segment) when they change. The
   caller (the perception thread) keeps only the newest frame, so one frame is in flight
   at a time and none waits in a queue.
+- The child's OpenCV uses one thread fewer than there are cores (:func:`cv_threads`),
+  so that the detector never occupies every core when the loop thread wakes.
 - The child is forked from a fork server (``multiprocessing`` ``forkserver``), started
   once per daemon process with the detectors imported, so starting a detector (or
   restarting one) costs milliseconds and no thread state of the daemon is copied.
@@ -33,6 +35,7 @@ import contextlib
 import logging
 import math
 import multiprocessing
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -40,6 +43,7 @@ from multiprocessing import shared_memory
 from multiprocessing.connection import Connection
 from typing import Any
 
+import cv2
 import numpy as np
 
 from foveate.control.errors import FoveateError
@@ -71,8 +75,15 @@ def _context() -> Any:
     return ctx
 
 
+def cv_threads() -> int:
+    """OpenCV's worker threads in the child: one core is always left to the loop (a
+    detector whose threads fill every core delays the loop's wake-up by milliseconds)."""
+    return max(1, (os.cpu_count() or 2) - 1)
+
+
 def _serve(conn: Connection, factory: Callable[[], Detector]) -> None:
     """The child: build the detector, then detect the frames named on ``conn``."""
+    cv2.setNumThreads(cv_threads())
     try:
         detector = factory()
     except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
