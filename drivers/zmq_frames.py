@@ -457,9 +457,10 @@ class ZmqFrameSource:
                         parts = sock.recv_multipart(flags=zmq.NOBLOCK)
                     except zmq.Again:
                         break
+                    t_received_s = time.monotonic()
                     checked = self._check(parts)
                     if checked is not None:
-                        newest, t_arrival_s = checked, time.monotonic()
+                        newest, t_arrival_s = checked, t_received_s
                         with self._cond:
                             self._received += 1
                 if newest is not None:
