@@ -132,11 +132,12 @@ def detector(cfg: Config, cam: Camera) -> Detector:
 def perception_detector(cfg: Config, cam: Camera, det: Detector, clock: Clock) -> Detector:
     """What perception runs: ``det`` itself on a simulated clock (in the loop thread, for
     determinism) or with ``detector.process = false``; else the same detector built in a
-    process of its own (``det`` validated its parameters)."""
+    process of its own (``det`` validated its parameters, and stands in if no process can
+    start)."""
     if clock.simulated or not cfg.detector.process:
         return det
     kind, params = detector_params(cfg)
-    return ProcessDetector(functools.partial(make_detector, kind, cam, **params))
+    return ProcessDetector(functools.partial(make_detector, kind, cam, **params), fallback=det)
 
 
 @dataclass

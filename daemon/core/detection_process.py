@@ -152,7 +152,9 @@ class ProcessDetector:
     """A detector run in a child process; see the module docstring.
 
     ``factory()`` builds the detector in the child: it must be picklable (a module-level
-    function, or a ``functools.partial`` of one with picklable arguments).
+    function, or a ``functools.partial`` of one with picklable arguments). ``fallback``
+    is what :class:`~foveate.daemon.core.perception.Perception` runs instead when the
+    child cannot start (say, a main module that cannot be imported again).
     """
 
     def __init__(
@@ -161,8 +163,11 @@ class ProcessDetector:
         *,
         detect_timeout_s: float = DETECT_TIMEOUT_S,
         start_timeout_s: float = START_TIMEOUT_S,
+        fallback: Detector | None = None,
     ) -> None:
         self.factory = factory
+        #: The same detector in the daemon's own process, for when no child can start.
+        self.fallback = fallback
         self.detect_timeout_s = detect_timeout_s
         self.start_timeout_s = start_timeout_s
         self.restarts = 0

@@ -28,7 +28,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from foveate.daemon.core.detection_process import ProcessDetector
+from foveate.daemon.core.detection_process import DetectorProcessError, ProcessDetector
 from foveate.drivers.interfaces import Detector, Frame, FrameSource, Observation
 
 log = logging.getLogger(__name__)
@@ -96,7 +96,13 @@ class Perception:
 
     def start(self) -> None:
         if isinstance(self.detector, ProcessDetector):
-            self.detector.start()
+            try:
+                self.detector.start()
+            except DetectorProcessError as exc:
+                if self.detector.fallback is None:
+                    raise
+                log.error("%s: detecting in the daemon's own process instead", exc)
+                self.detector = self.detector.fallback
         try:
             self.source.start()
         except BaseException:

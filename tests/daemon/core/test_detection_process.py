@@ -162,6 +162,18 @@ def test_any_layout_and_an_empty_image_reach_the_child(moody: ProcessDetector) -
     assert obs is not None and obs.size_px == 0
 
 
+def test_perception_falls_back_to_its_own_process_when_no_child_starts() -> None:
+    fallback = Moody()
+    p = Perception(
+        FakeFrameSource(), ProcessDetector(broken_factory, fallback=fallback), threaded=False
+    )
+    p.start()
+    assert p.detector is fallback
+    p.close()
+    with pytest.raises(DetectorProcessError, match="no such marker"):
+        Perception(FakeFrameSource(), ProcessDetector(broken_factory), threaded=False).start()
+
+
 def test_shared_memory_is_unlinked_on_a_new_shape_and_on_close(moody: ProcessDetector) -> None:
     moody.detect(numbers(1, 16))
     (first,) = moody.segments
