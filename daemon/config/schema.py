@@ -241,6 +241,11 @@ class DetectorSection:
         min=0,
         max=100,
     )
+    process: bool = key(
+        True,
+        "on the real clock, detect in a process of its own (frames in shared memory), so "
+        "that detection never holds the interpreter the loop thread needs",
+    )
 
 
 @dataclass(frozen=True)
@@ -248,6 +253,14 @@ class LoopSection:
     rate_hz: float = key(200.0, "servo loop rate", min=10, max=2000)
     sched_fifo_priority: int = key(
         0, "SCHED_FIFO priority for the loop thread (0 = normal scheduling)", min=0, max=99
+    )
+    gil_switch_interval_us: float = key(
+        500.0,
+        "while the daemon runs, the interpreter's switch interval (sys.setswitchinterval): "
+        "the longest a thread running Python keeps the loop thread waiting at its deadline "
+        "(CPython's own default: 5000)",
+        min=50,
+        max=100000,
     )
     stale_frame_periods: float = key(
         3.0, "a detection older than this many frame periods never drives motion", min=1, max=30
