@@ -354,6 +354,7 @@ class _Plant:
             f"[status]\nendpoint = 'tcp://127.0.0.1:{status_port}'\n{status_extra}"
             f"[commands]\nendpoint = 'ipc://{self.tmp}/commands'\n"
             "reply_timeout_s = 3.0\n"  # a resume may reboot a servo (0.5 s of boot)
+            "[preview]\nendpoint = 'tcp://127.0.0.1:*'\n"  # not the default port: may be taken
         )
         return subprocess.Popen(
             [self.python, "-m", "foveate.daemon", "run", "--config", str(cfg), "--quiet"],

@@ -82,6 +82,7 @@ class _Bench:
             f"[camera]\nsource = 'zmq+{self.plant.frames}'\n"
             f"[status]\nendpoint = 'tcp://127.0.0.1:{self.port}'\n"
             f"[commands]\nendpoint = '{self.commands}'\nreply_timeout_s = 3.0\n"
+            "[preview]\nendpoint = 'tcp://127.0.0.1:*'\n"
             f"[record]\ndir = '{self.rec}'\nframes = false\nmin_free_mb = 0\n{record}"
         )
         run = shlex.join([sys.executable, "-m", "foveate.daemon", "run", "--config", str(cfg)])

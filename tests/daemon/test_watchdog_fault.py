@@ -36,6 +36,7 @@ def test_watchdog_pings_keep_coming_in_fault() -> None:
             f"[camera]\nsource = 'zmq+{plant.frames}'\n"
             f"[status]\nendpoint = 'tcp://127.0.0.1:{port}'\n"
             f"[commands]\nendpoint = 'ipc://{tmp}/commands'\n"
+            "[preview]\nendpoint = 'tcp://127.0.0.1:*'\n"
         )
         env = dict(os.environ, NOTIFY_SOCKET=str(tmp / "notify"))
         env["WATCHDOG_USEC"] = str(int(WATCHDOG_S * 1e6))
