@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -189,7 +190,7 @@ def _config(
 ) -> Config:
     """The config of one run: the scenario's overrides on its base (or on ``rig_file``,
     whose own keys win over the scenario's, except :data:`BENCH_KEYS`)."""
-    root = Path(__file__).resolve().parents[1] / "config"
+    root = Path(__file__).resolve().parents[2] / "config"  # the repository's config/
     if rig_file is not None:
         cfg = config_mod.load(rig_file)
         fixed = file_keys(rig_file)
@@ -210,7 +211,7 @@ def _config(
     merged.setdefault("loop", {}).setdefault("command_lead_s", 0.0)
     # Reply timeouts are real time while the physics is simulated: be generous, so that a
     # busy machine does not turn into lost replies.
-    merged.setdefault("bus", {}).setdefault("latency_ms", 20.0)
+    merged.setdefault("bus", {}).setdefault("latency_ms", 200.0)
     for name, values in merged.items():
         cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **values)})
     if home:
@@ -241,6 +242,43 @@ class RunResult:
     bus_errors: int = 0
 
 
+#: How long the bench waits (real time) for the emulator to take in what the driver wrote.
+SETTLE_TIMEOUT_S = 2.0
+
+
+def settle_writes(rig: Any) -> None:
+    """Make a simulated run reproducible: simulated time moves on only once the emulator
+    has taken in every byte the driver wrote.
+
+    A command is a sync write, which has no reply: the loop does not wait for it, and the
+    emulator's transport thread would otherwise apply it before or after the loop advanced
+    the simulated clock, as the threads happen to be scheduled (on a loaded machine the
+    scores then vary by a few per cent from run to run).
+    """
+    sim, port, clock = rig.sim, rig.head.port, rig.clock
+    written, fed = [0], [0]
+    bus_feed, port_write, clock_sleep = sim.bus.feed, port.writePort, clock.sleep_until
+
+    def feed(data: bytes) -> Any:
+        try:
+            return bus_feed(data)
+        finally:
+            fed[0] += len(data)
+
+    def write_port(packet: Any) -> Any:
+        n = port_write(packet)
+        written[0] += len(packet)
+        return n
+
+    def sleep_until(t_s: float) -> None:
+        deadline = time.monotonic() + SETTLE_TIMEOUT_S
+        while fed[0] < written[0] and time.monotonic() < deadline:
+            time.sleep(0.0)
+        clock_sleep(t_s)
+
+    sim.bus.feed, port.writePort, clock.sleep_until = feed, write_port, sleep_until
+
+
 def run_once(cfg: Config, duration_s: float, record_path: Path | None = None) -> RunResult:
     """One simulated run; metrics from the ground truth. ``record_path``: record it (MCAP)."""
     from foveate.daemon.app.rig import build
@@ -251,6 +289,7 @@ def run_once(cfg: Config, duration_s: float, record_path: Path | None = None) ->
     rig = build(cfg)
     sim = rig.sim
     assert sim is not None, "the bench runs simulated rigs only"
+    settle_writes(rig)
     out = RunResult()
     kind = cfg.rig.kind
     state = {"saccade_start": None, "after_saccade": None}

@@ -71,3 +71,18 @@ def test_exact_saccades_land_within_a_pixel_where_the_decoupled_law_misses() -> 
     decoupled, _ = bench.score(short, "decoupled", 1)
     assert exact["saccade_residual_px"] is not None and exact["saccade_residual_px"] <= 1.0
     assert decoupled["saccade_residual_px"] > 20.0
+
+
+def test_a_simulated_run_is_reproducible_frame_by_frame() -> None:
+    """Same scenario, seed and controller: the same image error on every frame (the
+    emulator takes in each command before simulated time moves on)."""
+    scen = bench.SCENARIOS["figure-eight"]
+    cfg = bench._config(scen, {}, "exact", 5)
+    a, b = bench.run_once(cfg, 0.8), bench.run_once(cfg, 0.8)
+    assert len(a.errors_px) > 30
+    assert a.errors_px == b.errors_px
+
+
+def test_the_omni_scenario_finds_its_rig_file() -> None:
+    cfg = bench._config(bench.SCENARIOS["omni-rotation"], {}, "exact", 1)
+    assert cfg.rig.kind == "omni" and cfg.rig.simulated
