@@ -17,6 +17,7 @@ command (pursuit); the loop clamps and sends it.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -73,11 +74,16 @@ class Controller:
 
     def correction(self, goal: FloatArray, q: FloatArray) -> FloatArray:
         """Position correction toward ``goal``, zero inside the deadband."""
-        err = goal - q
-        if max(abs(float(e)) for e in err) < self.deadband_rad:
-            return np.zeros_like(q)
-        out: FloatArray = self.k * err
-        return out
+        return np.array(self._correction(goal.tolist(), q.tolist()))
+
+    def _correction(self, goal: list[float], q: list[float]) -> list[float]:
+        """:meth:`correction` on Python floats (the loop's per-tick path: numpy on two
+        elements costs several times more)."""
+        err = [g - x for g, x in zip(goal, q, strict=True)]
+        if max(map(abs, err)) < self.deadband_rad:
+            return [0.0] * len(err)
+        k = self.k
+        return [k * e for e in err]
 
     def reset(self) -> None:
         """Forget internal state (integrators, filters)."""
@@ -94,7 +100,7 @@ class Controller:
         goal = self.goal(inp)
         if goal is None:
             return None
-        return max(abs(float(g) - float(q)) for g, q in zip(goal, inp.q, strict=True))
+        return max(abs(g - q) for g, q in zip(goal.tolist(), inp.q.tolist(), strict=True))
 
     def goal(self, inp: TickInput) -> FloatArray | None:
         """The pose that would put the target at the desired point.
@@ -105,12 +111,13 @@ class Controller:
         cached = self._goal_for
         if cached is not None and cached[0] is inp:
             return cached[1]
-        goal = None if inp.estimate is None else self._compute_goal(inp)
+        goal = self._compute_goal(inp)
         self._goal_for = (inp, goal)
         return goal
 
     def _compute_goal(self, inp: TickInput) -> FloatArray | None:
-        assert inp.estimate is not None
+        if inp.estimate is None:
+            return None
         return self.kin.pose_for(inp.estimate.omega, inp.q, inp.x_d)
 
     def saccade(self, inp: TickInput) -> FloatArray | None:
@@ -132,8 +139,9 @@ class ExactController(Controller):
         goal = self.goal(inp)
         if est is None or goal is None:
             return np.zeros_like(inp.q)
-        ff = self.kin.pursuit(est.omega, est.omega_dot, goal)
-        return ff + self.correction(goal, inp.q)
+        ff = self.kin.pursuit(est.omega, est.omega_dot, goal).tolist()
+        corr = self._correction(goal.tolist(), inp.q.tolist())
+        return np.array([f + c for f, c in zip(ff, corr, strict=True)])
 
 
 class OracleController(ExactController):
@@ -167,7 +175,7 @@ class DecoupledController(Controller):
 
     name = "decoupled"
 
-    def goal(self, inp: TickInput) -> FloatArray | None:
+    def _compute_goal(self, inp: TickInput) -> FloatArray | None:
         if inp.x is None or inp.q_at_x is None:
             return None
         return inp.q_at_x + self.kin.decoupled_error(inp.x, inp.x_d, inp.q_at_x)
@@ -175,12 +183,19 @@ class DecoupledController(Controller):
     def pursuit(self, inp: TickInput) -> FloatArray:
         if inp.x is None or inp.q_at_x is None:
             return np.zeros_like(inp.q)
-        goal = inp.q_at_x + self.kin.decoupled_error(inp.x, inp.x_d, inp.q_at_x)
+        goal = self.goal(inp)
+        assert goal is not None
+        corr = self._correction(goal.tolist(), inp.q.tolist())
+        if inp.x_dot is None or inp.q_dot_at_x is None:
+            return np.array(corr)
         # Eq. 56: the target's world rate ≈ camera rate + (ẋ / cos α_t, -ẏ).
-        ff = np.zeros_like(inp.q)
-        if inp.x_dot is not None and inp.q_dot_at_x is not None:
-            ff = self.kin.decoupled_rate(inp.x_dot, inp.q_at_x) + inp.q_dot_at_x
-        return ff + self.correction(goal, inp.q)
+        rate = self.kin.decoupled_rate(inp.x_dot, inp.q_at_x).tolist()
+        return np.array(
+            [
+                r + w + c
+                for r, w, c in zip(rate, inp.q_dot_at_x.tolist(), corr, strict=True)
+            ]
+        )
 
 
 class PixelPidController(Controller):
@@ -233,7 +248,7 @@ class PixelPidController(Controller):
 
     def angular_error(self, inp: TickInput) -> float | None:
         e = self._error(inp)
-        return None if e is None else float(np.max(np.abs(np.arctan(e))))
+        return None if e is None else max(abs(math.atan(v)) for v in e.tolist())
 
     def goal(self, inp: TickInput) -> FloatArray | None:
         return None
