@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from foveate.control.cameras import CameraModel, Catadioptric, Perspective
-from foveate.control.estimators import ConstantVelocityKalman
+from foveate.control.estimators import make_estimator, process_psd
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
 from foveate.control.mount import CameraMount, MountError, RangeSource, SizeRange
 from foveate.control.types import FloatArray
@@ -166,12 +166,18 @@ class Rig:
         """
         d = derive(cfg, self.camera)
         controller = controller_for(cfg.tracking.controller, cfg, self.kinematics, d, self.truth)
+        old = self.config.estimator
         self.config = cfg
         self.controller = self.loop.controller = controller
         self.behaviour.cfg = behaviour_config(cfg, controller.saccades)
         self.desired_px = d.desired_px
         self.loop.x_d = d.x_d
-        self.loop.kf.q = cfg.estimator.accel_psd
+        e = cfg.estimator
+        if (e.model, e.jerk_psd) != (old.model, old.jerk_psd):  # a new filter, started afresh
+            self.loop.kf = make_estimator(
+                e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+            )
+        self.loop.kf.q = process_psd(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd)
         self.loop.kf.r = d.meas_sigma_rad
         if d.range_source is RangeSource.CONFIG:
             self.kinematics.range_m = d.range_m
@@ -492,8 +498,9 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
     events: list[Event] = []
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
-    estimator = ConstantVelocityKalman(
-        accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad
+    e = cfg.estimator
+    estimator = make_estimator(
+        e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
     )
     perception = Perception(source, det, threaded=not clock.simulated)
     settings = loop_settings(cfg, d)

@@ -24,6 +24,7 @@ from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 from foveate.control.cameras import CameraModel
 from foveate.control.errors import FoveateError
+from foveate.control.estimators import MotionModel
 from foveate.control.kinematics import RigKind
 from foveate.daemon.core.behaviour import LostAction
 from foveate.daemon.core.controllers import ControllerKind
@@ -150,11 +151,13 @@ class AxisSection:
     gear_ratio: float = key(1.0, "servo revolutions per joint revolution", min=0.01, max=100)
     home_deg: float = key(0.0, "home position of the joint", min=-180, max=180)
     velocity_feedforward_gain: int = key(
-        1100,
-        "Feedforward 1st Gain written at start-up (Protocol 2.0; -1 leaves the servo's): the "
-        "position loop's velocity feedforward, which removes the lag of its P term at speed; "
-        "on the emulator 4*885/(0.652*no-load speed in rad/s) cancels it (XM430-W350 at 12 V: "
-        "1127), not yet checked on a real servo",
+        -1,
+        "Feedforward 1st Gain written at start-up (Protocol 2.0; -1 leaves the servo's own): "
+        "the position loop's velocity feedforward, which removes the lag of its P term at "
+        "speed. On the emulator 4*885/(0.652*no-load speed in rad/s) cancels it (XM430-W350 "
+        "at 12 V: 1127; the simulated configs set 1100, and without it every controller "
+        "tracks ~5x worse there); not checked on a real servo, so a hardware config sets it "
+        "only once measured on its servos (docs/controllers.md)",
         min=-1,
         max=16383,
     )
@@ -282,7 +285,7 @@ class TrackingSection:
         min=0.01,
         max=5,
     )
-    pursuit_position_gain: float = key(48.0, "pursuit position correction, 1/s", min=0, max=200)
+    pursuit_position_gain: float = key(96.0, "pursuit position correction, 1/s", min=0, max=200)
     decoupled_position_gain: float = key(
         8.0, "the same for the decoupled controller (tuned on its own)", min=0, max=200
     )
@@ -307,7 +310,23 @@ class TrackingSection:
 
 @dataclass(frozen=True)
 class EstimatorSection:
-    accel_psd: float = key(20.0, "Kalman acceleration noise density, rad^2/s^3", min=1e-6, max=1e6)
+    model: MotionModel = key(
+        MotionModel.IMM,
+        "the target's motion model: constant velocity, constant acceleration, or both "
+        "interacting (imm); tuned in docs/controllers.md",
+    )
+    accel_psd: float = key(
+        5.0,
+        "Kalman acceleration noise density (constant_velocity, imm), rad^2/s^3",
+        min=1e-6,
+        max=1e6,
+    )
+    jerk_psd: float = key(
+        100.0,
+        "Kalman jerk noise density (constant_acceleration, imm), rad^2/s^5",
+        min=1e-6,
+        max=1e9,
+    )
     meas_sigma_px: float = key(0.5, "detection noise, pixels", min=1e-3, max=100)
 
 

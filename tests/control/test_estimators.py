@@ -7,7 +7,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from foveate.control.estimators import ConstantVelocityKalman
+from foveate.control.estimators import (
+    ConstantAccelerationKalman,
+    ConstantVelocityKalman,
+    Estimate,
+    InteractingMultipleModelKalman,
+    MotionModel,
+    make_estimator,
+)
 
 
 def _track(kf: ConstantVelocityKalman, omega0, rate, sigma, n=400, dt=1 / 60, seed=0):
@@ -133,3 +140,162 @@ def test_the_per_axis_filter_is_the_textbook_four_state_filter() -> None:
             np.testing.assert_allclose(kf.x, x, rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(kf.P, P, rtol=1e-9, atol=1e-15)
     assert accepted == len(ts) - 1
+
+
+def _textbook_ca_axis(zs, ts, q, r, p_rate, p_accel):
+    """One axis of the constant-acceleration filter in matrix form; Q integrated from its
+    definition ``∫ e^{Aτ} G q Gᵀ e^{Aᵀτ} dτ`` (white jerk into the third state)."""
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    G = np.array([[0.0], [0.0], [1.0]])
+
+    def phi(t):  # e^{At}: A is nilpotent
+        return np.eye(3) + A * t + A @ A * t * t / 2.0
+
+    def Q(dt):  # the integrand is a polynomial of degree 4: Gauss-Legendre is exact
+        nodes, weights = np.polynomial.legendre.leggauss(4)
+        taus = 0.5 * dt * (nodes + 1.0)
+        return (
+            sum(w * phi(u) @ G @ G.T @ phi(u).T for u, w in zip(taus, weights, strict=True))
+            * q
+            * dt
+            / 2
+        )
+
+    x = np.array([zs[0], 0.0, 0.0])
+    P = np.diag([r * r, p_rate**2, p_accel**2])
+    H = np.array([[1.0, 0.0, 0.0]])
+    out = [(x.copy(), P.copy())]
+    for z, t0, t1 in zip(zs[1:], ts[:-1], ts[1:], strict=True):
+        F = phi(t1 - t0)
+        x, P = F @ x, F @ P @ F.T + Q(t1 - t0)
+        S = float((H @ P @ H.T)[0, 0]) + r * r
+        K = P @ H.T / S
+        x = x + (K * (z - x[0])).ravel()
+        P = (np.eye(3) - K @ H) @ P
+        out.append((x.copy(), P.copy()))
+    return out
+
+
+def test_the_constant_acceleration_filter_is_the_textbook_filter() -> None:
+    rng = np.random.default_rng(3)
+    q, r, p_rate, p_accel = 500.0, 1e-3, 1.0, 5.0
+    ts = np.cumsum(rng.uniform(0.01, 0.03, 120))
+    truth = np.stack([0.3 * np.sin(1.3 * ts), 0.2 * np.cos(0.7 * ts)], axis=-1)
+    zs = truth + rng.normal(0, r, truth.shape)
+    kf = ConstantAccelerationKalman(
+        jerk_psd=q, meas_sigma_rad=r, init_rate_sigma_rad_s=p_rate, init_accel_sigma_rad_s2=p_accel
+    )
+    for axis in (0, 1):
+        ref = _textbook_ca_axis(zs[:, axis], ts, q, r, p_rate, p_accel)
+        kf.t_s = None
+        for z, t, (x, P) in zip(zs, ts, ref, strict=True):
+            assert kf.update(z, t)
+            got_x, got_P = kf.axis(axis)
+            np.testing.assert_allclose(got_x, x, rtol=1e-6, atol=1e-9)
+            np.testing.assert_allclose(got_P, P, rtol=1e-5, atol=1e-12)
+
+
+def test_constant_acceleration_has_no_lag_where_constant_velocity_lags() -> None:
+    """A target accelerating uniformly: the constant-acceleration model predicts it without
+    bias; the constant-velocity one trails (its rate lags by about a·τ)."""
+    accel = np.array([2.0, -1.0])  # rad/s²
+    cv = ConstantVelocityKalman(accel_psd=20.0, meas_sigma_rad=1e-4)
+    ca = ConstantAccelerationKalman(jerk_psd=400.0, meas_sigma_rad=1e-4)
+    dt = 1 / 60
+    for k in range(120):
+        t = k * dt
+        z = 0.5 * accel * t * t
+        cv.update(z, t)
+        ca.update(z, t)
+    t_end = 119 * dt + 0.03
+    want = 0.5 * accel * t_end**2
+    assert np.allclose(ca.predict(t_end).omega, want, atol=1e-5)
+    assert np.allclose(ca.predict(t_end).omega_dot, accel * t_end, atol=1e-3)
+    assert np.max(np.abs(cv.predict(t_end).omega_dot - accel * t_end)) > 0.05
+
+
+def test_make_estimator_builds_each_model() -> None:
+    cv = make_estimator("constant_velocity", accel_psd=7.0, jerk_psd=9.0, meas_sigma_rad=1e-3)
+    ca = make_estimator(
+        MotionModel.CONSTANT_ACCELERATION, accel_psd=7.0, jerk_psd=9.0, meas_sigma_rad=1e-3
+    )
+    assert isinstance(cv, ConstantVelocityKalman) and cv.q == 7.0
+    assert isinstance(ca, ConstantAccelerationKalman) and ca.q == 9.0
+    imm = make_estimator("imm", accel_psd=7.0, jerk_psd=9.0, meas_sigma_rad=1e-3)
+    assert isinstance(imm, InteractingMultipleModelKalman)
+    assert (imm.q, imm.q_jerk) == (7.0, 9.0)
+    with pytest.raises(ValueError):
+        make_estimator("singer", accel_psd=1.0, jerk_psd=1.0, meas_sigma_rad=1e-3)
+    with pytest.raises(ValueError, match="jerk_psd"):
+        ConstantAccelerationKalman(jerk_psd=0.0)
+
+
+def test_estimate_covariance_is_built_on_demand_and_read_only() -> None:
+    kf = ConstantVelocityKalman()
+    kf.update([0.1, 0.2], 0.0)
+    est = kf.predict(0.01)
+    assert est.cov.shape == (4, 4) and est.cov is est.cov  # built once
+    np.testing.assert_allclose(est.cov, kf.predict(0.01).cov)
+    with pytest.raises(AttributeError):
+        est.t_s = 1.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        Estimate(0.0, np.zeros(2), np.zeros(2))
+
+
+def test_constant_acceleration_state_round_trips_through_x_and_p() -> None:
+    kf = ConstantAccelerationKalman()
+    for k in range(30):
+        kf.update([0.01 * k * k / 100, -0.02 * k / 10], k / 60)
+    other = ConstantAccelerationKalman()
+    other.update([0.0, 0.0], 0.0)
+    other.x, other.P, other.t_s = kf.x, kf.P, kf.t_s
+    assert kf.x.shape == (6,) and kf.P.shape == (6, 6)
+    np.testing.assert_array_equal(other.predict(1.0).omega, kf.predict(1.0).omega)
+    np.testing.assert_array_equal(other.P, kf.P)
+    assert np.all(np.linalg.eigvalsh(kf.P) > 0)
+
+
+def test_imm_follows_an_accelerating_target_with_the_acceleration_model() -> None:
+    """A target accelerating uniformly: only the constant-acceleration model explains it
+    (the constant-velocity one trails); the IMM gives it the weight and predicts it
+    without the lag."""
+    accel = np.array([2.0, -1.0])
+    imm = InteractingMultipleModelKalman(accel_psd=5.0, jerk_psd=100.0, meas_sigma_rad=1e-4)
+    cv = ConstantVelocityKalman(accel_psd=5.0, meas_sigma_rad=1e-4)
+    dt = 1 / 60
+    for k in range(120):
+        z = 0.5 * accel * (k * dt) ** 2
+        imm.update(z, k * dt)
+        cv.update(z, k * dt)
+    t_end = 119 * dt + 0.03
+    for mu_cv, mu_ca in imm.model_probabilities:
+        assert mu_ca > 0.9 and abs(mu_cv + mu_ca - 1.0) < 1e-12
+    want = accel * t_end
+    err_imm = np.max(np.abs(imm.predict(t_end).omega_dot - want))
+    err_cv = np.max(np.abs(cv.predict(t_end).omega_dot - want))
+    assert err_imm < 0.01 < err_cv
+
+
+def test_imm_prefers_constant_velocity_for_a_target_at_rest() -> None:
+    """A still target: both models explain it, the tighter one (constant velocity at low
+    acceleration noise) wins, and the probabilities stay a distribution."""
+    imm = InteractingMultipleModelKalman(accel_psd=0.01, jerk_psd=1e4, meas_sigma_rad=1e-3)
+    rng = np.random.default_rng(2)
+    for k in range(300):
+        imm.update(np.array([0.2, -0.1]) + rng.normal(0, 1e-3, 2), k / 60)
+    for mu_cv, mu_ca in imm.model_probabilities:
+        assert mu_cv > 0.5 and abs(mu_cv + mu_ca - 1.0) < 1e-12
+    est = imm.predict(300 / 60)
+    assert np.allclose(est.omega, [0.2, -0.1], atol=3e-3)
+    assert np.all(np.linalg.eigvalsh(imm.P) > 0)
+
+
+def test_imm_gates_outliers_and_reacquires() -> None:
+    imm = InteractingMultipleModelKalman(meas_sigma_rad=1e-3)
+    for k in range(100):
+        imm.update([0.0, 0.0], k / 60)
+    t = 99 / 60
+    assert not imm.update([0.5, 0.5], t + 0.01)
+    assert not imm.update([0.5, 0.5], t + 0.02)
+    assert imm.update([0.5, 0.5], t + 0.03)
+    assert np.allclose(imm.predict(t + 0.03).omega, [0.5, 0.5])
