@@ -11,7 +11,9 @@ good as this plant allows — found on scenarios it is **not** judged on. The pr
 3. The best set becomes the defaults of ``tracking.pid_kp/ki/kd`` (``daemon/config/schema.py``);
    the table printed here is copied to ``docs/controllers.md``.
 
-Run: ``python benchmarks/tune_pixel_pid.py [--duration S]``. Last line: one JSON object
+Run: ``python benchmarks/tune_pixel_pid.py [--duration S] [--kp 16,32,48 --ki ... --kd ...]
+[--jobs N]`` (the grids default to the full one; each simulation is deterministic, so
+parallel runs give the same scores). Last line: one JSON object
 with the best gains and their score.
 """
 
@@ -23,11 +25,13 @@ import itertools
 import json
 import math
 import sys
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from foveate.control.kinematics import RigKind
 from foveate.daemon.app.rig import build
+from foveate.daemon.bench.scoreboard import settle_writes
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.io.reporter import image_error_px
 
@@ -53,6 +57,9 @@ def score(kp: float, ki: float, kd: float, duration_s: float) -> float:
         cfg = dataclasses.replace(
             base,
             sim=dataclasses.replace(base.sim, realtime=False, **scen),
+            # reply timeouts are real time: generous, for a loaded machine (beyond the
+            # key's range, which allows for a USB adapter)
+            bus=dataclasses.replace(base.bus, latency_ms=500.0),
             tracking=dataclasses.replace(
                 base.tracking, controller="pixel-pid", pid_kp=kp, pid_ki=ki, pid_kd=kd
             ),
@@ -61,6 +68,7 @@ def score(kp: float, ki: float, kd: float, duration_s: float) -> float:
             rig = build(cfg)
         except ConnectionError:  # the emulator lost a reply at set-up on a busy machine
             rig = build(cfg)
+        settle_writes(rig)  # reproducible, as the scoreboard's runs
         errs: list[float] = []
         lost = [0]
 
@@ -82,14 +90,29 @@ def score(kp: float, ki: float, kd: float, duration_s: float) -> float:
     return float(np.mean(rms))
 
 
+def _score(point: tuple[float, float, float, float]) -> float:
+    kp, ki, kd, duration_s = point
+    return score(kp, ki, kd, duration_s)
+
+
+def _floats(text: str | None, default: tuple[float, ...]) -> tuple[float, ...]:
+    return default if text is None else tuple(float(v) for v in text.split(","))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=4.0)
+    ap.add_argument("--kp", help="comma-separated grid (default: the full grid)")
+    ap.add_argument("--ki")
+    ap.add_argument("--kd")
+    ap.add_argument("--jobs", type=int, default=1, help="simulations in parallel")
     args = ap.parse_args()
+    grid = list(itertools.product(_floats(args.kp, KP), _floats(args.ki, KI), _floats(args.kd, KD)))
+    with ProcessPoolExecutor(args.jobs) as pool:
+        scores = list(pool.map(_score, [(*g, args.duration) for g in grid]))
     results = []
     print(f"{'kp':>6} {'ki':>6} {'kd':>6} {'rms px':>9}")
-    for kp, ki, kd in itertools.product(KP, KI, KD):
-        s = score(kp, ki, kd, args.duration)
+    for (kp, ki, kd), s in zip(grid, scores, strict=True):
         results.append((s, kp, ki, kd))
         print(f"{kp:6.2f} {ki:6.2f} {kd:6.2f} {s:9.3f}", flush=True)
     best = min(results)

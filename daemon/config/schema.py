@@ -287,7 +287,7 @@ class TrackingSection:
     )
     pursuit_position_gain: float = key(96.0, "pursuit position correction, 1/s", min=0, max=200)
     decoupled_position_gain: float = key(
-        8.0, "the same for the decoupled controller (tuned on its own)", min=0, max=200
+        32.0, "the same for the decoupled controller (tuned on its own)", min=0, max=200
     )
     deadband_px: float = key(0.3, "errors below this are not corrected", min=0, max=50)
     lost_after_s: float = key(0.15, "no detection for this long: LOST", min=0.01, max=10)
@@ -295,10 +295,10 @@ class TrackingSection:
     lost_action: LostAction = key(LostAction.HOME, "LOST after the timeout")
     lost_timeout_s: float = key(2.0, "LOST: hold this long before lost_action", min=0, max=600)
     pid_kp: float = key(
-        48.0, "pixel-pid: proportional gain, (rad/s) per normalized unit", min=0, max=1000
+        64.0, "pixel-pid: proportional gain, (rad/s) per normalized unit", min=0, max=1000
     )
     pid_ki: float = key(4.8, "pixel-pid: integral gain, per second", min=0, max=1000)
-    pid_kd: float = key(0.167, "pixel-pid: derivative gain, seconds", min=0, max=1000)
+    pid_kd: float = key(0.333, "pixel-pid: derivative gain, seconds", min=0, max=1000)
     target_distance_m: float = key(
         0.0,
         "the target's fixed distance from the axes' intersection, for the parallax of an "

@@ -191,10 +191,7 @@ class DecoupledController(Controller):
         # Eq. 56: the target's world rate ≈ camera rate + (ẋ / cos α_t, -ẏ).
         rate = self.kin.decoupled_rate(inp.x_dot, inp.q_at_x).tolist()
         return np.array(
-            [
-                r + w + c
-                for r, w, c in zip(rate, inp.q_dot_at_x.tolist(), corr, strict=True)
-            ]
+            [r + w + c for r, w, c in zip(rate, inp.q_dot_at_x.tolist(), corr, strict=True)]
         )
 
 
@@ -301,7 +298,7 @@ def make_controller(
     *,
     position_gain: float,
     deadband_rad: float = 0.0,
-    pid: tuple[float, float, float] = (48.0, 4.8, 0.167),
+    pid: tuple[float, float, float] = (64.0, 4.8, 0.333),
     truth: Truth | None = None,
     decoupled_gain: float | None = None,
 ) -> Controller:
