@@ -16,6 +16,11 @@ Run: ``python benchmarks/tune_pursuit.py --controller exact --set tracking.pursu
 --set estimator.accel_psd=10`` (``--set`` repeatable; several values separated by ``|``
 give a grid). ``--jobs N`` runs N simulations in parallel (each is deterministic). Last
 line: one JSON object with every grid point's mean rms and per-scenario rms.
+
+Diagnostics (``DIAG`` in the environment, for finding where an error comes from; not
+settings): ``truepose`` gives the loop the servos' true pose at each frame's exposure
+instead of the encoder readings, ``truemeas`` feeds the filter the target's true world
+angles, ``ca:JERK_PSD`` and ``imm:ACCEL_PSD,JERK_PSD`` swap in another motion model.
 """
 
 from __future__ import annotations
