@@ -255,9 +255,16 @@ class ConstantAccelerationKalman(ConstantVelocityKalman):
     filter is its special case (no acceleration state); this one keeps its interface
     (``update``, ``predict``, ``reset``, gating, ``q``/``r``), so the loop takes either.
     The prediction uses the acceleration (``Ω(t) = Ω + Ω̇ Δt + ½ Ω̈ Δt²``) and its
-    ``Estimate`` carries the rate at ``t``. :attr:`x` and :attr:`P` are the six-state
-    ``(φ, ψ, φ̇, ψ̇, φ̈, ψ̈)`` and its covariance.
+    ``Estimate`` carries the rate at ``t``. A prediction further than
+    :attr:`accel_horizon_s` past the last measurement (a target hidden, coasting) applies
+    the acceleration for that long only and then keeps the rate: a quadratic extrapolated
+    over a half-second occlusion lands far from where a target reappears. :attr:`x` and
+    :attr:`P` are the six-state ``(φ, ψ, φ̇, ψ̇, φ̈, ψ̈)`` and its covariance.
     """
+
+    #: How long past the last measurement a prediction applies the acceleration, s
+    #: (longer than the loop's horizon at 30 fps: latency + a frame period ≈ 55 ms).
+    accel_horizon_s = 0.1
 
     def __init__(
         self,
@@ -367,7 +374,12 @@ class ConstantAccelerationKalman(ConstantVelocityKalman):
         """The state predicted to ``t_s`` (the filter itself is not changed)."""
         if self.t_s is None:
             raise RuntimeError("the filter has no measurement yet")
-        states, covs = self._propagate_axes(t_s - self.t_s)
+        dt = t_s - self.t_s
+        states, covs = self._propagate_axes(dt)
+        if dt > self.accel_horizon_s:  # coasting: the acceleration acts for the horizon only
+            held, _ = self._propagate_axes(self.accel_horizon_s)
+            rest = dt - self.accel_horizon_s
+            states = [(a + rest * v, v, c) for a, v, c in held]
         blocks = [(c[0], c[1], c[3]) for c in covs]
         return Estimate(
             float(t_s),

@@ -299,3 +299,18 @@ def test_imm_gates_outliers_and_reacquires() -> None:
     assert not imm.update([0.5, 0.5], t + 0.02)
     assert imm.update([0.5, 0.5], t + 0.03)
     assert np.allclose(imm.predict(t + 0.03).omega, [0.5, 0.5])
+
+
+def test_a_coasting_prediction_keeps_the_rate_after_the_acceleration_horizon() -> None:
+    accel = np.array([2.0, -1.0])
+    for kf in (
+        ConstantAccelerationKalman(jerk_psd=100.0, meas_sigma_rad=1e-4),
+        InteractingMultipleModelKalman(accel_psd=5.0, jerk_psd=100.0, meas_sigma_rad=1e-4),
+    ):
+        for k in range(120):
+            kf.update(0.5 * accel * (k / 60) ** 2, k / 60)
+        t0, h = kf.t_s, kf.accel_horizon_s
+        near, at_h, far = kf.predict(t0 + 0.05), kf.predict(t0 + h), kf.predict(t0 + 0.5)
+        assert np.allclose(near.omega, 0.5 * accel * (t0 + 0.05) ** 2, atol=1e-4)
+        np.testing.assert_allclose(far.omega, at_h.omega + (0.5 - h) * at_h.omega_dot)
+        assert far.cov[0, 0] > at_h.cov[0, 0]
