@@ -211,7 +211,7 @@ def _config(
     merged.setdefault("loop", {}).setdefault("command_lead_s", 0.0)
     # Reply timeouts are real time while the physics is simulated: be generous, so that a
     # busy machine does not turn into lost replies.
-    merged.setdefault("bus", {}).setdefault("latency_ms", 200.0)
+    merged.setdefault("bus", {}).setdefault("latency_ms", 50.0)
     for name, values in merged.items():
         cfg = dataclasses.replace(cfg, **{name: dataclasses.replace(getattr(cfg, name), **values)})
     if home:
