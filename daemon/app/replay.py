@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from foveate.control.errors import FoveateError
-from foveate.control.estimators import ConstantVelocityKalman
+from foveate.control.estimators import ConstantVelocityKalman, make_estimator
 from foveate.control.types import FloatArray
 from foveate.daemon.app.rig import (
     axis_configs,
@@ -354,7 +354,10 @@ def replay(
     kin = kinematics_for(cfg, cam, d)
     ctrl = controller_for(name, cfg, kin, d, None)
     behaviour = Behaviour(behaviour_config(cfg, ctrl.saccades))
-    kf = ConstantVelocityKalman(accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad)
+    e = cfg.estimator
+    kf = make_estimator(
+        e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+    )
     head = ReplayHead(axis_configs(cfg), cfg.bus.pursuit_lead_s)
     frames = ReplayFrames()
     recorded_det = RecordedDetector()
@@ -390,7 +393,7 @@ def replay(
     def make_controller(c: str) -> Any:
         return controller_for(c, cfg, kin, d, None)
 
-    probe = ConstantVelocityKalman(accel_psd=kf.q, meas_sigma_rad=kf.r)
+    probe = make_estimator(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=kf.r)
     t_wall = time.perf_counter()
     for tick in rec.ticks:
         clock.set(max(clock.now_s(), float(tick["t_s"])))
