@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from foveate.control.errors import FoveateError
-from foveate.control.estimators import ConstantVelocityKalman
+from foveate.control.estimators import ConstantVelocityKalman, make_estimator
 from foveate.control.types import FloatArray
 from foveate.daemon.app.rig import (
     apply_live,
@@ -390,7 +390,10 @@ def replay(
     kin = kinematics_for(cfg, cam, d)
     ctrl = controller_for(name, cfg, kin, d, None)
     behaviour = Behaviour(behaviour_config(cfg, ctrl.saccades))
-    kf = ConstantVelocityKalman(accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad)
+    e = cfg.estimator
+    kf = make_estimator(
+        e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+    )
     head = ReplayHead(axis_configs(cfg), cfg.bus.pursuit_lead_s)
     frames = ReplayFrames()
     recorded_det = RecordedDetector()
@@ -430,10 +433,10 @@ def replay(
 
     def reload(config: dict[str, Any]) -> None:
         new = replay_config(rec, sets or {}, controller, recorded=config)
-        _ctrl, new_d = apply_live(new, cam, loop, behaviour, None)
+        _ctrl, new_d = apply_live(new, cam, loop, behaviour, None, previous=live[-1][0])
         live.append((new, new_d))
 
-    probe = ConstantVelocityKalman(accel_psd=kf.q, meas_sigma_rad=kf.r)
+    probe = make_estimator(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=kf.r)
     t_wall = time.perf_counter()
     for tick in rec.ticks:
         clock.set(max(clock.now_s(), float(tick["t_s"])))

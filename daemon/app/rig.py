@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from foveate.control.cameras import CameraModel, Catadioptric, Perspective
-from foveate.control.estimators import ConstantVelocityKalman
+from foveate.control.estimators import make_estimator, process_psd
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
 from foveate.control.mount import CameraMount, MountError, RangeSource, SizeRange
 from foveate.control.types import FloatArray
@@ -181,7 +181,9 @@ class Rig:
 
         The values derived from them come from :func:`derive`, as at start-up.
         """
-        controller, d = apply_live(cfg, self.camera, self.loop, self.behaviour, self.truth)
+        controller, d = apply_live(
+            cfg, self.camera, self.loop, self.behaviour, self.truth, previous=self.config
+        )
         self.config = cfg
         self.controller = controller
         self.desired_px = d.desired_px
@@ -198,17 +200,33 @@ class Rig:
 
 
 def apply_live(
-    cfg: Config, cam: Camera, loop: TrackingLoop, behaviour: Behaviour, truth: Truth | None
+    cfg: Config,
+    cam: Camera,
+    loop: TrackingLoop,
+    behaviour: Behaviour,
+    truth: Truth | None,
+    *,
+    previous: Config | None = None,
 ) -> tuple[Controller, Derived]:
     """The live keys of ``cfg`` (tracking, estimator) applied to a running loop: a reload
     (:meth:`Rig.apply`) and its replay alike. Returns the new controller and the values
-    derived from ``cfg``."""
+    derived from ``cfg``. The filter is rebuilt (its state started afresh) when the motion
+    model or its jerk density differs from ``previous`` (or ``previous`` is unknown);
+    otherwise only its noise densities change."""
     d = derive(cfg, cam)
     controller = controller_for(cfg.tracking.controller, cfg, loop.kin, d, truth)
     loop.controller = controller
     behaviour.cfg = behaviour_config(cfg, controller.saccades)
     loop.x_d = d.x_d
-    loop.kf.q = cfg.estimator.accel_psd
+    e = cfg.estimator
+    if previous is None or (e.model, e.jerk_psd) != (
+        previous.estimator.model,
+        previous.estimator.jerk_psd,
+    ):  # a new filter, started afresh
+        loop.kf = make_estimator(
+            e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+        )
+    loop.kf.q = process_psd(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd)
     loop.kf.r = d.meas_sigma_rad
     if d.range_source is RangeSource.CONFIG:
         loop.kin.range_m = d.range_m
@@ -527,8 +545,9 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
     events: list[Event] = []
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
-    estimator = ConstantVelocityKalman(
-        accel_psd=cfg.estimator.accel_psd, meas_sigma_rad=d.meas_sigma_rad
+    e = cfg.estimator
+    estimator = make_estimator(
+        e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
     )
     perception = Perception(
         source, perception_detector(cfg, cam, det, clock), threaded=not clock.simulated
