@@ -298,7 +298,7 @@ class TrackingSection:
         min=0.01,
         max=5,
     )
-    pursuit_position_gain: float = key(96.0, "pursuit position correction, 1/s", min=0, max=200)
+    pursuit_position_gain: float = key(48.0, "pursuit position correction, 1/s", min=0, max=200)
     decoupled_position_gain: float = key(
         32.0, "the same for the decoupled controller (tuned on its own)", min=0, max=200
     )
@@ -324,12 +324,12 @@ class TrackingSection:
 @dataclass(frozen=True)
 class EstimatorSection:
     model: MotionModel = key(
-        MotionModel.IMM,
+        MotionModel.CONSTANT_VELOCITY,
         "the target's motion model: constant velocity, constant acceleration, or both "
         "interacting (imm); tuned in docs/controllers.md",
     )
     accel_psd: float = key(
-        5.0,
+        20.0,
         "Kalman acceleration noise density (constant_velocity, imm), rad^2/s^3",
         min=1e-6,
         max=1e6,
