@@ -74,6 +74,47 @@ def _position_command(rep: CommandReport) -> dict[str, Any]:
     return {"mode": CommandMode.POSITION, "q_rad": rep.sent.tolist(), "clamped": list(rep.clamped)}
 
 
+class _Landing:
+    """One saccade's landing correction: each axis gets at most one goal aimed past the
+    saccade's goal by the shortfall friction will leave it with (see :meth:`offset`)."""
+
+    def __init__(self, goal_rad: FloatArray) -> None:
+        self.goal_rad = np.asarray(goal_rad, dtype=float)
+        self.offset_rad = np.zeros_like(self.goal_rad)
+        self.done = [False] * len(self.goal_rad)
+        self._v_prev: FloatArray | None = None
+        self._t_prev = 0.0
+
+    def update(self, t_s: float, q: FloatArray, q_dot: FloatArray, s: LoopSettings) -> bool:
+        """Feed one fresh reading; True when :attr:`offset_rad` changed (send it)."""
+        v_prev, dt = self._v_prev, t_s - self._t_prev
+        self._v_prev, self._t_prev = np.array(q_dot, dtype=float), t_s
+        if v_prev is None or dt <= 0.0:
+            return False
+        changed = False
+        for i, done in enumerate(self.done):
+            if done:
+                continue
+            v = float(q_dot[i])
+            e = float(self.goal_rad[i] - q[i])
+            if abs(v) >= s.landing_slow_rad_s or abs(e) > 2.0 * s.landing_max_rad:
+                continue
+            if v * e < 0.0:  # moving away from the goal: past it already, leave it
+                self.done[i] = True
+                continue
+            decel = (abs(float(v_prev[i])) - abs(v)) / dt
+            if v != 0.0 and decel <= 0.0:
+                continue  # not slowing yet: the stopping point is unknown
+            travel = 0.0 if v == 0.0 else v * abs(v) / (2.0 * decel)
+            shortfall = e - travel
+            self.done[i] = True
+            if abs(shortfall) < s.landing_min_rad or shortfall * e < 0.0:
+                continue  # lands, or would stop past the goal: no correction
+            self.offset_rad[i] = max(-s.landing_max_rad, min(s.landing_max_rad, shortfall))
+            changed = True
+        return changed
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """The loop's parameters (radians and seconds; built from the config)."""
@@ -85,6 +126,11 @@ class LoopSettings:
     home_rad: FloatArray
     meas_sigma_rad: float
     saccade_tolerance_rad: float = 0.004
+    # The saccade's landing correction (see docs/controllers.md, "The saccade's landing"):
+    # at most this far past the goal, sent once per axis when it is slower than this.
+    landing_max_rad: float = 0.006  # four 4096-tick encoder ticks
+    landing_slow_rad_s: float = 0.15
+    landing_min_rad: float = 0.0008  # about half a tick: nothing to correct below this
     fault_after_failures: int = 5
     search_rate_rad_s: float = 0.3
     search_amplitude_rad: float = 0.8
@@ -182,6 +228,7 @@ class TrackingLoop:
         self._x_t: float | None = None
         self._px: FloatArray | None = None
         self._saccade_goal: FloatArray | None = None
+        self._landing: _Landing | None = None
         self._search_t0: float | None = None
         self._last_command: dict[str, Any] = {"mode": CommandMode.NONE}
         self._failures = 0
@@ -256,6 +303,8 @@ class TrackingLoop:
         action = Action.NONE if self.paused else self.behaviour.step(t, seen, error, at_goal)
         if state.fresh or action in (Action.HOLD, Action.HOME):
             self._act(action, inp)
+        if action is Action.NONE and state.fresh:
+            self._land(t, state)
         rec = TickRecord(
             t,
             self.behaviour.state,
@@ -332,6 +381,7 @@ class TrackingLoop:
                     return
                 rep = self.head.command_position(goal)
                 self._saccade_goal = rep.sent
+                self._landing = _Landing(rep.sent)
                 self._last_command = _position_command(rep)
             elif action in (Action.PURSUIT, Action.COAST):
                 self._saccade_goal = None
@@ -365,6 +415,27 @@ class TrackingLoop:
             log.debug("control law refused: %s", exc)
             self._velocity(np.zeros(self.kin.n_axes))
 
+    def _land(self, t: float, state: HeadState) -> None:
+        """While a saccade runs, aim each slowing axis once past the goal by the shortfall
+        friction will leave (bounded, clamped like every command; never in FAULT)."""
+        lnd = self._landing
+        if (
+            lnd is None
+            or self.s.landing_max_rad <= 0.0  # the correction switched off
+            or self._saccade_goal is None
+            or self.behaviour.state is not State.SACCADE
+            or lnd.goal_rad is not self._saccade_goal
+        ):
+            return
+        if not lnd.update(t, state.positions_rad, state.velocities_rad_s, self.s):
+            return
+        try:
+            rep = self.head.command_position(lnd.goal_rad + lnd.offset_rad)
+        except ConnectionError as exc:
+            self._enter_fault(t, f"bus write failed: {exc}", FaultCause.WRITE_FAILED)
+            return
+        self._last_command = _position_command(rep)
+
     def _rearm(self) -> None:
         try:
             self.head.arm()
@@ -394,6 +465,7 @@ class TrackingLoop:
         t = self.clock.now_s()
         self.paused = True
         self._saccade_goal = rep.sent
+        self._landing = _Landing(rep.sent)
         self._look_t0 = t
         self._last_command = _position_command(rep)
         self.behaviour.look(t, "look_at")

@@ -39,6 +39,28 @@ def test_acquisition_and_first_saccade_land_within_one_pixel(sim_rig) -> None:
     assert rig.behaviour.saccade_count == 1
 
 
+@pytest.mark.parametrize("landing", [True, False])
+def test_on_the_physical_plant_the_landing_correction_brings_the_saccade_within_a_pixel(
+    sim_rig, landing: bool
+) -> None:
+    # The P-only servo stops ~3 ticks short against its friction; the landing correction
+    # (one goal per axis aimed past by the predicted shortfall) lands it. Without it the
+    # first error after the saccade is above a pixel, so the claim is the correction's.
+    import dataclasses
+
+    rig, rec = sim_rig(sim_config(sim=STILL, tracking={"desired_px": [420.0, 300.0]}))
+    if not landing:
+        rig.loop.s = dataclasses.replace(rig.loop.s, landing_max_rad=0.0)
+    rig.loop.run(lambda: False, duration_s=1.2)
+    t_end = _first_after_saccade(rig, rec)
+    err = rec.error_px(since_s=t_end)
+    assert len(err) > 10
+    if landing:
+        assert err[0] < 1.0, f"first error after the saccade: {err[0]:.3f} px"
+    else:
+        assert err[0] > 1.0, f"lands without the correction ({err[0]:.3f} px): test is moot"
+
+
 def test_saccade_to_a_desired_point_other_than_the_centre(sim_rig) -> None:
     # Ideal follower, as above (physical plant: 2.7 px).
     rig, rec = sim_rig(sim_config(sim=STILL, ideal=True, tracking={"desired_px": [420.0, 300.0]}))

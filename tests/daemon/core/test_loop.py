@@ -536,3 +536,58 @@ def test_closed_loop_pursuit_centres_a_moving_target() -> None:
     err = project(omega_now, rig.head.q)
     assert np.linalg.norm(err) < 2e-3
     assert math.isfinite(float(np.linalg.norm(err)))
+
+
+# -- the saccade's landing correction ------------------------------------------------------
+
+TICK_RAD = 2.0 * math.pi / 4096
+
+
+def _landing_offsets(readings: list[tuple[float, float]], goal: float = 0.5) -> Arr | None:
+    """Feed one axis's (position, velocity) readings, a period apart, to a landing
+    correction; the offset it asks for (None if it never asks)."""
+    from foveate.daemon.core.loop import _Landing
+
+    s = loop_settings()
+    lnd = _Landing(np.array([goal]))
+    out = None
+    for k, (q, v) in enumerate(readings):
+        if lnd.update(k * PERIOD_S, np.array([q]), np.array([v]), s):
+            assert out is None, "asked twice for the same axis"
+            out = lnd.offset_rad.copy()
+    return out
+
+
+def test_landing_aims_past_the_goal_by_the_predicted_shortfall_bounded() -> None:
+    s = loop_settings()
+    goal = 0.5
+    # Slowing from 0.2 to 0.1 rad/s in a period: stops v²/2a further on; 5 ticks short
+    # now, so the shortfall is 5 ticks less that travel.
+    v0, v1 = 0.2, 0.1
+    decel = (v0 - v1) / PERIOD_S
+    travel = v1 * v1 / (2 * decel)
+    q1 = goal - 5 * TICK_RAD
+    off = _landing_offsets([(q1 - 0.002, v0), (q1, v1)], goal)
+    assert off is not None
+    assert off[0] == pytest.approx(min(5 * TICK_RAD - travel, s.landing_max_rad))
+    assert 0.0 < off[0] <= s.landing_max_rad
+    # Stopped seven ticks short: the correction is clamped to its bound, never more.
+    far = goal - 7 * TICK_RAD
+    off = _landing_offsets([(far, 0.0), (far, 0.0)], goal)
+    assert off is not None and off[0] == pytest.approx(s.landing_max_rad)
+    # The same from the other side: the offset has the other sign.
+    off = _landing_offsets([(goal + 3 * TICK_RAD, 0.0)] * 2, goal)
+    assert off is not None and off[0] == pytest.approx(-3 * TICK_RAD)
+
+
+def test_landing_leaves_a_head_that_lands_moves_fast_or_is_past_the_goal_alone() -> None:
+    goal = 0.5
+    assert _landing_offsets([(goal, 0.0)] * 5, goal) is None  # landed (the ideal follower)
+    stuck = [(goal - 20 * TICK_RAD, 0.0)] * 3
+    assert _landing_offsets(stuck, goal) is None  # far off: not a landing, left to pursuit
+    fast = [(goal - 3 * TICK_RAD, 1.0), (goal - 2 * TICK_RAD, 1.0)]
+    assert _landing_offsets(fast, goal) is None  # still moving: no stopping point yet
+    past = [(goal + 3 * TICK_RAD, 0.05), (goal + 3.5 * TICK_RAD, 0.04)]
+    assert _landing_offsets(past, goal) is None  # overshooting: never pushed further
+    coasting = [(goal - 3 * TICK_RAD, 0.1), (goal - 2.9 * TICK_RAD, 0.1)]
+    assert _landing_offsets(coasting, goal) is None  # not slowing: no prediction
