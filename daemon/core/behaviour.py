@@ -8,8 +8,9 @@
       └──────────── lost_action = home ─────────────────────────────────────┘
     any ──servo/bus fault──▶ FAULT (motion stopped first)      any ──shutdown──▶ STOPPED
 
-A saccade is one exact position command; while it runs no other command is sent, and no
-new saccade starts within the inhibition time (as iCub's gaze controller does). Pursuit
+A saccade is one exact position command; while it runs no other command is sent (but the
+loop's bounded landing correction of that goal, see docs/controllers.md), and no new
+saccade starts within the inhibition time (as iCub's gaze controller does). Pursuit
 sends a velocity command every tick. Hysteresis on the saccade threshold keeps pursuit
 from flipping back and forth; every transition is reported as an event.
 """

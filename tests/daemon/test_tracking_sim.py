@@ -28,7 +28,7 @@ def _first_after_saccade(rig, rec) -> float:
 def test_acquisition_and_first_saccade_land_within_one_pixel(sim_rig) -> None:
     # Ideal follower: within a pixel is the exact controller's claim for a shaft that
     # follows; on the physical plant the P-only servo stops ~3 ticks short against its
-    # friction (first error 1.9 px).
+    # friction, and the loop's landing correction brings it in (tested below).
     rig, rec = sim_rig(sim_config(sim=STILL, ideal=True))
     rig.loop.run(lambda: False, duration_s=1.2)
     assert ("IDLE", "SACCADE") in _events(rig)
@@ -62,7 +62,7 @@ def test_on_the_physical_plant_the_landing_correction_brings_the_saccade_within_
 
 
 def test_saccade_to_a_desired_point_other_than_the_centre(sim_rig) -> None:
-    # Ideal follower, as above (physical plant: 2.7 px).
+    # Ideal follower, as above (the physical plant: the landing test below).
     rig, rec = sim_rig(sim_config(sim=STILL, ideal=True, tracking={"desired_px": [420.0, 300.0]}))
     rig.loop.run(lambda: False, duration_s=1.2)
     t_end = _first_after_saccade(rig, rec)
