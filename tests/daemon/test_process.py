@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 import zmq
+from polling import wait_until
 
 from foveate.daemon.bench.processes import stop_process
 from foveate.sim_backend.bus import Bus
@@ -143,8 +144,13 @@ def test_signal_stops_the_servos_and_exits_0(sim_process, tmp_path: Path, sig) -
     try:
         stream = _status(port)
         _wait_for(stream, lambda m: m["state"] == "PURSUIT", 30.0)
-        moving = control_request(sim_process["control"], {"cmd": "state"})
-        assert any(abs(s["velocity_rad_s"]) > 0.01 for s in moving["servos"]), moving
+
+        # the signal must find the head moving (PURSUIT may begin on a target still at rest)
+        def moving() -> bool:
+            state = control_request(sim_process["control"], {"cmd": "state"})
+            return any(abs(s["velocity_rad_s"]) > 0.01 for s in state["servos"])
+
+        assert wait_until(moving, 10.0), "the head never moved in PURSUIT"
         daemon.send_signal(sig)
         rc = daemon.wait(timeout=10)
         assert rc == 0, daemon.stderr.read() if daemon.stderr else rc
