@@ -419,6 +419,12 @@ def _add_sim_fault(subparsers: Any) -> None:
         "camera-unplug", help="(foveate sim) no frames and no frame endpoint for S seconds"
     )
     cam.add_argument("--for", type=float, dest="for_s", required=True, metavar="S")
+    cam.add_argument(
+        "--width-px", type=int, metavar="W", help="the camera comes back at this width"
+    )
+    cam.add_argument(
+        "--height-px", type=int, metavar="H", help="the camera comes back at this height"
+    )
     brown = sub.add_parser("brownout", help="supply voltage of one servo at V for S seconds")
     brown.add_argument("--id", type=int, required=True)
     brown.add_argument("--volts", type=float, required=True, metavar="V")
@@ -567,6 +573,9 @@ def run_sim_fault(args: argparse.Namespace) -> int:
         request = {"cmd": "unplug_bus", "for_s": args.for_s}
     elif cmd == "camera-unplug":
         request = {"cmd": "camera_unplug", "for_s": args.for_s}
+        for key in ("width_px", "height_px"):  # the sim refuses one without the other
+            if getattr(args, key) is not None:
+                request[key] = getattr(args, key)
     elif cmd == "brownout":
         request = {"cmd": "brownout", "id": args.id, "volts": args.volts, "for_s": args.for_s}
     elif cmd == "power-cycle":

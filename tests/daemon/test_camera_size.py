@@ -5,17 +5,23 @@ them, and tracking resumes once the camera is back at the configured size."""
 
 from __future__ import annotations
 
+import json
 import tempfile
 import time
 from pathlib import Path
 
+import pytest
+
 from foveate.daemon.bench.faults import _free_port, _Plant, _wait_state
 from foveate.daemon.bench.hotplug import _Observer, _until
 from foveate.daemon.bench.processes import stop_process
+from foveate.sim_backend.bus_cli import main as cli_main
 from foveate.sim_backend.control_server import control_request
 
 
-def test_camera_back_at_another_size_is_refused_and_nothing_is_driven() -> None:
+def test_camera_back_at_another_size_is_refused_and_nothing_is_driven(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     with tempfile.TemporaryDirectory(prefix="foveate-camsize-") as d:
         plant = _Plant(Path(d))
         daemon = obs = None
@@ -24,11 +30,9 @@ def test_camera_back_at_another_size_is_refused_and_nothing_is_driven() -> None:
             daemon = plant.daemon(port, status_extra="[tracking]\nlost_action = 'hold'\n")
             obs = _Observer(port)
             assert _wait_state(port, "PURSUIT", 60.0)
-            reply = control_request(
-                plant.control,
-                {"cmd": "camera_unplug", "for_s": 0.5, "width_px": 320, "height_px": 240},
-            )
-            assert reply["size_px"] == [320, 240]
+            argv = ["sim-fault", "--control", str(plant.control), "camera-unplug"]
+            assert cli_main([*argv, "--for", "0.5", "--width-px", "320", "--height-px", "240"]) == 0
+            assert json.loads(capsys.readouterr().out)["size_px"] == [320, 240]
             t0 = time.monotonic()
 
             def wrong_size() -> list[dict]:
