@@ -21,6 +21,13 @@ from numpy.typing import ArrayLike
 from foveate.control.types import FloatArray
 
 
+def _check_positive(**values: float) -> None:
+    """A filter's parameters are positive finite numbers (the message names the one that is not)."""
+    for name, v in values.items():
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+
+
 class Estimate:
     """Filter output at time ``t_s``: angles, rates and their covariances.
 
@@ -96,14 +103,12 @@ class ConstantVelocityKalman:
         gate: float = 5.0,
         max_rejections: int = 3,
     ) -> None:
-        for name, v in (
-            ("accel_psd", accel_psd),
-            ("meas_sigma_rad", meas_sigma_rad),
-            ("init_rate_sigma_rad_s", init_rate_sigma_rad_s),
-            ("gate", gate),
-        ):
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        _check_positive(
+            accel_psd=accel_psd,
+            meas_sigma_rad=meas_sigma_rad,
+            init_rate_sigma_rad_s=init_rate_sigma_rad_s,
+            gate=gate,
+        )
         self.q = float(accel_psd)
         self.r = float(meas_sigma_rad)
         self.p_rate = float(init_rate_sigma_rad_s)
@@ -275,15 +280,13 @@ class ConstantAccelerationKalman(ConstantVelocityKalman):
         gate: float = 5.0,
         max_rejections: int = 3,
     ) -> None:
-        for name, v in (
-            ("jerk_psd", jerk_psd),
-            ("meas_sigma_rad", meas_sigma_rad),
-            ("init_rate_sigma_rad_s", init_rate_sigma_rad_s),
-            ("init_accel_sigma_rad_s2", init_accel_sigma_rad_s2),
-            ("gate", gate),
-        ):
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        _check_positive(
+            jerk_psd=jerk_psd,
+            meas_sigma_rad=meas_sigma_rad,
+            init_rate_sigma_rad_s=init_rate_sigma_rad_s,
+            init_accel_sigma_rad_s2=init_accel_sigma_rad_s2,
+            gate=gate,
+        )
         self.q = float(jerk_psd)
         self.r = float(meas_sigma_rad)
         self.p_rate = float(init_rate_sigma_rad_s)
