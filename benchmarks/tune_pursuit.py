@@ -168,11 +168,77 @@ def _diagnose() -> None:
 
             kf = ConstantAccelerationKalman(float(diag[3:]), r.loop.kf.r)
             r.loop.kf = kf
+        if diag.startswith("fading:"):
+            import sys as _sys
+
+            _sys.path.insert(0, "/tmp/trk")
+            from fading import ClampCA, FadingCA
+
+            r.loop.kf = (ClampCA if os.environ.get("AMAX") else FadingCA)(float(diag[7:]), r.loop.kf.r)
+        if diag.startswith("cvacc:"):
+            import sys as _sys
+
+            _sys.path.insert(0, "/tmp/trk")
+            from fading import CVAccelPredict
+
+            r.loop.kf = CVAccelPredict(float(diag[6:]), r.loop.kf.r)
         if diag.startswith("imm:"):
             from foveate.control.estimators import InteractingMultipleModelKalman
 
-            qa, _, qj = diag[4:].partition(",")
-            r.loop.kf = InteractingMultipleModelKalman(float(qa), float(qj), r.loop.kf.r)
+            qa, qj, *sw = diag[4:].split(",")
+            r.loop.kf = InteractingMultipleModelKalman(
+                float(qa), float(qj), r.loop.kf.r, *(float(v) for v in sw)
+            )
+        for part in diag.split(";"):
+            if part.startswith("posefilter:"):  # encoder positions fused with velocities
+                from foveate.control.pose_filter import FilteredPoseHistory, QuantizedPoseFilter
+
+                r.loop.history = FilteredPoseHistory(QuantizedPoseFilter(float(part[11:])))
+            if part.startswith("lead:"):  # predict the estimate this much further ahead
+                lead, pred = float(part[5:]), r.loop.kf.predict
+
+                def predict(t, lead=lead, pred=pred):  # type: ignore[no-untyped-def]
+                    return pred(t + lead)
+
+                r.loop.kf.predict = predict
+        if "truerate" in diag or "trueangle" in diag:  # one half of the estimate from the truth
+            from foveate.control.estimators import Estimate
+
+            est_fn = r.loop._estimate
+
+            def estimate(t, est_fn=est_fn):  # type: ignore[no-untyped-def]
+                e = est_fn(t)
+                tr = sim.camera.truth(t)
+                if e is None or not tr.visible:
+                    return e
+                if "after2" in diag and r.loop.stats.frames_used < 2:
+                    return e  # the truth only once two frames could have told the rate
+                om = tr.omega if "trueangle" in diag else e.omega
+                omd = tr.omega_dot if "truerate" in diag else e.omega_dot
+                return Estimate(e.t_s, np.asarray(om), np.asarray(omd), np.zeros((4, 4)))
+
+            r.loop._estimate = estimate
+        for part in diag.split(";"):
+            if part.startswith("ffsmooth:"):  # the feedforward rate low-passed across ticks
+                from foveate.control.estimators import Estimate
+
+                tau, est_fn, st = float(part[9:]), r.loop._estimate, {}
+
+                def smoothed(t, est_fn=est_fn, tau=tau, st=st):  # type: ignore[no-untyped-def]
+                    e = est_fn(t)
+                    if e is None:
+                        st.clear()
+                        return e
+                    prev = st.get("v")
+                    if prev is None:
+                        v = e.omega_dot
+                    else:
+                        b = 1.0 - math.exp(-(t - st["t"]) / tau)
+                        v = prev + b * (e.omega_dot - prev)
+                    st["v"], st["t"] = v, t
+                    return Estimate(e.t_s, e.omega, v, blocks=e._blocks)
+
+                r.loop._estimate = smoothed
         if "truemeas" in diag:
             upd = r.loop.kf.update
 

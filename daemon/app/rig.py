@@ -24,6 +24,8 @@ from foveate.control.cameras import CameraModel, Catadioptric, Perspective
 from foveate.control.estimators import make_estimator, process_psd
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
 from foveate.control.mount import CameraMount, MountError, RangeSource, SizeRange
+from foveate.control.pose_filter import FilteredPoseHistory, QuantizedPoseFilter
+from foveate.control.pose_history import PoseHistory
 from foveate.control.types import FloatArray
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import Behaviour, BehaviourConfig, Event
@@ -228,10 +230,25 @@ def apply_live(
         )
     loop.kf.q = process_psd(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd)
     loop.kf.r = d.meas_sigma_rad
+    set_pose_filter(loop, e.pose_filter_gain)
     if d.range_source is RangeSource.CONFIG:
         loop.kin.range_m = d.range_m
     loop.s = dataclasses.replace(loop.s, meas_sigma_rad=d.meas_sigma_rad)
     return controller, d
+
+
+def set_pose_filter(loop: TrackingLoop, gain: float) -> None:
+    """The loop's pose history fuses the encoder readings with the servos' velocities at
+    ``gain`` (``estimator.pose_filter_gain``; 1: the readings as they are). A new gain
+    keeps the history's samples; switching the filter on or off starts a new history."""
+    hist = loop.history
+    if isinstance(hist, FilteredPoseHistory):
+        if gain >= 1.0:
+            loop.history = PoseHistory()
+        else:
+            hist.pose_filter.gain = float(gain)
+    elif gain < 1.0:
+        loop.history = FilteredPoseHistory(QuantizedPoseFilter(gain))
 
 
 def sim_lens(cfg: Config, cam: Camera) -> Camera:
@@ -566,6 +583,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         size_range=size_range_for(cfg, d),
         range_source=d.range_source,
     )
+    set_pose_filter(loop, e.pose_filter_gain)
     rig = Rig(
         cfg,
         clock,

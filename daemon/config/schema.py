@@ -341,6 +341,14 @@ class EstimatorSection:
         max=1e9,
     )
     meas_sigma_px: float = key(0.5, "detection noise, pixels", min=1e-3, max=100)
+    pose_filter_gain: float = key(
+        1.0,
+        "weight of each encoder position reading in the head pose at exposure time, the "
+        "rest from integrating the servos' Present Velocity (sub-tick pose); 1 = the "
+        "readings as they are. Simulated rigs: 0.05 (docs/controllers.md)",
+        min=0.001,
+        max=1,
+    )
 
 
 @dataclass(frozen=True)

@@ -116,8 +116,9 @@ def restore(loop: TrackingLoop, state: dict[str, Any]) -> None:
         loop.paused = bool(lp["paused"])
         loop.x_d = np.asarray(lp["x_d"], dtype=float)
         loop.fault_reason = lp["fault_reason"]
+        put = getattr(loop.history, "restore", loop.history.add)  # a filtered history
         for t, q, v in state["history"]:
-            loop.history.add(float(t), q, v)
+            put(float(t), q, v)
         loop.perception._last_seq = int(state["perception"]["last_seq"])
         last_t = state["perception"]["last_t_s"]
         loop.perception._last_t = float("-inf") if last_t is None else float(last_t)
