@@ -234,6 +234,91 @@ class ConstantVelocityKalman:
         return True
 
 
+class SmoothedAccelerationKalman(ConstantVelocityKalman):
+    """The constant-velocity filter, with the target's acceleration in its predictions.
+
+    The filter itself is :class:`ConstantVelocityKalman` (white-noise acceleration
+    ``accel_psd``: robust to a target that changes speed at random or at once). Its rate
+    estimates make a second, slower estimate: the acceleration ``â``, the rate's change
+    per second smoothed over ``smoothing_s`` (per update, ``â ← â + b (Δv/Δt − â)`` with
+    ``b = 1 − exp(−Δt / smoothing_s)``). A prediction ``τ`` past the last measurement adds
+    what that acceleration does over ``τ`` (at most :attr:`accel_horizon_s`, as for
+    :class:`ConstantAccelerationKalman`; beyond it the rate is held):
+    ``Ω + Ω̇ τ + ½ â τ²`` and the rate ``Ω̇ + â τ``.
+
+    Between frames and over the latency (at 30 fps, up to ~55 ms) a turning target moves
+    away from the constant-velocity line by ``½ a τ²``; the acceleration smoothed over a
+    few frames cancels that for a target that turns steadily (a sinusoid, a figure eight)
+    and averages to little for one whose acceleration is noise (a random walk). It does not
+    feed back into the filter, so the filter's response to a step in speed is the
+    constant-velocity one. The covariance is the constant-velocity filter's. :attr:`x` is
+    ``(φ, ψ, φ̇, ψ̇, φ̈, ψ̈)``, the last two ``â``.
+    """
+
+    #: How long past the last measurement a prediction applies the acceleration, s: the
+    #: longest gap of a running camera (30 fps: 20 ms latency + a 33 ms frame period);
+    #: a target hidden longer is coasted on the rate (a guessed acceleration held over a
+    #: half-second occlusion lands far from where the target comes back).
+    accel_horizon_s = 0.06
+
+    def __init__(self, smoothing_s: float = 0.15, **kwargs: float) -> None:
+        super().__init__(**kwargs)  # type: ignore[arg-type]
+        _check_positive(smoothing_s=smoothing_s)
+        self.smoothing_s = float(smoothing_s)
+        self._acc = [0.0, 0.0]
+        self._fresh = True  # no rate yet: the first rate change is the acquisition's
+
+    @property
+    def x(self) -> FloatArray:
+        """The state ``(φ, ψ, φ̇, ψ̇)`` and the smoothed acceleration ``(φ̈, ψ̈)``."""
+        return np.array([*self._pos, *self._vel, *self._acc])
+
+    @x.setter
+    def x(self, value: ArrayLike) -> None:
+        v = [float(e) for e in np.asarray(value, dtype=float).ravel()]
+        self._pos, self._vel = v[0:2], v[2:4]
+        self._acc = v[4:6] if len(v) >= 6 else [0.0, 0.0]
+
+    def reset(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> None:
+        super().reset(omega, t_s, sigma_rad)
+        self._acc = [0.0, 0.0]
+        self._fresh = True  # no rate yet: the first rate change is the acquisition's
+
+    def update(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> bool:
+        """Fuse a measurement (see :meth:`ConstantVelocityKalman.update`) and smooth the
+        rate's change into the acceleration."""
+        t_prev, v_prev = self.t_s, list(self._vel)
+        if not super().update(omega, t_s, sigma_rad):
+            return False
+        if t_prev is None or self.t_s is None or self.t_s <= t_prev:
+            return True
+        if self._fresh:  # the first rate comes from nothing: that change is no acceleration
+            self._fresh = False
+            return True
+        dt = self.t_s - t_prev
+        b = 1.0 - math.exp(-dt / self.smoothing_s)
+        rates = zip(self._acc, self._vel, v_prev, strict=True)
+        self._acc = [a + b * ((v - vp) / dt - a) for a, v, vp in rates]
+        return True
+
+    def predict(self, t_s: float) -> Estimate:
+        """The constant-velocity prediction plus the smoothed acceleration's share."""
+        est = super().predict(t_s)
+        assert self.t_s is not None
+        dt = t_s - self.t_s
+        if dt <= 0.0:
+            return est
+        tau = min(dt, self.accel_horizon_s)
+        shift = 0.5 * tau * tau + tau * (dt - tau)
+        (a0, a1) = self._acc
+        return Estimate(
+            est.t_s,
+            np.array((est.omega[0] + a0 * shift, est.omega[1] + a1 * shift)),
+            np.array((est.omega_dot[0] + a0 * tau, est.omega_dot[1] + a1 * tau)),
+            blocks=est._blocks,
+        )
+
+
 def _covariance(per_axis: list[tuple[float, float, float]]) -> FloatArray:
     """The 4×4 covariance in state order ``(φ, ψ, φ̇, ψ̇)`` from the per-axis 2×2 blocks."""
     (a00, a01, a11), (b00, b01, b11) = per_axis
@@ -668,16 +753,27 @@ Estimator = ConstantVelocityKalman
 
 
 def make_estimator(
-    model: MotionModel | str, *, accel_psd: float, jerk_psd: float, meas_sigma_rad: float
+    model: MotionModel | str,
+    *,
+    accel_psd: float,
+    jerk_psd: float,
+    meas_sigma_rad: float,
+    accel_smoothing_s: float = 0.0,
 ) -> Estimator:
     """The world-angle filter of ``model``; ``accel_psd`` drives the constant-velocity
-    model, ``jerk_psd`` the constant-acceleration one (the IMM filter has both)."""
+    model, ``jerk_psd`` the constant-acceleration one (the IMM filter has both). A
+    constant-velocity filter with ``accel_smoothing_s`` > 0 predicts with its smoothed
+    acceleration (:class:`SmoothedAccelerationKalman`)."""
     kind = MotionModel(model)
     if kind is MotionModel.CONSTANT_ACCELERATION:
         return ConstantAccelerationKalman(jerk_psd=jerk_psd, meas_sigma_rad=meas_sigma_rad)
     if kind is MotionModel.IMM:
         return InteractingMultipleModelKalman(
             accel_psd=accel_psd, jerk_psd=jerk_psd, meas_sigma_rad=meas_sigma_rad
+        )
+    if accel_smoothing_s > 0.0:
+        return SmoothedAccelerationKalman(
+            accel_smoothing_s, accel_psd=accel_psd, meas_sigma_rad=meas_sigma_rad
         )
     return ConstantVelocityKalman(accel_psd=accel_psd, meas_sigma_rad=meas_sigma_rad)
 

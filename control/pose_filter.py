@@ -104,7 +104,7 @@ class QuantizedPoseFilter:
             if abs(zi - pred) > self.reset_rad:
                 self.resets += 1
                 return self._restart(t_s, z, v)
-            x.append(pred + g * (zi - pred))
+            x.append(g * zi + (1.0 - g) * pred)  # g = 1: exactly the reading
         self._t, self._x, self._v = float(t_s), x, v
         return list(x)
 

@@ -48,6 +48,7 @@ from foveate.daemon.app.rig import (
     detector,
     kinematics_for,
     loop_settings,
+    set_pose_filter,
     size_range_for,
 )
 from foveate.daemon.config.schema import Config, ConfigError, from_dict
@@ -392,7 +393,11 @@ def replay(
     behaviour = Behaviour(behaviour_config(cfg, ctrl.saccades))
     e = cfg.estimator
     kf = make_estimator(
-        e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+        e.model,
+        accel_psd=e.accel_psd,
+        jerk_psd=e.jerk_psd,
+        meas_sigma_rad=d.meas_sigma_rad,
+        accel_smoothing_s=e.accel_smoothing_s,
     )
     head = ReplayHead(axis_configs(cfg), cfg.bus.pursuit_lead_s)
     frames = ReplayFrames()
@@ -412,6 +417,7 @@ def replay(
         size_range=size_range_for(cfg, d),
         range_source=d.range_source,
     )
+    set_pose_filter(loop, e.pose_filter_gain)
     if rec.states:
         try:
             restore(loop, rec.states[0][1])
@@ -436,7 +442,13 @@ def replay(
         _ctrl, new_d = apply_live(new, cam, loop, behaviour, None, previous=live[-1][0])
         live.append((new, new_d))
 
-    probe = make_estimator(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=kf.r)
+    probe = make_estimator(
+        e.model,
+        accel_psd=e.accel_psd,
+        jerk_psd=e.jerk_psd,
+        meas_sigma_rad=kf.r,
+        accel_smoothing_s=e.accel_smoothing_s,
+    )
     t_wall = time.perf_counter()
     for tick in rec.ticks:
         clock.set(max(clock.now_s(), float(tick["t_s"])))

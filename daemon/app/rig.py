@@ -221,12 +221,17 @@ def apply_live(
     behaviour.cfg = behaviour_config(cfg, controller.saccades)
     loop.x_d = d.x_d
     e = cfg.estimator
-    if previous is None or (e.model, e.jerk_psd) != (
+    if previous is None or (e.model, e.jerk_psd, e.accel_smoothing_s) != (
         previous.estimator.model,
         previous.estimator.jerk_psd,
+        previous.estimator.accel_smoothing_s,
     ):  # a new filter, started afresh
         loop.kf = make_estimator(
-            e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+            e.model,
+            accel_psd=e.accel_psd,
+            jerk_psd=e.jerk_psd,
+            meas_sigma_rad=d.meas_sigma_rad,
+            accel_smoothing_s=e.accel_smoothing_s,
         )
     loop.kf.q = process_psd(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd)
     loop.kf.r = d.meas_sigma_rad
@@ -564,7 +569,11 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
     e = cfg.estimator
     estimator = make_estimator(
-        e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd, meas_sigma_rad=d.meas_sigma_rad
+        e.model,
+        accel_psd=e.accel_psd,
+        jerk_psd=e.jerk_psd,
+        meas_sigma_rad=d.meas_sigma_rad,
+        accel_smoothing_s=e.accel_smoothing_s,
     )
     perception = Perception(
         source, perception_detector(cfg, cam, det, clock), threaded=not clock.simulated

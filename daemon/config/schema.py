@@ -341,6 +341,13 @@ class EstimatorSection:
         max=1e9,
     )
     meas_sigma_px: float = key(0.5, "detection noise, pixels", min=1e-3, max=100)
+    accel_smoothing_s: float = key(
+        0.15,
+        "constant_velocity: predictions also apply the estimated rate's change, smoothed "
+        "over this time (0 = plain constant-velocity predictions)",
+        min=0,
+        max=10,
+    )
     pose_filter_gain: float = key(
         1.0,
         "weight of each encoder position reading in the head pose at exposure time, the "
