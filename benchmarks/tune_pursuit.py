@@ -17,10 +17,16 @@ Run: ``python benchmarks/tune_pursuit.py --controller exact --set tracking.pursu
 give a grid). ``--jobs N`` runs N simulations in parallel (each is deterministic). Last
 line: one JSON object with every grid point's mean rms and per-scenario rms.
 
-Diagnostics (``DIAG`` in the environment, for finding where an error comes from; not
-settings): ``truepose`` gives the loop the servos' true pose at each frame's exposure
-instead of the encoder readings, ``truemeas`` feeds the filter the target's true world
-angles, ``ca:JERK_PSD`` and ``imm:ACCEL_PSD,JERK_PSD`` swap in another motion model.
+Diagnostics (``DIAG`` in the environment, ``;``-separated, for finding where an error
+comes from; not settings): ``truepose`` gives the loop the servos' true pose at each
+frame's exposure instead of the encoder readings, ``truemeas`` feeds the filter the
+target's true world angles, ``truerate`` / ``trueangle`` replace the estimate's rate /
+angles by the truth (both: the oracle), with ``after2`` only once two frames were used
+(what any estimator could know: the acquisition's share of the error),
+``lead:SECONDS`` predicts the estimate further ahead, ``ffsmooth:SECONDS`` low-passes the
+feedforward rate across ticks, ``posefilter:GAIN`` swaps in a sub-tick pose filter of
+that gain, ``ca:JERK_PSD`` and ``imm:ACCEL_PSD,JERK_PSD[,SWITCH_TIME_S]`` another motion
+model.
 """
 
 from __future__ import annotations
@@ -168,20 +174,6 @@ def _diagnose() -> None:
 
             kf = ConstantAccelerationKalman(float(diag[3:]), r.loop.kf.r)
             r.loop.kf = kf
-        if diag.startswith("fading:"):
-            import sys as _sys
-
-            _sys.path.insert(0, "/tmp/trk")
-            from fading import ClampCA, FadingCA
-
-            r.loop.kf = (ClampCA if os.environ.get("AMAX") else FadingCA)(float(diag[7:]), r.loop.kf.r)
-        if diag.startswith("cvacc:"):
-            import sys as _sys
-
-            _sys.path.insert(0, "/tmp/trk")
-            from fading import CVAccelPredict
-
-            r.loop.kf = CVAccelPredict(float(diag[6:]), r.loop.kf.r)
         if diag.startswith("imm:"):
             from foveate.control.estimators import InteractingMultipleModelKalman
 

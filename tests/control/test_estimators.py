@@ -13,6 +13,7 @@ from foveate.control.estimators import (
     Estimate,
     InteractingMultipleModelKalman,
     MotionModel,
+    SmoothedAccelerationKalman,
     make_estimator,
 )
 
@@ -314,3 +315,84 @@ def test_a_coasting_prediction_keeps_the_rate_after_the_acceleration_horizon() -
         assert np.allclose(near.omega, 0.5 * accel * (t0 + 0.05) ** 2, atol=1e-4)
         np.testing.assert_allclose(far.omega, at_h.omega + (0.5 - h) * at_h.omega_dot)
         assert far.cov[0, 0] > at_h.cov[0, 0]
+
+
+# -- the constant-velocity filter with a smoothed acceleration in its predictions --------
+
+
+def _feed(kfs, angle, n=240, dt=1 / 30, sigma=0.0, seed=0):
+    """Measurements of ``angle(t)`` (two axes) at 1/dt Hz into every filter of ``kfs``."""
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        t = k * dt
+        z = np.asarray(angle(t)) + rng.normal(0.0, sigma, 2) if sigma else np.asarray(angle(t))
+        for kf in kfs:
+            kf.update(z, t)
+    return (n - 1) * dt
+
+
+def test_smoothed_acceleration_predicts_a_turning_target() -> None:
+    a = np.array([1.5, -0.8])  # rad/s², a target that turns steadily
+
+    def angle(t):
+        return np.array([0.1, 0.2]) + np.array([0.3, 0.1]) * t + 0.5 * a * t * t
+
+    cv = ConstantVelocityKalman(accel_psd=20.0, meas_sigma_rad=1e-3)
+    sa = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+    t = _feed([cv, sa], angle)
+    assert np.allclose(sa.x[4:], a, rtol=0.02)
+    tau = 0.05  # latency + frame period at 30 fps
+    truth = angle(t + tau)
+    err_cv = np.abs(cv.predict(t + tau).omega - truth)
+    err_sa = np.abs(sa.predict(t + tau).omega - truth)
+    assert np.all(err_sa < 0.3 * err_cv)
+    rate_truth = np.array([0.3, 0.1]) + a * (t + tau)
+    assert np.all(
+        np.abs(sa.predict(t + tau).omega_dot - rate_truth)
+        < 0.3 * np.abs(cv.predict(t + tau).omega_dot - rate_truth)
+    )
+
+
+def test_smoothed_acceleration_leaves_the_filter_itself_alone() -> None:
+    def angle(t):
+        return np.array([0.4 * np.sin(2.0 * t), 0.1 * t])
+
+    cv = ConstantVelocityKalman(accel_psd=20.0, meas_sigma_rad=1e-3)
+    sa = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+    _feed([cv, sa], angle, sigma=1e-3, n=100)
+    assert np.array_equal(sa.x[:4], cv.x)
+    assert np.array_equal(sa.P, cv.P)
+    assert sa.predict(sa.t_s).omega.tolist() == cv.predict(cv.t_s).omega.tolist()
+
+
+def test_steady_motion_has_no_acceleration_and_acquisition_is_not_one() -> None:
+    sa = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+    sa.update([0.0, 0.0], 0.0)
+    sa.update([0.02, -0.01], 1 / 30)  # the first rate: from nothing to 0.6 rad/s
+    assert sa.x[4:].tolist() == [0.0, 0.0]
+    _feed([sa], lambda t: np.array([0.6, -0.3]) * t, n=200)
+    assert np.all(np.abs(sa.x[4:]) < 1e-3)
+
+
+def test_the_acceleration_acts_for_the_horizon_only() -> None:
+    sa = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+    t = _feed([sa], lambda t: np.array([0.5 * t * t, 0.0]))
+    h = sa.accel_horizon_s
+    e1, e2, e3 = (sa.predict(t + h + d) for d in (0.1, 0.2, 0.3))
+    # beyond the horizon the prediction is a line at the rate reached at the horizon
+    assert np.allclose(e3.omega - e2.omega, e2.omega - e1.omega, atol=1e-12)
+    assert np.allclose(e1.omega_dot, e3.omega_dot)
+    assert np.allclose(e1.omega_dot, sa.x[2:4] + sa.x[4:] * h)
+    # a filter restored from its state predicts the same
+    copy = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+    copy.x, copy.P, copy.t_s = sa.x, sa.P, sa.t_s
+    assert copy.predict(t + 0.04).omega.tolist() == sa.predict(t + 0.04).omega.tolist()
+
+
+def test_make_estimator_builds_it_when_asked() -> None:
+    kw = {"accel_psd": 20.0, "jerk_psd": 100.0, "meas_sigma_rad": 1e-3}
+    assert type(make_estimator("constant_velocity", **kw)) is ConstantVelocityKalman
+    sa = make_estimator("constant_velocity", accel_smoothing_s=0.2, **kw)
+    assert isinstance(sa, SmoothedAccelerationKalman) and sa.smoothing_s == 0.2
+    with pytest.raises(ValueError, match="smoothing_s"):
+        SmoothedAccelerationKalman(0.0)
