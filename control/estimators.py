@@ -266,7 +266,6 @@ class SmoothedAccelerationKalman(ConstantVelocityKalman):
         _check_positive(smoothing_s=smoothing_s)
         self.smoothing_s = float(smoothing_s)
         self._acc = [0.0, 0.0]
-        self._fresh = True  # no rate yet: the first rate change is the acquisition's
 
     @property
     def x(self) -> FloatArray:
@@ -282,18 +281,24 @@ class SmoothedAccelerationKalman(ConstantVelocityKalman):
     def reset(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> None:
         super().reset(omega, t_s, sigma_rad)
         self._acc = [0.0, 0.0]
-        self._fresh = True  # no rate yet: the first rate change is the acquisition's
+
+    def _restarted(self) -> bool:
+        """Whether the filter holds one measurement only (its rate still the prior's: zero
+        rate, the initial rate variance, no angle-rate correlation). Read from the state,
+        so that a restored filter knows it too."""
+        prior = self.p_rate**2
+        return all(p01 == 0.0 and p11 == prior for _, p01, p11 in self._p)
 
     def update(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> bool:
         """Fuse a measurement (see :meth:`ConstantVelocityKalman.update`) and smooth the
         rate's change into the acceleration."""
         t_prev, v_prev = self.t_s, list(self._vel)
+        first_rate = t_prev is not None and self._restarted()
         if not super().update(omega, t_s, sigma_rad):
             return False
-        if t_prev is None or self.t_s is None or self.t_s <= t_prev:
-            return True
-        if self._fresh:  # the first rate comes from nothing: that change is no acceleration
-            self._fresh = False
+        if t_prev is None or self.t_s is None or self.t_s <= t_prev or self._restarted():
+            return True  # the first measurement, or a restart
+        if first_rate:  # the first rate comes from nothing: that change is no acceleration
             return True
         dt = self.t_s - t_prev
         b = 1.0 - math.exp(-dt / self.smoothing_s)
