@@ -308,20 +308,17 @@ class SmoothedAccelerationKalman(ConstantVelocityKalman):
 
     def predict(self, t_s: float) -> Estimate:
         """The constant-velocity prediction plus the smoothed acceleration's share."""
-        est = super().predict(t_s)
-        assert self.t_s is not None
+        if self.t_s is None:
+            raise RuntimeError("the filter has no measurement yet")
         dt = t_s - self.t_s
-        if dt <= 0.0:
-            return est
-        tau = min(dt, self.accel_horizon_s)
-        shift = 0.5 * tau * tau + tau * (dt - tau)
-        (a0, a1) = self._acc
-        return Estimate(
-            est.t_s,
-            np.array((est.omega[0] + a0 * shift, est.omega[1] + a1 * shift)),
-            np.array((est.omega_dot[0] + a0 * tau, est.omega_dot[1] + a1 * tau)),
-            blocks=est._blocks,
-        )
+        pos, vel, cov = self._propagate(dt)
+        if dt > 0.0:
+            tau = min(dt, self.accel_horizon_s)
+            shift = 0.5 * tau * tau + tau * (dt - tau)
+            (a0, a1) = self._acc
+            pos = [pos[0] + a0 * shift, pos[1] + a1 * shift]
+            vel = [vel[0] + a0 * tau, vel[1] + a1 * tau]
+        return Estimate(float(t_s), np.array(pos), np.array(vel), blocks=cov)
 
 
 def _covariance(per_axis: list[tuple[float, float, float]]) -> FloatArray:

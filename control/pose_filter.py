@@ -84,15 +84,16 @@ class QuantizedPoseFilter:
         self, t_s: float, positions_rad: Sequence[float], velocities_rad_s: Sequence[float]
     ) -> list[float]:
         """Fuse one reading taken at ``t_s``; the filtered positions (rad)."""
-        z = [float(p) for p in positions_rad]
-        v = [float(w) for w in velocities_rad_s]
+        z = positions_rad if isinstance(positions_rad, list) else [float(p) for p in positions_rad]
+        v = velocities_rad_s if isinstance(velocities_rad_s, list) else list(velocities_rad_s)
         t_prev = self._t
         dt = 0.0 if t_prev is None else t_s - t_prev
         if (
             t_prev is None
             or len(z) != len(self._x)
             or not 0.0 < dt <= self.max_gap_s
-            or not all(map(math.isfinite, z + v))
+            or not all(map(math.isfinite, z))
+            or not all(map(math.isfinite, v))
         ):
             if t_prev is not None:
                 self.resets += 1
@@ -105,7 +106,7 @@ class QuantizedPoseFilter:
                 self.resets += 1
                 return self._restart(t_s, z, v)
             x.append(g * zi + (1.0 - g) * pred)  # g = 1: exactly the reading
-        self._t, self._x, self._v = float(t_s), x, v
+        self._t, self._x, self._v = float(t_s), x, list(v)
         return list(x)
 
     def resume(
@@ -152,4 +153,6 @@ class FilteredPoseHistory(PoseHistory):
 
 
 def _flat(values: ArrayLike) -> list[float]:
+    if isinstance(values, np.ndarray) and values.ndim == 1:
+        return values.tolist()  # type: ignore[no-any-return]
     return [float(v) for v in np.asarray(values, dtype=float).ravel().tolist()]

@@ -396,3 +396,19 @@ def test_make_estimator_builds_it_when_asked() -> None:
     assert isinstance(sa, SmoothedAccelerationKalman) and sa.smoothing_s == 0.2
     with pytest.raises(ValueError, match="smoothing_s"):
         SmoothedAccelerationKalman(0.0)
+
+
+def test_a_restored_smoothed_filter_continues_exactly() -> None:
+    def angle(t):
+        return np.array([0.3 * np.sin(1.5 * t), 0.05 * t * t])
+
+    for n in (1, 2, 60):  # right after acquisition, after the first rate, in pursuit
+        sa = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+        _feed([sa], angle, n=n)
+        copy = SmoothedAccelerationKalman(0.15, accel_psd=20.0, meas_sigma_rad=1e-3)
+        copy.x, copy.P, copy.t_s = sa.x, sa.P, sa.t_s
+        for k in range(n, n + 20):
+            z = angle(k / 30)
+            sa.update(z, k / 30)
+            copy.update(z, k / 30)
+        assert copy.x.tolist() == sa.x.tolist()
