@@ -154,5 +154,5 @@ class FilteredPoseHistory(PoseHistory):
 
 def _flat(values: ArrayLike) -> list[float]:
     if isinstance(values, np.ndarray) and values.ndim == 1:
-        return values.tolist()  # type: ignore[no-any-return]
+        return values.tolist()
     return [float(v) for v in np.asarray(values, dtype=float).ravel().tolist()]
