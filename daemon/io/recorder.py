@@ -48,9 +48,12 @@ log = logging.getLogger(__name__)
 
 #: A chunk is closed and flushed to the OS at least this often, seconds.
 FLUSH_S = 0.5
-#: The writer thread sleeps this long between drains of the queue, seconds (0: wake for
-#: every message). Waking once per message (~300/s) cost more CPU, in thread switches and
-#: GIL hand-overs with the loop thread, than writing the messages did.
+#: The writer thread drains the queue this often, seconds (0: wake for every message).
+#: Waking once per message (~300/s) cost more CPU, in thread switches and GIL hand-overs
+#: with the loop thread, than writing the messages did. The drain is started by the first
+#: tick this long after the last one (see :meth:`Recorder.tick`), so that the writer's
+#: Python work runs while the loop thread sleeps until its next deadline rather than at
+#: a random moment, when the loop thread, waking, would wait for the interpreter.
 BATCH_S = 0.05
 #: How often the writer checks the free disk space, seconds.
 FREE_CHECK_S = 1.0
@@ -256,6 +259,8 @@ class Recorder:
         queue_size: int = 4096,
         block: bool = False,
         batch_s: float = BATCH_S,
+        writer_nice: int = 0,
+        tick_wake: bool = True,
     ) -> None:
         self.path = Path(path)
         self.snapshot_fn = snapshot_fn
@@ -267,11 +272,25 @@ class Recorder:
         self.compression = ChunkCompression(compression)
         #: CPU time of the writer thread, seconds (set when it ends).
         self.writer_cpu_s = 0.0
+        #: The writer thread's CPU time by kind of work, ``{kind: [count, total_s, max_s]}``
+        #: (``tick``, ``json``, ``frame_encode``: JPEG, the interpreter released;
+        #: ``frame_pack``: base64, JSON and the MCAP record, the interpreter held;
+        #: ``flush``: closing a chunk). ``max_s`` bounds how long one step held the
+        #: interpreter when the step does not release it.
+        self.cpu_by_kind: dict[str, list[float]] = {}
+        #: When a list (benches), the writer appends ``(start, end)`` (``time.monotonic``)
+        #: of every drain of the queue: the spans in which it runs Python.
+        self.drain_log: list[tuple[float, float]] | None = None
         self.rotate_bytes = int(rotate_mb * 1e6)
         self.rotate_s = float(rotate_s)
         self.min_free_bytes = int(min_free_mb * 1e6)
         self.block = block
         self.batch_s = float(batch_s)
+        self.writer_nice = int(writer_nice)
+        # (a blocking queue is drained on a timer: a tick waiting on it cannot wake the writer)
+        self.tick_wake = bool(tick_wake) and self.batch_s > 0 and not block
+        self._kick = threading.Event()
+        self._next_kick_s = -math.inf
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
         self.dropped = 0
         self.written = 0
@@ -303,6 +322,7 @@ class Recorder:
         """Write what is queued, finish the file (footer, index) and stop the thread."""
         if self.active:
             self._put(("stop",), force=True)
+            self._kick.set()
         self.active = False
         if self._thread is not None:
             self._thread.join(timeout=timeout_s)
@@ -346,6 +366,9 @@ class Recorder:
             return
         self._maybe_rotate(rec.t_s)
         self._put(("tick", rec, pose))
+        if self.tick_wake and rec.t_s >= self._next_kick_s:
+            self._next_kick_s = rec.t_s + self.batch_s
+            self._kick.set()
 
     def frame(self, frame: Frame, observation: Observation | None = None) -> None:
         """A camera frame (perception thread; a perception frame hook); decimated to
@@ -444,6 +467,10 @@ class Recorder:
         return self.path.with_name(f"{stem}.{n:03d}{self.path.suffix}")
 
     def _run(self) -> None:
+        if self.writer_nice > 0:
+            from foveate.daemon.io.status import _renice
+
+            _renice(threading.get_native_id(), self.writer_nice)
         try:
             self._loop()
         finally:
@@ -453,13 +480,17 @@ class Recorder:
         last_flush = last_free = time.monotonic()
         try:
             while True:
-                for item in self._take():
+                items = self._take()
+                t_drain = time.monotonic()
+                for item in items:
                     if item[0] == "stop":
                         return
                     self._write(item)
                 now = time.monotonic()
                 if now - last_flush >= FLUSH_S and self._writer is not None:
+                    cpu0 = time.thread_time()
                     self._writer.flush()
+                    self._account("flush", cpu0)
                     self.bytes_in_file = self._stream.tell()
                     last_flush = now
                 if self.min_free_bytes and now - last_free >= FREE_CHECK_S:
@@ -471,6 +502,8 @@ class Recorder:
                             f"record.min_free_mb = {self.min_free_bytes / 1e6:g}"
                         )
                         return
+                if self.drain_log is not None and items:
+                    self.drain_log.append((t_drain, time.monotonic()))
         except OSError as exc:
             self._fail(f"writing {self.files[-1] if self.files else self.path}: {exc}")
         except Exception as exc:  # noqa: BLE001 - the recorder must never take the daemon down
@@ -484,7 +517,12 @@ class Recorder:
                 return [self._q.get(timeout=FLUSH_S / 2)]
             except queue.Empty:
                 return []
-        time.sleep(self.batch_s)
+        if self.tick_wake:
+            # Woken by a tick (or, with no ticks, after a while: the loop stopped).
+            self._kick.wait(timeout=4 * self.batch_s)
+            self._kick.clear()
+        else:
+            time.sleep(self.batch_s)
         items: list[tuple[Any, ...]] = []
         try:
             while True:
@@ -512,8 +550,29 @@ class Recorder:
         )
         self.written += 1
 
+    def _account(self, kind: str, cpu0_s: float) -> float:
+        now = time.thread_time()
+        d = now - cpu0_s
+        acc = self.cpu_by_kind.get(kind)
+        if acc is None:
+            self.cpu_by_kind[kind] = [1, d, d]
+        else:
+            acc[0] += 1
+            acc[1] += d
+            if d > acc[2]:
+                acc[2] = d
+        return now
+
     def _write(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
+        cpu0 = time.thread_time()
+        try:
+            self._write_item(kind, item)
+        finally:
+            if kind != "frame":  # a frame's two parts are accounted for inside
+                self._account(kind, cpu0)
+
+    def _write_item(self, kind: str, item: tuple[Any, ...]) -> None:
         if kind == "rotate":
             self._finish()
             self._open(self._next_path())
@@ -541,6 +600,7 @@ class Recorder:
     def _write_frame(self, frame: Frame) -> None:
         import cv2
 
+        cpu0 = time.thread_time()
         # Default 4:2:0 chroma: a third cheaper to encode than 4:4:4. The hue shift that JPEG
         # gives saturated colours is absorbed by replay's detector (``REDETECT_HUE_MARGIN``).
         image = frame.image
@@ -549,6 +609,7 @@ class Recorder:
             h = max(1, round(image.shape[0] * self.frame_max_width_px / w))
             image = cv2.resize(image, (self.frame_max_width_px, h), interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        cpu0 = self._account("frame_encode", cpu0)
         if not ok:
             log.warning("frame %d could not be encoded as JPEG", frame.seq)
             return
@@ -561,3 +622,4 @@ class Recorder:
             "format": "jpeg",
         }
         self._add(Topic.CAMERA, frame.t_capture_s, orjson.dumps(msg))
+        self._account("frame_pack", cpu0)
