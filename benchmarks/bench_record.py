@@ -28,6 +28,7 @@ from foveate.daemon.config.schema import ChunkCompression, load_default
 from foveate.daemon.core.loop_state import snapshot
 from foveate.daemon.io.recorder import Recorder, recorder_options
 from foveate.daemon.io.recording import read
+from foveate.drivers.dynamixel_head import BusError
 
 PAIRS = int(sys.argv[1]) if len(sys.argv) > 1 else 5
 RUN_S = float(sys.argv[2]) if len(sys.argv) > 2 else 4.0
@@ -42,7 +43,7 @@ VARIANTS: dict[str, dict[str, object]] = {
     "default": {},
     "no_frames": {"frames": False},
     "timer_wake": {"tick_wake": False},
-    "nice10": {"writer_nice": 10},
+    "encoder_nice0": {"encoder_nice": 0},
 }
 #: Measured once (see docs/recording.md); add them back to compare again.
 MORE_VARIANTS: dict[str, dict[str, object]] = {
@@ -50,6 +51,7 @@ MORE_VARIANTS: dict[str, dict[str, object]] = {
     "width320": {"frame_max_width_px": 320},
     "q50": {"jpeg_quality": 50},
     "wake_per_message": {"batch_s": 0.0},
+    "writer_nice10": {"writer_nice": 10},
 }
 ALL_VARIANTS = {**VARIANTS, **MORE_VARIANTS}
 #: The variants measured (fourth argument, comma-separated; must include ``default`` and
@@ -65,6 +67,21 @@ RECORDER_ONLY = ("batch_s", "writer_nice", "tick_wake")
 
 
 def one_run(path: Path | None, overrides: dict[str, object] | None = None) -> dict[str, Any]:
+    """One run, started again (up to twice) when the emulated servos do not answer at
+    start-up, as happens on a machine loaded to several times its cores."""
+    for attempt in range(3):
+        if path is not None and path.exists():
+            path.unlink()
+        try:
+            return _one_run(path, overrides)
+        except BusError as exc:
+            if attempt == 2:
+                raise
+            print(f"run not started ({exc}); again", file=sys.stderr)
+    raise AssertionError("unreachable")
+
+
+def _one_run(path: Path | None, overrides: dict[str, object] | None = None) -> dict[str, Any]:
     cfg = load_default()
     extra = {k: v for k, v in (overrides or {}).items() if k in RECORDER_ONLY}
     keys = {k: v for k, v in (overrides or {}).items() if k not in RECORDER_ONLY}
@@ -119,7 +136,8 @@ def one_run(path: Path | None, overrides: dict[str, object] | None = None) -> di
         if rec is not None:
             rec.stop()
             out["dropped"] = rec.dropped
-            out["writer_pct"] = 100.0 * rec.writer_cpu_s / wall
+            # The recorder's threads: the writer and the JPEG encoder.
+            out["writer_pct"] = 100.0 * (rec.writer_cpu_s + rec.encoder_cpu_s) / wall
             out["by_kind"] = rec.cpu_by_kind
             out.update(wake_overlap(wakes, rec.drain_log or [], rig.loop.stats.lateness_s))
             out.update(child_stats(rec, wall))

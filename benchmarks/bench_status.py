@@ -1,78 +1,100 @@
 """The status stream's cost to the loop: lateness p99 with 100 subscribers and a stalled
-one over the unloaded run, and the CPU share of the daemon's loop thread (less sensitive
-to other load on the machine), for each way of publishing (``status.send_thread`` false: the
-loop thread serializes and sends; true: it only queues, a publisher thread sends; and
-that with ``status.send_nice = 10``: the publisher and ZMQ I/O threads at nice 10).
+one over the unloaded run, for each way of publishing (``status.send_thread`` false: the
+loop thread serializes and sends; true: it only queues, a publisher thread sends; and that
+with ``status.send_nice = 10``: the publisher and ZMQ I/O threads at nice 10).
 
-Pairs (alone, loaded) of fresh daemon processes against one ``foveate sim``, interleaved
-across the approaches (A, B, A, B, …); each approach's ratio is the median over its
-pairs. Last line: one JSON object.
+Each round starts one daemon per approach against one ``foveate sim`` (approaches in a
+rotating order) and runs ``--pairs-per-daemon`` interleaved pairs of phases in it (alone,
+loaded; then loaded, alone; ...). A phase is one full window of the loop's lateness
+percentile (2,000 ticks, 10 s at 200 Hz) after the subscribers connect or go, so that its
+p99 is that of its own ticks (:func:`foveate.daemon.bench.faults.subscriber_pairs`). Each
+approach's ratio is the median over all its pairs. Beside it, figures that depend less on
+other load on the machine: the loop thread's CPU per tick, its run-queue wait per tick, its
+blocking waits beyond its one sleep per tick (for the interpreter lock, mostly), and the
+CPU share of the ZMQ I/O threads and of the daemon's other threads. Last line: one JSON
+object.
 
-    python benchmarks/bench_status.py [--pairs 5] [--seconds 6]
+    python benchmarks/bench_status.py [--rounds 3] [--pairs-per-daemon 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import statistics
+import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
-from foveate.daemon.bench.faults import _Plant, lateness_p99_us, subscriber_pair
+from foveate.daemon.bench.faults import _Plant, lateness_p99_us, subscriber_pairs, summarise_pairs
+
+APPROACHES = {
+    "loop_thread_send": (False, 0),
+    "publisher_thread": (True, 0),
+    "publisher_thread_nice10": (True, 10),
+}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--pairs", type=int, default=5)
-    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--pairs-per-daemon", type=int, default=2)
     ap.add_argument("--subscribers", type=int, default=100)
+    ap.add_argument("--approaches", default=",".join(APPROACHES))
     args = ap.parse_args()
-    approaches = {
-        "loop_thread_send": (False, 0),
-        "publisher_thread": (True, 0),
-        "publisher_thread_nice10": (True, 10),
-    }
-    ratios: dict[str, list[float]] = {k: [] for k in approaches}
-    cpu: dict[str, list[float]] = {k: [] for k in approaches}
-    p99: dict[str, dict[str, list[float]]] = {k: {"alone": [], "loaded": []} for k in approaches}
+    names = args.approaches.split(",")
+    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in names}
     with tempfile.TemporaryDirectory(prefix="foveate-bench-status-") as d:
         plant = _Plant(Path(d))
         try:
-            for i in range(args.pairs):
-                for name, (threaded, nice) in approaches.items():
-                    r = subscriber_pair(plant, args.subscribers, args.seconds, threaded, nice)
-                    a, b = lateness_p99_us(r["alone"]), lateness_p99_us(r["loaded"])
-                    ca = r["alone"].get("loop_thread_cpu_pct", math.nan)
-                    cb = r["loaded"].get("loop_thread_cpu_pct", math.nan)
-                    p99[name]["alone"].append(a)
-                    p99[name]["loaded"].append(b)
-                    ratios[name].append(b / a if a > 0 else math.nan)
-                    cpu[name].append(cb / ca if ca > 0 else math.nan)
-                    print(
-                        f"pair {i + 1} {name}: lateness p99 alone {a:.0f} µs, loaded {b:.0f} µs,"
-                        f" {b / a:.3f}; loop thread CPU {ca:.1f} % -> {cb:.1f} %",
-                        flush=True,
+            for i in range(args.rounds):
+                for name in names[i % len(names) :] + names[: i % len(names)]:
+                    threaded, nice = APPROACHES[name]
+                    got = subscriber_pairs(
+                        plant, args.subscribers, args.pairs_per_daemon, threaded, nice
                     )
+                    runs[name] += got
+                    for r in got:
+                        a, b = r["alone"], r["loaded"]
+                        pa, pb = lateness_p99_us(a), lateness_p99_us(b)
+                        print(
+                            f"round {i + 1} {name}: lateness p99 alone {pa:.0f} µs, loaded "
+                            f"{pb:.0f} µs, {pb / pa:.3f}; loop thread per tick: CPU "
+                            f"{a.get('loop_cpu_us_per_tick')} -> {b.get('loop_cpu_us_per_tick')}"
+                            f" µs, run-queue wait {a.get('loop_run_wait_us_per_tick')} -> "
+                            f"{b.get('loop_run_wait_us_per_tick')} µs, extra waits "
+                            f"{a.get('loop_extra_waits_per_tick')} -> "
+                            f"{b.get('loop_extra_waits_per_tick')}; ZMQ I/O CPU "
+                            f"{a.get('zmq_io_cpu_pct')} -> {b.get('zmq_io_cpu_pct')} %",
+                            flush=True,
+                        )
         finally:
             plant.close()
 
-    def median(xs: list[float]) -> float | None:
-        finite = [x for x in xs if math.isfinite(x)]  # a run without a status has no p99
-        return round(statistics.median(finite), 3) if finite else None
-
-    out = {
-        name: {
-            "ratio_median": median(ratios[name]),
-            "loop_thread_cpu_ratio_median": median(cpu[name]),
-            "ratios": [round(x, 3) if math.isfinite(x) else None for x in ratios[name]],
-            "lateness_p99_us_alone_median": median(p99[name]["alone"]),
-            "lateness_p99_us_loaded_median": median(p99[name]["loaded"]),
+    out = {}
+    for name in names:
+        s = summarise_pairs(runs[name])
+        out[name] = {
+            "ratio_median": s["ratio"],
+            "ratios": s["ratios"],
+            "pairs": s["pairs"],
+            "loop_thread_cpu_ratio_median": s["loop_thread_cpu_ratio"],
+            "lateness_p99_us_alone_median": s["lateness_p99_us_alone"],
+            "lateness_p99_us_loaded_median": s["lateness_p99_us_loaded"],
+            "proxies": s["proxies"],
+            "phase_ticks": s["phase_ticks"],
         }
-        for name in approaches
-    }
-    print(json.dumps({"bench": "status_subscribers", "pairs": args.pairs, **out}))
+    print(
+        json.dumps(
+            {
+                "bench": "status_subscribers",
+                "rounds": args.rounds,
+                "pairs_per_daemon": args.pairs_per_daemon,
+                "loadavg": os.getloadavg(),
+                **out,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

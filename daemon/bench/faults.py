@@ -28,6 +28,7 @@ from foveate.daemon.bench.processes import stop_process
 from foveate.daemon.config import schema as config_mod
 from foveate.daemon.config.schema import Config, ConfigError
 from foveate.daemon.core.behaviour import State
+from foveate.daemon.core.loop import LoopStats
 from foveate.daemon.io.reporter import image_error_px
 
 PURSUIT = {
@@ -473,56 +474,153 @@ def _last_status(port: int, seconds: float) -> dict[str, Any]:
         ctx.term()
 
 
-def _thread_cpu_s(pid: int, tid: int | None = None) -> float:
-    """CPU time (user + system) of thread ``tid`` (default: the main thread, which runs
-    the daemon's loop) of process ``pid``."""
+def _tasks(pid: int) -> dict[int, tuple[str, int, int, int]]:
+    """Every thread of process ``pid``: ``tid -> (name, run_ns, run_queue_wait_ns,
+    voluntary_switches)`` (``/proc/<pid>/task/<tid>/schedstat`` and ``status``)."""
     import os
-    from pathlib import Path
 
-    stat = Path(f"/proc/{pid}/task/{tid or pid}/stat").read_text()
-    fields = stat.rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    out: dict[int, tuple[str, int, int, int]] = {}
+    base = f"/proc/{pid}/task"
+    for name in os.listdir(base):
+        try:
+            with open(f"{base}/{name}/schedstat", encoding="ascii") as f:
+                run_ns, wait_ns = (int(x) for x in f.read().split()[:2])
+            with open(f"{base}/{name}/status", encoding="ascii", errors="replace") as f:
+                fields = dict(line.split(":", 1) for line in f if ":" in line)
+        except (OSError, ValueError):
+            continue  # the thread ended meanwhile
+        comm = fields.get("Name", "?").strip()
+        out[int(name)] = (comm, run_ns, wait_ns, int(fields.get("voluntary_ctxt_switches", 0)))
+    return out
 
 
-def subscriber_pair(
-    plant: _Plant, n: int, seconds: float, send_thread: bool, send_nice: int = 0
-) -> dict[str, Any]:
-    """One pair of runs on ``plant``: a fresh daemon alone, then one with ``n`` subscribers
-    and a stalled one; the last status of each (``{"alone": ..., "loaded": ...}``), with
-    the CPU share of the daemon's loop thread meanwhile (``loop_thread_cpu_pct``)."""
+#: Ticks in the loop's lateness window: the status's ``lateness_p99_us`` is over these.
+WINDOW_TICKS = LoopStats().lateness_s.maxlen or 2000
+
+
+def _phase(sub: Any, pid: int, window_ticks: int, timeout_s: float) -> dict[str, Any]:
+    """Read ``sub`` (status messages of the daemon ``pid``) until the loop has ticked
+    ``window_ticks`` times and its lateness percentile has been refreshed since: the
+    lateness p99 of the last status is then that of these ticks only. With it, what the
+    daemon's threads did meanwhile: the loop (main) thread's CPU, run-queue wait and
+    blocking waits beyond its one sleep per tick (mostly for the interpreter lock), per
+    tick; the CPU share of the ZMQ I/O threads and of the other threads."""
+    import time
+
+    from foveate.daemon.io.reporter import PERCENTILE_REFRESH_S
+
+    def latest(deadline: float) -> dict[str, Any]:
+        msg: dict[str, Any] = {}
+        while time.monotonic() < deadline and not msg:
+            if sub.poll(200):
+                msg = json.loads(sub.recv_multipart()[1])
+        while sub.poll(0):  # the newest one
+            msg = json.loads(sub.recv_multipart()[1])
+        return msg
+
+    end = time.monotonic() + timeout_s
+    first = latest(end)
+    t0, tasks0 = time.monotonic(), _tasks(pid)
+    if not first:
+        return {}
+    ticks0 = int(first["loop"]["ticks"])
+    hz = max(1.0, float(first["loop"]["hz"]))
+    need = ticks0 + window_ticks + int(PERCENTILE_REFRESH_S * hz) + 1
+    last = first
+    while time.monotonic() < end and int(last["loop"]["ticks"]) < need:
+        last = latest(end) or last
+    wall_s, tasks1 = time.monotonic() - t0, _tasks(pid)
+    ticks = max(1, int(last["loop"]["ticks"]) - ticks0)
+
+    def delta(pick: Callable[[int, str], bool], field: int) -> float:
+        return float(
+            sum(
+                v[field] - tasks0[t][field]
+                for t, v in tasks1.items()
+                if t in tasks0 and pick(t, v[0])
+            )
+        )
+
+    loop = lambda t, _n: t == pid  # noqa: E731 - the daemon's loop runs on its main thread
+    zmq_io = lambda t, n: t != pid and n.startswith("ZMQbg")  # noqa: E731
+    other = lambda t, n: t != pid and not n.startswith("ZMQbg")  # noqa: E731
+    return {
+        **last,
+        "phase_ticks": ticks,
+        "phase_s": round(wall_s, 2),
+        "loop_cpu_us_per_tick": round(delta(loop, 1) / 1e3 / ticks, 1),
+        "loop_run_wait_us_per_tick": round(delta(loop, 2) / 1e3 / ticks, 1),
+        "loop_extra_waits_per_tick": round(delta(loop, 3) / ticks - 1.0, 3),
+        "loop_thread_cpu_pct": round(100.0 * delta(loop, 1) / 1e9 / wall_s, 2),
+        "zmq_io_cpu_pct": round(100.0 * delta(zmq_io, 1) / 1e9 / wall_s, 2),
+        "other_threads_cpu_pct": round(100.0 * delta(other, 1) / 1e9 / wall_s, 2),
+    }
+
+
+def subscriber_pairs(
+    plant: _Plant,
+    n: int,
+    pairs: int,
+    send_thread: bool,
+    send_nice: int = 0,
+    window_ticks: int = WINDOW_TICKS,
+    settle_s: float = 1.0,
+) -> list[dict[str, Any]]:
+    """``pairs`` pairs of phases of one daemon on ``plant``: alone, and with ``n``
+    subscribers plus a stalled one (alone first in even pairs, loaded first in odd ones,
+    so that a drift over the run cancels). Each phase lasts ``window_ticks`` ticks after
+    ``settle_s`` (the subscribers connect, or go), so that its lateness p99 is that of its
+    own ticks only (see :func:`_phase`); ``[{"alone": ..., "loaded": ...}, ...]``."""
     import signal
     import time
 
     import zmq
 
     extra = f"send_thread = {'true' if send_thread else 'false'}\nsend_nice = {send_nice}\n"
-    results: dict[str, Any] = {}
-    for label in ("alone", "loaded"):
-        port = _free_port()
-        daemon = plant.daemon(port, status_extra=extra)
-        ctx = zmq.Context()
-        socks = []
-        try:
-            _wait_state(port, "PURSUIT", 30.0)
-            if label == "loaded":
-                for i in range(n + 1):
-                    s = ctx.socket(zmq.SUB)
-                    s.setsockopt(zmq.LINGER, 0)
-                    s.setsockopt(zmq.RCVHWM, 1)
-                    s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
-                    s.connect(f"tcp://127.0.0.1:{port}")
-                    socks.append(s)  # the last one never reads: stalled
-            cpu0, t0 = _thread_cpu_s(daemon.pid), time.monotonic()
-            results[label] = _last_status(port, seconds)
-            cpu_s, wall_s = _thread_cpu_s(daemon.pid) - cpu0, time.monotonic() - t0
-            results[label]["loop_thread_cpu_pct"] = round(100.0 * cpu_s / wall_s, 2)
-        finally:
-            for s in socks:
-                s.close(linger=0)
-            ctx.term()
-            daemon.send_signal(signal.SIGTERM)
-            daemon.wait(timeout=10)
-    return results
+    port = _free_port()
+    daemon = plant.daemon(port, status_extra=extra)
+    ctx = zmq.Context()
+    monitor = ctx.socket(zmq.SUB)
+    monitor.setsockopt(zmq.LINGER, 0)
+    monitor.setsockopt(zmq.SUBSCRIBE, b"status")
+    monitor.connect(f"tcp://127.0.0.1:{port}")
+    socks: list[Any] = []
+    out: list[dict[str, Any]] = []
+    timeout_s = 3.0 * window_ticks / 100.0 + 30.0  # a loop at half its 200 Hz, generously
+
+    def connect() -> None:
+        for i in range(n + 1):
+            s = ctx.socket(zmq.SUB)
+            s.setsockopt(zmq.LINGER, 0)
+            s.setsockopt(zmq.RCVHWM, 1)
+            s.setsockopt(zmq.SUBSCRIBE, b"" if i < n else b"status")
+            s.connect(f"tcp://127.0.0.1:{port}")
+            socks.append(s)  # the last one never reads: stalled
+
+    def disconnect() -> None:
+        while socks:
+            socks.pop().close(linger=0)
+
+    try:
+        _wait_state(port, "PURSUIT", 30.0)
+        time.sleep(settle_s)
+        for i in range(pairs):
+            pair: dict[str, Any] = {}
+            for label in ("alone", "loaded") if i % 2 == 0 else ("loaded", "alone"):
+                if label == "loaded":
+                    connect()
+                else:
+                    disconnect()
+                time.sleep(settle_s)
+                pair[label] = _phase(monitor, daemon.pid, window_ticks, timeout_s)
+            out.append(pair)
+    finally:
+        disconnect()
+        monitor.close(linger=0)
+        ctx.term()
+        daemon.send_signal(signal.SIGTERM)
+        daemon.wait(timeout=10)
+    return out
 
 
 def lateness_p99_us(status: dict[str, Any]) -> float:
@@ -530,49 +628,86 @@ def lateness_p99_us(status: dict[str, Any]) -> float:
     return float(status.get("loop", {}).get("lateness_p99_us", math.nan))
 
 
-def subscribers(
-    n: int = 100, seconds: float = 6.0, pairs: int = 5, send_thread: bool = True
-) -> dict[str, Any]:
-    """Loop lateness with ``n`` status subscribers and one stalled one, against none.
+#: The per-phase scheduling figures of :func:`_phase` that the results summarise.
+PHASE_PROXIES = (
+    "loop_cpu_us_per_tick",
+    "loop_run_wait_us_per_tick",
+    "loop_extra_waits_per_tick",
+    "zmq_io_cpu_pct",
+    "other_threads_cpu_pct",
+)
 
-    ``pairs`` interleaved pairs of runs (alone, loaded, alone, loaded, …), each a fresh
-    daemon process against the same ``foveate sim``; the ratio is the median of the
-    pairs' ratios of lateness p99. ``send_thread`` is the daemon's ``status.send_thread``.
-    """
+
+def summarise_pairs(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Median ratio of lateness p99 (loaded / alone) over the pairs, every pair's ratio,
+    and the medians of the scheduling figures of each kind of phase."""
     import statistics
-    import tempfile
-    from pathlib import Path
 
-    runs: list[dict[str, Any]] = []
-    with tempfile.TemporaryDirectory(prefix="foveate-fault-") as d:
-        plant = _Plant(Path(d))
-        try:
-            for _ in range(pairs):
-                runs.append(subscriber_pair(plant, n, seconds, send_thread))
-        finally:
-            plant.close()
     alone = [lateness_p99_us(r["alone"]) for r in runs]
     loaded = [lateness_p99_us(r["loaded"]) for r in runs]
     ratios = [b / a if a > 0 else math.nan for a, b in zip(alone, loaded, strict=True)]
-    valid = [r for r in ratios if math.isfinite(r)]  # a run without a status has no p99
-    ratio = statistics.median(valid) if valid else math.nan
+    valid = [r for r in ratios if math.isfinite(r)]  # a phase without a status has no p99
     cpu = [
-        r["loaded"].get("loop_thread_cpu_pct", math.nan)
-        / r["alone"].get("loop_thread_cpu_pct", math.nan)
+        r["loaded"]["loop_cpu_us_per_tick"] / r["alone"]["loop_cpu_us_per_tick"]
         for r in runs
-        if r["alone"].get("loop_thread_cpu_pct")
+        if r["alone"].get("loop_cpu_us_per_tick") and "loop_cpu_us_per_tick" in r["loaded"]
     ]
+
+    def med(label: str, key: str) -> float | None:
+        xs = [r[label][key] for r in runs if key in r[label]]
+        return round(statistics.median(xs), 3) if xs else None
+
+    def med_p99(xs: list[float]) -> float:
+        finite = [x for x in xs if math.isfinite(x)]
+        return statistics.median(finite) if finite else math.nan
+
+    return {
+        "pairs": len(runs),
+        "ratio": round(statistics.median(valid), 3) if valid else math.nan,
+        "ratios": [round(r, 3) if math.isfinite(r) else None for r in ratios],
+        "lateness_p99_us_alone": med_p99(alone),
+        "lateness_p99_us_loaded": med_p99(loaded),
+        "loop_thread_cpu_ratio": round(statistics.median(cpu), 3) if cpu else None,
+        "proxies": {
+            label: {k: med(label, k) for k in PHASE_PROXIES} for label in ("alone", "loaded")
+        },
+        "phase_ticks": med("loaded", "phase_ticks"),
+    }
+
+
+def subscribers(
+    n: int = 100,
+    pairs: int = 5,
+    send_thread: bool = True,
+    send_nice: int | None = None,
+    window_ticks: int = WINDOW_TICKS,
+) -> dict[str, Any]:
+    """Loop lateness with ``n`` status subscribers and one stalled one, against none.
+
+    ``pairs`` interleaved pairs of phases of one daemon process against ``foveate sim``
+    (see :func:`subscriber_pairs`); the ratio is the median of the pairs' ratios of
+    lateness p99. ``send_thread`` is the daemon's ``status.send_thread``; ``send_nice``
+    its ``status.send_nice`` (None: the default).
+    """
+    import tempfile
+    from pathlib import Path
+
+    if send_nice is None:
+        send_nice = config_mod.StatusSection().send_nice
+    with tempfile.TemporaryDirectory(prefix="foveate-fault-") as d:
+        plant = _Plant(Path(d))
+        try:
+            runs = subscriber_pairs(plant, n, pairs, send_thread, send_nice, window_ticks)
+        finally:
+            plant.close()
+    summary = summarise_pairs(runs)
     return {
         "name": "subscribers",
-        "passed": bool(ratio <= 1.1),
+        "passed": bool(summary["ratio"] <= 1.1),
         "subscribers": n,
-        "pairs": len(runs),
         "send_thread": send_thread,
-        "lateness_p99_us_alone": statistics.median(alone) if alone else math.nan,
-        "lateness_p99_us_loaded": statistics.median(loaded) if loaded else math.nan,
-        "ratio": round(ratio, 3),
-        "ratios": [round(r, 3) if math.isfinite(r) else None for r in ratios],
-        "loop_thread_cpu_ratio": round(statistics.median(cpu), 3) if cpu else None,
+        "send_nice": send_nice,
+        **summary,
         "status_dropped": runs[-1]["loaded"].get("status_dropped") if runs else None,
         "state_loaded": runs[-1]["loaded"].get("state") if runs else None,
     }

@@ -536,6 +536,12 @@ class RecordSection:
         min=16,
         max=1_000_000,
     )
+    encoder_nice: int = key(
+        10,
+        "nice value of the thread that encodes the recorded frames as JPEG (0: as the loop)",
+        min=0,
+        max=19,
+    )
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ reason to the loop thread, which publishes the event.
 from __future__ import annotations
 
 import base64
+import contextlib
 import enum
 import json
 import logging
@@ -180,6 +181,7 @@ def recorder_options(section: RecordSection) -> dict[str, Any]:
         "rotate_s": section.rotate_s,
         "min_free_mb": section.min_free_mb,
         "queue_size": section.queue_size,
+        "encoder_nice": section.encoder_nice,
     }
 
 
@@ -261,6 +263,7 @@ class Recorder:
         batch_s: float = BATCH_S,
         writer_nice: int = 0,
         tick_wake: bool = True,
+        encoder_nice: int = 10,
     ) -> None:
         self.path = Path(path)
         self.snapshot_fn = snapshot_fn
@@ -287,6 +290,12 @@ class Recorder:
         self.block = block
         self.batch_s = float(batch_s)
         self.writer_nice = int(writer_nice)
+        self.encoder_nice = int(encoder_nice)
+        #: Frames waiting for the JPEG encoder thread (newest few; beyond, dropped).
+        self._frames_q: queue.Queue[Frame | None] = queue.Queue(maxsize=2)
+        self._encoder: threading.Thread | None = None
+        #: CPU time of the encoder thread, seconds (set when it ends).
+        self.encoder_cpu_s = 0.0
         # (a blocking queue is drained on a timer: a tick waiting on it cannot wake the writer)
         self.tick_wake = bool(tick_wake) and self.batch_s > 0 and not block
         self._kick = threading.Event()
@@ -317,9 +326,15 @@ class Recorder:
         self._head_of_file(t_s, "start")
         self._thread = threading.Thread(target=self._run, name="foveate-recorder", daemon=True)
         self._thread.start()
+        if self.frames:
+            self._encoder = threading.Thread(
+                target=self._run_encoder, name="foveate-recorder-jpeg", daemon=True
+            )
+            self._encoder.start()
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
         """Write what is queued, finish the file (footer, index) and stop the thread."""
+        self._stop_encoder(timeout_s)
         if self.active:
             self._put(("stop",), force=True)
             self._kick.set()
@@ -379,7 +394,13 @@ class Recorder:
         if t + 1e-9 < self._next_frame_s:
             return
         self._next_frame_s = max(self._next_frame_s + self.frame_period_s, t)
-        self._put(("frame", frame))
+        try:
+            if self.block:
+                self._frames_q.put(frame, timeout=5.0)
+            else:
+                self._frames_q.put_nowait(frame)
+        except queue.Full:
+            self.dropped += 1
 
     def message(self, topic: Topic, t_s: float, payload: dict[str, Any]) -> None:
         """A JSON message on ``topic`` (status, event, command, config)."""
@@ -535,6 +556,8 @@ class Recorder:
         log.error("recording stopped: %s", reason)
         self._stop_reason = reason
         self.active = False
+        with contextlib.suppress(queue.Full):
+            self._frames_q.put_nowait(None)  # the encoder thread ends
         self._finish()
         while True:  # release anyone blocked on a full queue
             try:
@@ -569,8 +592,7 @@ class Recorder:
         try:
             self._write_item(kind, item)
         finally:
-            if kind != "frame":  # a frame's two parts are accounted for inside
-                self._account(kind, cpu0)
+            self._account("frame_pack" if kind == "jpeg" else kind, cpu0)
 
     def _write_item(self, kind: str, item: tuple[Any, ...]) -> None:
         if kind == "rotate":
@@ -591,13 +613,52 @@ class Recorder:
                     "pose_rate_rad_s": None if pose is None else pose[1],
                 }
                 self._add(Topic.DETECTION, rec.t_s, _dumps(det), fr.t_capture_s)
-        elif kind == "frame":
-            self._write_frame(item[1])
+        elif kind == "jpeg":
+            self._write_jpeg(item[1], item[2], item[3])
         elif kind == "json":
             _, topic, t_s, payload = item
             self._add(topic, t_s, _dumps(payload))
 
-    def _write_frame(self, frame: Frame) -> None:
+    # -- the JPEG encoder thread ----------------------------------------------------------
+
+    def _stop_encoder(self, timeout_s: float) -> None:
+        """End the encoder thread once it has handed on the frames it holds."""
+        enc, self._encoder = self._encoder, None
+        if enc is None:
+            return
+        with contextlib.suppress(queue.Full):
+            self._frames_q.put(None, timeout=timeout_s)
+        enc.join(timeout=timeout_s)
+        if enc.is_alive():
+            log.error("recorder's JPEG thread did not finish within %.1f s", timeout_s)
+
+    def _run_encoder(self) -> None:
+        """Encode queued frames as JPEG and queue them for the writer.
+
+        Its own thread, at ``encoder_nice``: the encoding (most of a recording's CPU) runs
+        with the interpreter released and, at a lower priority than the loop thread, does
+        not keep the loop waiting for a core. The writer thread keeps the default priority:
+        it holds the interpreter, and a thread preempted while holding it would keep the
+        loop waiting for as long.
+        """
+        if self.encoder_nice > 0:
+            from foveate.daemon.io.status import _renice
+
+            _renice(threading.get_native_id(), self.encoder_nice)
+        try:
+            while True:
+                frame = self._frames_q.get()
+                if frame is None or self._stop_reason is not None:
+                    return
+                jpeg = self._encode(frame)
+                if jpeg is not None:
+                    self._put(("jpeg", frame.seq, frame.t_capture_s, jpeg))
+        except Exception:  # noqa: BLE001 - the recorder must never take the daemon down
+            log.exception("recorder's JPEG thread failed; frames are no longer recorded")
+        finally:
+            self.encoder_cpu_s = time.thread_time()
+
+    def _encode(self, frame: Frame) -> bytes | None:
         import cv2
 
         cpu0 = time.thread_time()
@@ -609,17 +670,19 @@ class Recorder:
             h = max(1, round(image.shape[0] * self.frame_max_width_px / w))
             image = cv2.resize(image, (self.frame_max_width_px, h), interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-        cpu0 = self._account("frame_encode", cpu0)
+        self._account("frame_encode", cpu0)
         if not ok:
             log.warning("frame %d could not be encoded as JPEG", frame.seq)
-            return
-        t = max(0.0, frame.t_capture_s)
+            return None
+        return bytes(buf.tobytes())
+
+    def _write_jpeg(self, seq: int, t_capture_s: float, jpeg: bytes) -> None:
+        t = max(0.0, t_capture_s)
         sec = int(t)
         msg = {
             "timestamp": {"sec": sec, "nsec": min(999_999_999, int(round((t - sec) * 1e9)))},
-            "frame_id": f"camera/{frame.seq}",
-            "data": base64.b64encode(buf.tobytes()).decode("ascii"),
+            "frame_id": f"camera/{seq}",
+            "data": base64.b64encode(jpeg).decode("ascii"),
             "format": "jpeg",
         }
-        self._add(Topic.CAMERA, frame.t_capture_s, orjson.dumps(msg))
-        self._account("frame_pack", cpu0)
+        self._add(Topic.CAMERA, t_capture_s, orjson.dumps(msg))

@@ -60,6 +60,6 @@ def test_the_bench_json_carries_the_fault_entries(tmp_path) -> None:
 def test_status_subscribers_do_not_disturb_the_loop() -> None:
     """100 subscribers and a stalled one (the bench asks for p99 lateness within 10 %; on a
     shared machine the test only bounds it generously)."""
-    result = bf.subscribers(n=100, seconds=2.0, pairs=1)
+    result = bf.subscribers(n=100, pairs=1, window_ticks=400)
     assert result["state_loaded"] == "PURSUIT", result
     assert result["ratio"] < 3.0, result
