@@ -63,3 +63,30 @@ def test_status_subscribers_do_not_disturb_the_loop() -> None:
     result = bf.subscribers(n=100, pairs=1, window_ticks=400)
     assert result["state_loaded"] == "PURSUIT", result
     assert result["ratio"] < 3.0, result
+
+
+def _phase(p99_us: float, cpu_us: float) -> dict[str, object]:
+    return {
+        "loop": {"lateness_p99_us": p99_us},
+        "loop_cpu_us_per_tick": cpu_us,
+        "loop_run_wait_us_per_tick": 2.0,
+        "loop_extra_waits_per_tick": 0.5,
+        "zmq_io_cpu_pct": 1.0,
+        "other_threads_cpu_pct": 3.0,
+        "phase_ticks": 2000,
+    }
+
+
+def test_subscriber_pairs_are_summarised_by_the_median_ratio() -> None:
+    runs = [
+        {"alone": _phase(a, 400.0), "loaded": _phase(b, c)}
+        for a, b, c in ((1000, 1100, 400.0), (1000, 3000, 440.0), (2000, 1800, 400.0))
+    ]
+    runs.append({"alone": {}, "loaded": _phase(900, 400.0)})  # a phase without a status
+    s = bf.summarise_pairs(runs)
+    assert s["pairs"] == 4
+    assert s["ratios"] == [1.1, 3.0, 0.9, None]
+    assert s["ratio"] == 1.1  # the median of the three valid pairs
+    assert s["loop_thread_cpu_ratio"] == 1.0
+    assert s["proxies"]["loaded"]["loop_cpu_us_per_tick"] == 400.0
+    assert s["proxies"]["alone"]["zmq_io_cpu_pct"] == 1.0
