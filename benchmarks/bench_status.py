@@ -41,6 +41,13 @@ def main() -> None:
     ap.add_argument("--pairs-per-daemon", type=int, default=2)
     ap.add_argument("--subscribers", type=int, default=100)
     ap.add_argument("--approaches", default=",".join(APPROACHES))
+    ap.add_argument(
+        "--sched-fifo",
+        type=int,
+        default=0,
+        help="the daemon's loop.sched_fifo_priority (0: none): on a busy machine, leaves "
+        "what the daemon's own threads do to the loop",
+    )
     args = ap.parse_args()
     names = args.approaches.split(",")
     runs: dict[str, list[dict[str, Any]]] = {k: [] for k in names}
@@ -51,7 +58,12 @@ def main() -> None:
                 for name in names[i % len(names) :] + names[: i % len(names)]:
                     threaded, nice = APPROACHES[name]
                     got = subscriber_pairs(
-                        plant, args.subscribers, args.pairs_per_daemon, threaded, nice
+                        plant,
+                        args.subscribers,
+                        args.pairs_per_daemon,
+                        threaded,
+                        nice,
+                        sched_fifo_priority=args.sched_fifo,
                     )
                     runs[name] += got
                     for r in got:
@@ -90,6 +102,7 @@ def main() -> None:
                 "bench": "status_subscribers",
                 "rounds": args.rounds,
                 "pairs_per_daemon": args.pairs_per_daemon,
+                "sched_fifo_priority": args.sched_fifo,
                 "loadavg": os.getloadavg(),
                 **out,
             }

@@ -565,18 +565,24 @@ def subscriber_pairs(
     send_nice: int = 0,
     window_ticks: int = WINDOW_TICKS,
     settle_s: float = 1.0,
+    sched_fifo_priority: int = 0,
 ) -> list[dict[str, Any]]:
     """``pairs`` pairs of phases of one daemon on ``plant``: alone, and with ``n``
     subscribers plus a stalled one (alone first in even pairs, loaded first in odd ones,
     so that a drift over the run cancels). Each phase lasts ``window_ticks`` ticks after
     ``settle_s`` (the subscribers connect, or go), so that its lateness p99 is that of its
-    own ticks only (see :func:`_phase`); ``[{"alone": ..., "loaded": ...}, ...]``."""
+    own ticks only (see :func:`_phase`); ``[{"alone": ..., "loaded": ...}, ...]``.
+    ``sched_fifo_priority`` is the daemon's ``loop.sched_fifo_priority``: with the loop at
+    SCHED_FIFO, other processes on a busy machine no longer delay it, and what is left of
+    the difference is the daemon's own threads (the interpreter lock)."""
     import signal
     import time
 
     import zmq
 
     extra = f"send_thread = {'true' if send_thread else 'false'}\nsend_nice = {send_nice}\n"
+    if sched_fifo_priority:
+        extra += f"[loop]\nsched_fifo_priority = {sched_fifo_priority}\n"
     port = _free_port()
     daemon = plant.daemon(port, status_extra=extra)
     ctx = zmq.Context()
