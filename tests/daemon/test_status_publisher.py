@@ -57,13 +57,13 @@ def test_the_same_payload_is_serialized_once(monkeypatch: pytest.MonkeyPatch) ->
     import foveate.daemon.io.status as status_mod
 
     calls = []
-    real = status_mod.json.dumps
+    real = status_mod.encode
 
     def counting(*a, **k):
         calls.append(1)
         return real(*a, **k)
 
-    monkeypatch.setattr(status_mod.json, "dumps", counting)
+    monkeypatch.setattr(status_mod, "encode", counting)
     pub = StatusPublisher("tcp://127.0.0.1:*", threaded=True)
     try:
         msg = {"seq": 1}
@@ -138,3 +138,16 @@ def test_thread_nice_lowers_the_publisher_and_zmq_io_threads() -> None:
         assert _nice(threading.get_native_id()) == 0  # the caller (the loop) keeps its own
     finally:
         pub.close()
+
+
+def test_messages_are_plain_json_with_non_finite_values_as_null() -> None:
+    import json
+
+    import numpy as np
+
+    from foveate.daemon.io.status import encode
+
+    msg = {"a": np.array([1.5, np.nan]), "b": float("inf"), 3: np.int64(7), "c": (1, 2)}
+    assert json.loads(encode(msg)) == {"a": [1.5, None], "b": None, "3": 7, "c": [1, 2]}
+    odd = {"a": np.arange(6.0).reshape(2, 3)[:, 1]}  # not contiguous: orjson refuses it
+    assert json.loads(encode(odd)) == {"a": [1.0, 4.0]}
