@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -143,6 +144,8 @@ def _one_run(path: Path | None, overrides: dict[str, object] | None = None) -> d
             out.update(child_stats(rec, wall))
         rig.close()
         sys.setswitchinterval(0.005)
+        if FIFO:  # back to normal: the next run's threads would inherit SCHED_FIFO
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     out.update(
         # The loop thread: waits for a core (µs per tick), blocking waits beyond its one
         # sleep per tick (for the interpreter lock, mostly) and preemptions, per tick.

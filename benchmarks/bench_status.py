@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from foveate.daemon.bench.faults import _Plant, lateness_p99_us, subscriber_pairs, summarise_pairs
+from foveate.daemon.config.schema import StatusSection
 
 APPROACHES = {
     "loop_thread_send": (False, 0),
@@ -83,7 +84,11 @@ def main() -> None:
         finally:
             plant.close()
 
-    out = {}
+    default = StatusSection()
+    default_name = next(
+        (k for k, v in APPROACHES.items() if v == (default.send_thread, default.send_nice)), None
+    )
+    out: dict[str, Any] = {}
     for name in names:
         s = summarise_pairs(runs[name])
         out[name] = {
@@ -103,6 +108,9 @@ def main() -> None:
                 "rounds": args.rounds,
                 "pairs_per_daemon": args.pairs_per_daemon,
                 "sched_fifo_priority": args.sched_fifo,
+                # The configuration's defaults (status.send_thread, status.send_nice):
+                "default_approach": default_name,
+                "ratio_median": out.get(default_name or "", {}).get("ratio_median"),
                 "loadavg": os.getloadavg(),
                 **out,
             }

@@ -682,9 +682,8 @@ def goals(parts: Doc) -> list[Goal]:
         Goal("every fault case passes", shown if faults else DASH, not failed if faults else None)
     )
     out += [
-        Goal("100 subscribers: lateness p99 ratio ≤ 1.10 (publisher thread)",
-             fmt(get(s, "publisher_thread", "ratio_median")),
-             _le(get(s, "publisher_thread", "ratio_median"), 1.10)),
+        Goal("100 subscribers: lateness p99 ratio ≤ 1.10 (default settings)",
+             fmt(get(s, "ratio_median")), _le(get(s, "ratio_median"), 1.10)),
         _at_most("recording adds ≤ 5 points of a core", r, "cpu_pp_added_median", 5, "points"),
         _at_most("recording: lateness p99 ratio ≤ 1.10", r, "lateness_p99_ratio_median", 1.10),
         _at_most("replay of one recorded minute ≤ 20 s", r, "replay_s_per_recorded_min", 20, "s"),

@@ -353,7 +353,7 @@ class StatusSection:
         True, "serialize and send from a publisher thread; the loop thread only queues"
     )
     send_nice: int = key(
-        0,
+        10,
         "nice value of the publisher thread and the ZMQ I/O threads (0: as the loop)",
         min=0,
         max=19,
