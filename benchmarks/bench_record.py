@@ -1,11 +1,27 @@
 """Cost of recording: CPU and loop lateness with and without it, file sizes, replay speed.
 
 Interleaved rounds of real-clock runs of the simulated rig at 200 Hz (camera 60 fps,
-frames recorded at 15 fps): each round runs once without recording and once with each
-variant of the recorder settings (in a rotating order); the CPU added and the lateness-p99
-ratio are medians over the rounds of (with - without) and (with / without). The writer
-thread's own CPU time is measured too (``writer_cpu_pct``). The top-level keys are those of
-the default settings. Last line: one JSON object.
+frames recorded at 15 fps), with the daemon's interpreter switch interval: each round runs
+once without recording and once with each variant of the recorder settings (in a rotating
+order); the CPU added and the lateness-p99 ratio are medians over the rounds of
+(with - without) and (with / without). The top-level keys are those of the default
+settings.
+
+Beside them, figures that depend less on other load on the machine, per variant: the
+recorder threads' own CPU (``writer_cpu_pct_median``: writer and JPEG encoder,
+``time.thread_time``), the writer's CPU by kind of step with the longest step
+(``writer_steps_us``) and its CPU in steps that hold the interpreter lock
+(``writer_lock_ms_per_s``); how often the loop thread woke while the writer was draining
+its queue (``wakes_in_drain_pct``: it may then wait for the lock) and the drains' length;
+the loop thread's run-queue wait, blocking waits beyond its one sleep and preemptions per
+tick (``/proc/thread-self``).
+
+    python benchmarks/bench_record.py [PAIRS [RUN_S [SCHED_FIFO [VARIANTS]]]]
+
+``SCHED_FIFO`` > 0 runs the loop thread at that SCHED_FIFO priority (other processes on a
+busy machine then no longer delay it); ``VARIANTS`` is a comma-separated list of the names
+in ``VARIANTS`` and ``MORE_VARIANTS`` (``default`` and ``no_frames`` needed). Last line:
+one JSON object.
 """
 
 from __future__ import annotations
@@ -62,7 +78,7 @@ VARIANTS = {n: ALL_VARIANTS[n] for n in SELECTED}
 #: The loop thread's scheduling figures per tick (see ``one_run``).
 PROXIES = ("run_wait_us_per_tick", "extra_waits_per_tick", "preemptions_per_tick")
 #: How the loop's wake-ups met the writer's work (see ``wake_overlap``).
-OVERLAP = ("wakes_in_drain_pct", "drain_ms_mean", "late_in_drain_p50_us")
+OVERLAP = ("wakes_in_drain_pct", "drain_ms_mean", "late_in_drain_p50_us", "writer_lock_ms_per_s")
 #: Variant keys that are Recorder arguments rather than [record] keys.
 RECORDER_ONLY = ("batch_s", "writer_nice", "tick_wake")
 
@@ -140,6 +156,10 @@ def _one_run(path: Path | None, overrides: dict[str, object] | None = None) -> d
             # The recorder's threads: the writer and the JPEG encoder.
             out["writer_pct"] = 100.0 * (rec.writer_cpu_s + rec.encoder_cpu_s) / wall
             out["by_kind"] = rec.cpu_by_kind
+            # The writer's CPU in steps that hold the interpreter lock (all but the JPEG
+            # encoding; closing a chunk releases it while compressing: an upper bound).
+            held_s = sum(v[1] for k, v in rec.cpu_by_kind.items() if k != "frame_encode")
+            out["writer_lock_ms_per_s"] = 1e3 * held_s / wall
             out.update(wake_overlap(wakes, rec.drain_log or [], rig.loop.stats.lateness_s))
             out.update(child_stats(rec, wall))
         rig.close()

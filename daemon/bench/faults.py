@@ -474,12 +474,20 @@ def _last_status(port: int, seconds: float) -> dict[str, Any]:
         ctx.term()
 
 
-def _tasks(pid: int) -> dict[int, tuple[str, int, int, int]]:
-    """Every thread of process ``pid``: ``tid -> (name, run_ns, run_queue_wait_ns,
-    voluntary_switches)`` (``/proc/<pid>/task/<tid>/schedstat`` and ``status``)."""
+class _Task(typing.NamedTuple):
+    """One thread's scheduling counters (``/proc/<pid>/task/<tid>/schedstat``, ``status``)."""
+
+    name: str
+    run_ns: int
+    wait_ns: int  # runnable, waiting for a core
+    voluntary: int  # blocking waits (sleeps, locks, I/O)
+
+
+def _tasks(pid: int) -> dict[int, _Task]:
+    """Every thread of process ``pid``, by thread id."""
     import os
 
-    out: dict[int, tuple[str, int, int, int]] = {}
+    out: dict[int, _Task] = {}
     base = f"/proc/{pid}/task"
     for name in os.listdir(base):
         try:
@@ -490,7 +498,7 @@ def _tasks(pid: int) -> dict[int, tuple[str, int, int, int]]:
         except (OSError, ValueError):
             continue  # the thread ended meanwhile
         comm = fields.get("Name", "?").strip()
-        out[int(name)] = (comm, run_ns, wait_ns, int(fields.get("voluntary_ctxt_switches", 0)))
+        out[int(name)] = _Task(comm, run_ns, wait_ns, int(fields.get("voluntary_ctxt_switches", 0)))
     return out
 
 
@@ -532,28 +540,34 @@ def _phase(sub: Any, pid: int, window_ticks: int, timeout_s: float) -> dict[str,
     wall_s, tasks1 = time.monotonic() - t0, _tasks(pid)
     ticks = max(1, int(last["loop"]["ticks"]) - ticks0)
 
-    def delta(pick: Callable[[int, str], bool], field: int) -> float:
+    def delta(pick: Callable[[int, str], bool], field: str) -> float:
         return float(
             sum(
-                v[field] - tasks0[t][field]
+                getattr(v, field) - getattr(tasks0[t], field)
                 for t, v in tasks1.items()
-                if t in tasks0 and pick(t, v[0])
+                if t in tasks0 and pick(t, v.name)
             )
         )
 
-    loop = lambda t, _n: t == pid  # noqa: E731 - the daemon's loop runs on its main thread
-    zmq_io = lambda t, n: t != pid and n.startswith("ZMQbg")  # noqa: E731
-    other = lambda t, n: t != pid and not n.startswith("ZMQbg")  # noqa: E731
+    def loop(t: int, _name: str) -> bool:
+        return t == pid  # the daemon's loop runs on its main thread
+
+    def zmq_io(t: int, name: str) -> bool:
+        return t != pid and name.startswith("ZMQbg")
+
+    def other(t: int, name: str) -> bool:
+        return t != pid and not name.startswith("ZMQbg")
+
     return {
         **last,
         "phase_ticks": ticks,
         "phase_s": round(wall_s, 2),
-        "loop_cpu_us_per_tick": round(delta(loop, 1) / 1e3 / ticks, 1),
-        "loop_run_wait_us_per_tick": round(delta(loop, 2) / 1e3 / ticks, 1),
-        "loop_extra_waits_per_tick": round(delta(loop, 3) / ticks - 1.0, 3),
-        "loop_thread_cpu_pct": round(100.0 * delta(loop, 1) / 1e9 / wall_s, 2),
-        "zmq_io_cpu_pct": round(100.0 * delta(zmq_io, 1) / 1e9 / wall_s, 2),
-        "other_threads_cpu_pct": round(100.0 * delta(other, 1) / 1e9 / wall_s, 2),
+        "loop_cpu_us_per_tick": round(delta(loop, "run_ns") / 1e3 / ticks, 1),
+        "loop_run_wait_us_per_tick": round(delta(loop, "wait_ns") / 1e3 / ticks, 1),
+        "loop_extra_waits_per_tick": round(delta(loop, "voluntary") / ticks - 1.0, 3),
+        "loop_thread_cpu_pct": round(100.0 * delta(loop, "run_ns") / 1e9 / wall_s, 2),
+        "zmq_io_cpu_pct": round(100.0 * delta(zmq_io, "run_ns") / 1e9 / wall_s, 2),
+        "other_threads_cpu_pct": round(100.0 * delta(other, "run_ns") / 1e9 / wall_s, 2),
     }
 
 
