@@ -609,6 +609,8 @@ def subscriber_pairs(
     timeout_s = 3.0 * window_ticks / 100.0 + 30.0  # a loop at half its 200 Hz, generously
 
     def connect() -> None:
+        if socks:  # connected already (the pair before ended loaded)
+            return
         for i in range(n + 1):
             s = ctx.socket(zmq.SUB)
             s.setsockopt(zmq.LINGER, 0)
@@ -633,6 +635,7 @@ def subscriber_pairs(
                     disconnect()
                 time.sleep(settle_s)
                 pair[label] = _phase(monitor, daemon.pid, window_ticks, timeout_s)
+                pair[label]["subscribers_connected"] = len(socks)
             out.append(pair)
     finally:
         disconnect()
@@ -728,6 +731,10 @@ def subscribers(
         "send_thread": send_thread,
         "send_nice": send_nice,
         **summary,
+        "subscribers_connected": {
+            label: [r[label].get("subscribers_connected") for r in runs]
+            for label in ("alone", "loaded")
+        },
         "status_dropped": runs[-1]["loaded"].get("status_dropped") if runs else None,
         "state_loaded": runs[-1]["loaded"].get("state") if runs else None,
     }

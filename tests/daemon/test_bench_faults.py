@@ -60,9 +60,13 @@ def test_the_bench_json_carries_the_fault_entries(tmp_path) -> None:
 def test_status_subscribers_do_not_disturb_the_loop() -> None:
     """100 subscribers and a stalled one (the bench asks for p99 lateness within 10 %; on a
     shared machine the test only bounds it generously)."""
-    result = bf.subscribers(n=100, pairs=1, window_ticks=400)
+    result = bf.subscribers(n=100, pairs=2, window_ticks=300)
     assert result["state_loaded"] == "PURSUIT", result
     assert result["ratio"] < 3.0, result
+    assert result["pairs"] == 2 and result["phase_ticks"] >= 300, result
+    # Loaded phases have the 100 subscribers and the stalled one, never twice as many
+    # (the second pair starts loaded, after a loaded phase); alone phases have none.
+    assert result["subscribers_connected"] == {"alone": [0, 0], "loaded": [101, 101]}, result
 
 
 def _phase(p99_us: float, cpu_us: float) -> dict[str, object]:
