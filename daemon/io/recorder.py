@@ -2,11 +2,13 @@
 
 The loop thread (and the perception and command threads) only *enqueue*: a tuple on a
 bounded queue, never waiting for the disk; when the queue is full the message is dropped
-and counted (:attr:`Recorder.dropped`, ``record.dropped`` in the status). A writer thread
-turns the queued items into JSON (and frames into JPEG) and writes them into a chunked
-MCAP file, closing a chunk at least every :data:`FLUSH_S` so that a file whose writer was
-killed (SIGKILL, power loss) is readable with ``mcap``'s ``NonSeekingReader`` up to the
-last flushed chunk.
+and counted (:attr:`Recorder.dropped`, ``record.dropped`` in the status). A writer thread,
+woken by the loop's ticks (its work then runs while the loop sleeps), turns the queued
+items into JSON and writes them into a chunked MCAP file, closing a chunk at least every
+:data:`FLUSH_S` so that a file whose writer was killed (SIGKILL, power loss) is readable
+with ``mcap``'s ``NonSeekingReader`` up to the last flushed chunk. Frames are encoded as
+JPEG by a second thread at a lower priority (``record.encoder_nice``), which hands the
+bytes to the writer through the same queue.
 
 Topics: ``/foveate/tick``, ``/foveate/detection``, ``/foveate/camera/compressed``
 (``foxglove.CompressedImage``), ``/foveate/status``, ``/foveate/event``,
@@ -241,7 +243,13 @@ class Recorder:
     ``snapshot_fn`` (the loop's state) and ``config_fn`` (the effective configuration) are
     called on the loop thread, at the start and at each rotation. With ``block=True`` (a
     simulated clock: nothing real-time to protect) a full queue makes the caller wait
-    instead of dropping.
+    instead of dropping, and the writer drains on a timer.
+
+    ``batch_s``: how often the writer drains its queue (0: for every message);
+    ``tick_wake``: that drain is started by :meth:`tick` (else by a timer);
+    ``encoder_nice``: the JPEG thread's nice value; ``writer_nice``: the writer thread's
+    (0, the loop's priority, by default: it holds the interpreter lock, and lowered it
+    would be preempted holding it).
     """
 
     def __init__(
