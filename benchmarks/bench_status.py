@@ -95,6 +95,7 @@ def main() -> None:
             "ratio_median": s["ratio"],
             "ratios": s["ratios"],
             "pairs": s["pairs"],
+            "valid_pairs": s["valid_pairs"],
             "loop_thread_cpu_ratio_median": s["loop_thread_cpu_ratio"],
             "lateness_p99_us_alone_median": s["lateness_p99_us_alone"],
             "lateness_p99_us_loaded_median": s["lateness_p99_us_loaded"],

@@ -527,7 +527,7 @@ def _phase(sub: Any, pid: int, window_ticks: int, timeout_s: float) -> dict[str,
         return msg
 
     end = time.monotonic() + timeout_s
-    first = latest(end)
+    first = latest(min(end, time.monotonic() + 10.0))  # a daemon that publishes nothing
     t0, tasks0 = time.monotonic(), _tasks(pid)
     if not first:
         return {}
@@ -627,6 +627,8 @@ def subscriber_pairs(
         _wait_state(port, "PURSUIT", 30.0)
         time.sleep(settle_s)
         for i in range(pairs):
+            if daemon.poll() is not None:  # it died (on a loaded machine: a bus time-out)
+                break
             pair: dict[str, Any] = {}
             for label in ("alone", "loaded") if i % 2 == 0 else ("loaded", "alone"):
                 if label == "loaded":
@@ -686,6 +688,7 @@ def summarise_pairs(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
     return {
         "pairs": len(runs),
+        "valid_pairs": len(valid),
         "ratio": round(statistics.median(valid), 3) if valid else math.nan,
         "ratios": [round(r, 3) if math.isfinite(r) else None for r in ratios],
         "lateness_p99_us_alone": med_p99(alone),
@@ -726,7 +729,8 @@ def subscribers(
     summary = summarise_pairs(runs)
     return {
         "name": "subscribers",
-        "passed": bool(summary["ratio"] <= 1.1),
+        # the goal: a median over at least five pairs (or all asked for, if fewer)
+        "passed": bool(summary["ratio"] <= 1.1) and summary["valid_pairs"] >= min(pairs, 5),
         "subscribers": n,
         "send_thread": send_thread,
         "send_nice": send_nice,

@@ -88,7 +88,7 @@ def test_subscriber_pairs_are_summarised_by_the_median_ratio() -> None:
     ]
     runs.append({"alone": {}, "loaded": _phase(900, 400.0)})  # a phase without a status
     s = bf.summarise_pairs(runs)
-    assert s["pairs"] == 4
+    assert s["pairs"] == 4 and s["valid_pairs"] == 3
     assert s["ratios"] == [1.1, 3.0, 0.9, None]
     assert s["ratio"] == 1.1  # the median of the three valid pairs
     assert s["loop_thread_cpu_ratio"] == 1.0
