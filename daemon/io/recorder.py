@@ -58,6 +58,10 @@ FLUSH_S = 0.5
 #: Python work runs while the loop thread sleeps until its next deadline rather than at
 #: a random moment, when the loop thread, waking, would wait for the interpreter.
 BATCH_S = 0.05
+#: Frames waiting for the JPEG thread at most (half a second at 15 frames/s): at its lower
+#: priority it falls behind while the machine is overloaded (at a load average of 15 on
+#: two cores, 34 messages of 20 s of recording were dropped with a queue of two frames).
+FRAME_QUEUE = 8
 #: How often the writer checks the free disk space, seconds.
 FREE_CHECK_S = 1.0
 #: The MCAP profile string of our files.
@@ -299,8 +303,8 @@ class Recorder:
         self.batch_s = float(batch_s)
         self.writer_nice = int(writer_nice)
         self.encoder_nice = int(encoder_nice)
-        #: Frames waiting for the JPEG encoder thread (newest few; beyond, dropped).
-        self._frames_q: queue.Queue[Frame | None] = queue.Queue(maxsize=2)
+        #: Frames waiting for the JPEG encoder thread; beyond, dropped and counted.
+        self._frames_q: queue.Queue[Frame | None] = queue.Queue(maxsize=FRAME_QUEUE)
         self._encoder: threading.Thread | None = None
         #: CPU time of the encoder thread, seconds (set when it ends).
         self.encoder_cpu_s = 0.0
