@@ -60,7 +60,7 @@ FLUSH_S = 0.5
 BATCH_S = 0.05
 #: Frames waiting for the JPEG thread at most (half a second at 15 frames/s): at its lower
 #: priority it falls behind while the machine is overloaded (at a load average of 15 on
-#: two cores, 34 messages of 20 s of recording were dropped with a queue of two frames).
+#: two cores, 34 messages were dropped in 40 s of recording with a queue of two frames).
 FRAME_QUEUE = 8
 #: How often the writer checks the free disk space, seconds.
 FREE_CHECK_S = 1.0
