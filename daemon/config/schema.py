@@ -368,7 +368,7 @@ class StatusSection:
         True, "serialize and send from a publisher thread; the loop thread only queues"
     )
     send_nice: int = key(
-        0,
+        10,
         "nice value of the publisher thread and the ZMQ I/O threads (0: as the loop)",
         min=0,
         max=19,
@@ -550,6 +550,12 @@ class RecordSection:
         "messages waiting for the writer thread; beyond it they are dropped",
         min=16,
         max=1_000_000,
+    )
+    encoder_nice: int = key(
+        10,
+        "nice value of the thread that encodes the recorded frames as JPEG (0: as the loop)",
+        min=0,
+        max=19,
     )
 
 

@@ -2,11 +2,13 @@
 
 The loop thread (and the perception and command threads) only *enqueue*: a tuple on a
 bounded queue, never waiting for the disk; when the queue is full the message is dropped
-and counted (:attr:`Recorder.dropped`, ``record.dropped`` in the status). A writer thread
-turns the queued items into JSON (and frames into JPEG) and writes them into a chunked
-MCAP file, closing a chunk at least every :data:`FLUSH_S` so that a file whose writer was
-killed (SIGKILL, power loss) is readable with ``mcap``'s ``NonSeekingReader`` up to the
-last flushed chunk.
+and counted (:attr:`Recorder.dropped`, ``record.dropped`` in the status). A writer thread,
+woken by the loop's ticks (its work then runs while the loop sleeps), turns the queued
+items into JSON and writes them into a chunked MCAP file, closing a chunk at least every
+:data:`FLUSH_S` so that a file whose writer was killed (SIGKILL, power loss) is readable
+with ``mcap``'s ``NonSeekingReader`` up to the last flushed chunk. Frames are encoded as
+JPEG by a second thread at a lower priority (``record.encoder_nice``), which hands the
+bytes to the writer through the same queue.
 
 Topics: ``/foveate/tick``, ``/foveate/detection``, ``/foveate/camera/compressed``
 (``foxglove.CompressedImage``), ``/foveate/status``, ``/foveate/event``,
@@ -22,6 +24,7 @@ reason to the loop thread, which publishes the event.
 from __future__ import annotations
 
 import base64
+import contextlib
 import enum
 import json
 import logging
@@ -48,10 +51,17 @@ log = logging.getLogger(__name__)
 
 #: A chunk is closed and flushed to the OS at least this often, seconds.
 FLUSH_S = 0.5
-#: The writer thread sleeps this long between drains of the queue, seconds (0: wake for
-#: every message). Waking once per message (~300/s) cost more CPU, in thread switches and
-#: GIL hand-overs with the loop thread, than writing the messages did.
+#: The writer thread drains the queue this often, seconds (0: wake for every message).
+#: Waking once per message (~300/s) cost more CPU, in thread switches and GIL hand-overs
+#: with the loop thread, than writing the messages did. The drain is started by the first
+#: tick this long after the last one (see :meth:`Recorder.tick`), so that the writer's
+#: Python work runs while the loop thread sleeps until its next deadline rather than at
+#: a random moment, when the loop thread, waking, would wait for the interpreter.
 BATCH_S = 0.05
+#: Frames waiting for the JPEG thread at most (half a second at 15 frames/s): at its lower
+#: priority it falls behind while the machine is overloaded (at a load average of 15 on
+#: two cores, 34 messages were dropped in 40 s of recording with a queue of two frames).
+FRAME_QUEUE = 8
 #: How often the writer checks the free disk space, seconds.
 FREE_CHECK_S = 1.0
 #: The MCAP profile string of our files.
@@ -177,6 +187,7 @@ def recorder_options(section: RecordSection) -> dict[str, Any]:
         "rotate_s": section.rotate_s,
         "min_free_mb": section.min_free_mb,
         "queue_size": section.queue_size,
+        "encoder_nice": section.encoder_nice,
     }
 
 
@@ -236,7 +247,13 @@ class Recorder:
     ``snapshot_fn`` (the loop's state) and ``config_fn`` (the effective configuration) are
     called on the loop thread, at the start and at each rotation. With ``block=True`` (a
     simulated clock: nothing real-time to protect) a full queue makes the caller wait
-    instead of dropping.
+    instead of dropping, and the writer drains on a timer.
+
+    ``batch_s``: how often the writer drains its queue (0: for every message);
+    ``tick_wake``: that drain is started by :meth:`tick` (else by a timer);
+    ``encoder_nice``: the JPEG thread's nice value; ``writer_nice``: the writer thread's
+    (0, the loop's priority, by default: it holds the interpreter lock, and lowered it
+    would be preempted holding it).
     """
 
     def __init__(
@@ -256,6 +273,9 @@ class Recorder:
         queue_size: int = 4096,
         block: bool = False,
         batch_s: float = BATCH_S,
+        writer_nice: int = 0,
+        tick_wake: bool = True,
+        encoder_nice: int = 10,
     ) -> None:
         self.path = Path(path)
         self.snapshot_fn = snapshot_fn
@@ -267,11 +287,31 @@ class Recorder:
         self.compression = ChunkCompression(compression)
         #: CPU time of the writer thread, seconds (set when it ends).
         self.writer_cpu_s = 0.0
+        #: The writer thread's CPU time by kind of work, ``{kind: [count, total_s, max_s]}``
+        #: (``tick``, ``json``, ``frame_encode``: JPEG, the interpreter released;
+        #: ``frame_pack``: base64, JSON and the MCAP record, the interpreter held;
+        #: ``flush``: closing a chunk). ``max_s`` bounds how long one step held the
+        #: interpreter when the step does not release it.
+        self.cpu_by_kind: dict[str, list[float]] = {}
+        #: When a list (benches), the writer appends ``(start, end)`` (``time.monotonic``)
+        #: of every drain of the queue: the spans in which it runs Python.
+        self.drain_log: list[tuple[float, float]] | None = None
         self.rotate_bytes = int(rotate_mb * 1e6)
         self.rotate_s = float(rotate_s)
         self.min_free_bytes = int(min_free_mb * 1e6)
         self.block = block
         self.batch_s = float(batch_s)
+        self.writer_nice = int(writer_nice)
+        self.encoder_nice = int(encoder_nice)
+        #: Frames waiting for the JPEG encoder thread; beyond, dropped and counted.
+        self._frames_q: queue.Queue[Frame | None] = queue.Queue(maxsize=FRAME_QUEUE)
+        self._encoder: threading.Thread | None = None
+        #: CPU time of the encoder thread, seconds (set when it ends).
+        self.encoder_cpu_s = 0.0
+        # (a blocking queue is drained on a timer: a tick waiting on it cannot wake the writer)
+        self.tick_wake = bool(tick_wake) and self.batch_s > 0 and not block
+        self._kick = threading.Event()
+        self._next_kick_s = -math.inf
         self._q: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_size)
         self.dropped = 0
         self.written = 0
@@ -298,11 +338,18 @@ class Recorder:
         self._head_of_file(t_s, "start")
         self._thread = threading.Thread(target=self._run, name="foveate-recorder", daemon=True)
         self._thread.start()
+        if self.frames:
+            self._encoder = threading.Thread(
+                target=self._run_encoder, name="foveate-recorder-jpeg", daemon=True
+            )
+            self._encoder.start()
 
     def stop(self, timeout_s: float = 10.0) -> dict[str, Any]:
         """Write what is queued, finish the file (footer, index) and stop the thread."""
+        self._stop_encoder(timeout_s)
         if self.active:
             self._put(("stop",), force=True)
+            self._kick.set()
         self.active = False
         if self._thread is not None:
             self._thread.join(timeout=timeout_s)
@@ -346,6 +393,9 @@ class Recorder:
             return
         self._maybe_rotate(rec.t_s)
         self._put(("tick", rec, pose))
+        if self.tick_wake and rec.t_s >= self._next_kick_s:
+            self._next_kick_s = rec.t_s + self.batch_s
+            self._kick.set()
 
     def frame(self, frame: Frame, observation: Observation | None = None) -> None:
         """A camera frame (perception thread; a perception frame hook); decimated to
@@ -356,7 +406,13 @@ class Recorder:
         if t + 1e-9 < self._next_frame_s:
             return
         self._next_frame_s = max(self._next_frame_s + self.frame_period_s, t)
-        self._put(("frame", frame))
+        try:
+            if self.block:
+                self._frames_q.put(frame, timeout=5.0)
+            else:
+                self._frames_q.put_nowait(frame)
+        except queue.Full:
+            self.dropped += 1
 
     def message(self, topic: Topic, t_s: float, payload: dict[str, Any]) -> None:
         """A JSON message on ``topic`` (status, event, command, config)."""
@@ -444,6 +500,10 @@ class Recorder:
         return self.path.with_name(f"{stem}.{n:03d}{self.path.suffix}")
 
     def _run(self) -> None:
+        if self.writer_nice > 0:
+            from foveate.daemon.io.status import _renice
+
+            _renice(threading.get_native_id(), self.writer_nice)
         try:
             self._loop()
         finally:
@@ -453,13 +513,17 @@ class Recorder:
         last_flush = last_free = time.monotonic()
         try:
             while True:
-                for item in self._take():
+                items = self._take()
+                t_drain = time.monotonic()
+                for item in items:
                     if item[0] == "stop":
                         return
                     self._write(item)
                 now = time.monotonic()
                 if now - last_flush >= FLUSH_S and self._writer is not None:
+                    cpu0 = time.thread_time()
                     self._writer.flush()
+                    self._account("flush", cpu0)
                     self.bytes_in_file = self._stream.tell()
                     last_flush = now
                 if self.min_free_bytes and now - last_free >= FREE_CHECK_S:
@@ -471,6 +535,8 @@ class Recorder:
                             f"record.min_free_mb = {self.min_free_bytes / 1e6:g}"
                         )
                         return
+                if self.drain_log is not None and items:
+                    self.drain_log.append((t_drain, time.monotonic()))
         except OSError as exc:
             self._fail(f"writing {self.files[-1] if self.files else self.path}: {exc}")
         except Exception as exc:  # noqa: BLE001 - the recorder must never take the daemon down
@@ -484,7 +550,12 @@ class Recorder:
                 return [self._q.get(timeout=FLUSH_S / 2)]
             except queue.Empty:
                 return []
-        time.sleep(self.batch_s)
+        if self.tick_wake:
+            # Woken by a tick (or, with no ticks, after a while: the loop stopped).
+            self._kick.wait(timeout=4 * self.batch_s)
+            self._kick.clear()
+        else:
+            time.sleep(self.batch_s)
         items: list[tuple[Any, ...]] = []
         try:
             while True:
@@ -497,6 +568,8 @@ class Recorder:
         log.error("recording stopped: %s", reason)
         self._stop_reason = reason
         self.active = False
+        with contextlib.suppress(queue.Full):
+            self._frames_q.put_nowait(None)  # the encoder thread ends
         self._finish()
         while True:  # release anyone blocked on a full queue
             try:
@@ -512,8 +585,28 @@ class Recorder:
         )
         self.written += 1
 
+    def _account(self, kind: str, cpu0_s: float) -> float:
+        now = time.thread_time()
+        d = now - cpu0_s
+        acc = self.cpu_by_kind.get(kind)
+        if acc is None:
+            self.cpu_by_kind[kind] = [1, d, d]
+        else:
+            acc[0] += 1
+            acc[1] += d
+            if d > acc[2]:
+                acc[2] = d
+        return now
+
     def _write(self, item: tuple[Any, ...]) -> None:
         kind = item[0]
+        cpu0 = time.thread_time()
+        try:
+            self._write_item(kind, item)
+        finally:
+            self._account("frame_pack" if kind == "jpeg" else kind, cpu0)
+
+    def _write_item(self, kind: str, item: tuple[Any, ...]) -> None:
         if kind == "rotate":
             self._finish()
             self._open(self._next_path())
@@ -532,15 +625,55 @@ class Recorder:
                     "pose_rate_rad_s": None if pose is None else pose[1],
                 }
                 self._add(Topic.DETECTION, rec.t_s, _dumps(det), fr.t_capture_s)
-        elif kind == "frame":
-            self._write_frame(item[1])
+        elif kind == "jpeg":
+            self._write_jpeg(item[1], item[2], item[3])
         elif kind == "json":
             _, topic, t_s, payload = item
             self._add(topic, t_s, _dumps(payload))
 
-    def _write_frame(self, frame: Frame) -> None:
+    # -- the JPEG encoder thread ----------------------------------------------------------
+
+    def _stop_encoder(self, timeout_s: float) -> None:
+        """End the encoder thread once it has handed on the frames it holds."""
+        enc, self._encoder = self._encoder, None
+        if enc is None:
+            return
+        with contextlib.suppress(queue.Full):
+            self._frames_q.put(None, timeout=timeout_s)
+        enc.join(timeout=timeout_s)
+        if enc.is_alive():
+            log.error("recorder's JPEG thread did not finish within %.1f s", timeout_s)
+
+    def _run_encoder(self) -> None:
+        """Encode queued frames as JPEG and queue them for the writer.
+
+        Its own thread, at ``encoder_nice``: the encoding (most of a recording's CPU) runs
+        with the interpreter released and, at a lower priority than the loop thread, does
+        not keep the loop waiting for a core. The writer thread keeps the default priority:
+        it holds the interpreter, and a thread preempted while holding it would keep the
+        loop waiting for as long.
+        """
+        if self.encoder_nice > 0:
+            from foveate.daemon.io.status import _renice
+
+            _renice(threading.get_native_id(), self.encoder_nice)
+        try:
+            while True:
+                frame = self._frames_q.get()
+                if frame is None or self._stop_reason is not None:
+                    return
+                jpeg = self._encode(frame)
+                if jpeg is not None:
+                    self._put(("jpeg", frame.seq, frame.t_capture_s, jpeg))
+        except Exception:  # noqa: BLE001 - the recorder must never take the daemon down
+            log.exception("recorder's JPEG thread failed; frames are no longer recorded")
+        finally:
+            self.encoder_cpu_s = time.thread_time()
+
+    def _encode(self, frame: Frame) -> bytes | None:
         import cv2
 
+        cpu0 = time.thread_time()
         # Default 4:2:0 chroma: a third cheaper to encode than 4:4:4. The hue shift that JPEG
         # gives saturated colours is absorbed by replay's detector (``REDETECT_HUE_MARGIN``).
         image = frame.image
@@ -549,15 +682,19 @@ class Recorder:
             h = max(1, round(image.shape[0] * self.frame_max_width_px / w))
             image = cv2.resize(image, (self.frame_max_width_px, h), interpolation=cv2.INTER_AREA)
         ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        self._account("frame_encode", cpu0)
         if not ok:
             log.warning("frame %d could not be encoded as JPEG", frame.seq)
-            return
-        t = max(0.0, frame.t_capture_s)
+            return None
+        return bytes(buf.tobytes())
+
+    def _write_jpeg(self, seq: int, t_capture_s: float, jpeg: bytes) -> None:
+        t = max(0.0, t_capture_s)
         sec = int(t)
         msg = {
             "timestamp": {"sec": sec, "nsec": min(999_999_999, int(round((t - sec) * 1e9)))},
-            "frame_id": f"camera/{frame.seq}",
-            "data": base64.b64encode(buf.tobytes()).decode("ascii"),
+            "frame_id": f"camera/{seq}",
+            "data": base64.b64encode(jpeg).decode("ascii"),
             "format": "jpeg",
         }
-        self._add(Topic.CAMERA, frame.t_capture_s, orjson.dumps(msg))
+        self._add(Topic.CAMERA, t_capture_s, orjson.dumps(msg))
