@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import os
 import pstats
 import resource
 import sys
@@ -117,7 +118,7 @@ def run(
             daemon.run(duration_s=1.0)  # warm-up
             meter.ticks.clear()
             meter.totals.clear()
-            prof = cProfile.Profile() if profile else None
+            prof = cProfile.Profile(time.thread_time) if profile else None
             r0 = resource.getrusage(resource.RUSAGE_SELF)
             if prof is not None:
                 prof.enable()
@@ -128,7 +129,7 @@ def run(
             fault, bus_errors = loop.fault_reason, dict(getattr(head, "errors", {}))
             daemon.shutdown()
             if prof is not None:
-                pstats.Stats(prof, stream=sys.stderr).sort_stats("tottime").print_stats(30)
+                pstats.Stats(prof, stream=sys.stderr).sort_stats(os.environ.get("PSORT", "tottime")).print_stats(int(os.environ.get("PN", "30")))
         finally:
             stop_process(sim)
     n = len(meter.totals)

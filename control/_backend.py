@@ -41,6 +41,10 @@ N = SimpleNamespace(
 )
 
 
+_PAIR = (2,)
+_F64 = np.dtype(np.float64)
+
+
 def pairs(*args: ArrayLike) -> tuple[Any, tuple[Any, ...]]:
     """Split ``(..., 2)`` arguments into components.
 
@@ -49,12 +53,21 @@ def pairs(*args: ArrayLike) -> tuple[Any, tuple[Any, ...]]:
     namespace is :data:`M`; otherwise they are broadcast numpy arrays and the namespace
     is :data:`N`.
     """
+    out: list[Any] = []
+    for a in args:
+        # The loop's case, a float64 array of one pair: its two Python floats in one call
+        # (the same values ``float(a[0]), float(a[1])`` give).
+        if type(a) is not np.ndarray or a.shape != _PAIR or a.dtype is not _F64:
+            break
+        out += a.tolist()
+    else:
+        return M, tuple(out)
     arrays = [np.asarray(a, dtype=float) for a in args]
     for a in arrays:
         if a.ndim == 0 or a.shape[-1] != 2:
             raise ValueError(f"expected an array of shape (..., 2), got shape {a.shape}")
     if all(a.ndim == 1 for a in arrays):
-        out: list[Any] = []
+        out = []
         for a in arrays:
             out += [float(a[0]), float(a[1])]
         return M, tuple(out)
@@ -110,7 +123,10 @@ def blocked(fn: F) -> F:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        if all(a is None or getattr(a, "ndim", 0) == 1 for a in args):
+        for a in args:
+            if a is not None and getattr(a, "ndim", 0) != 1:
+                break
+        else:
             return fn(*args, **kwargs)  # the single-point fast path
         arrays = [None if a is None else np.asarray(a, dtype=float) for a in args]
         present = [a for a in arrays if a is not None]

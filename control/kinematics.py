@@ -51,6 +51,15 @@ class Kinematics(Protocol):
         """The classical joint rate of an image velocity (Eq. 56)."""
 
 
+def _is_centre(x_d: FloatArray) -> bool:
+    """Whether the desired image point is the image centre (a pair's two floats compared
+    directly: a numpy reduction on two elements costs many times more)."""
+    if isinstance(x_d, np.ndarray) and x_d.shape == (2,):
+        a, b = x_d.tolist()
+        return a == 0.0 and b == 0.0
+    return not np.any(x_d)
+
+
 class PanTiltKinematics:
     """Fick pan-tilt head with a perspective camera (Sec. 3.4–3.5).
 
@@ -84,13 +93,13 @@ class PanTiltKinematics:
         return self.mount.link_to_camera(x, self.range_m)
 
     def pose_for(self, omega: FloatArray, q: FloatArray, x_d: FloatArray) -> FloatArray:
-        if self.mount is None and not np.any(x_d):
+        if self.mount is None and _is_centre(x_d):
             return pan_tilt.pose_for_target(omega, q)
         return pan_tilt.pose_for_target(omega, q, self._to_link(x_d))
 
     def pursuit(self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray) -> FloatArray:
         x = pan_tilt.image_point(omega, q)
-        if not np.all(np.isfinite(x)):
+        if not all(map(math.isfinite, x.tolist())):
             return np.zeros(2)
         return pan_tilt.pursuit_velocity(x, q, omega_dot)
 

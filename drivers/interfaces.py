@@ -8,7 +8,7 @@ from __future__ import annotations
 import enum
 import time
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -140,14 +140,16 @@ class Fault(enum.Enum):
     WATCHDOG = "watchdog"
 
 
-@dataclass(frozen=True)
-class HeadState:
+class HeadState(NamedTuple):
     """Joint state of an N-axis head at monotonic time ``t_s``.
 
     ``fresh`` is False when the bus read failed and the values are the last known ones;
     ``error`` then says why, and ``error_kind`` is ``PORT_GONE`` when the port vanished
     (its descriptor is then closed). ``alert`` is True when a servo reports
     a latched hardware error (decode it with the head's ``faults()``).
+
+    Immutable; a named tuple rather than a frozen dataclass, whose ``__init__`` costs
+    several times as much (one is made every tick).
     """
 
     positions_rad: FloatArray
@@ -159,9 +161,9 @@ class HeadState:
     error_kind: BusErrorKind | None = None
 
 
-@dataclass(frozen=True)
-class CommandReport:
-    """What was actually sent: the clamped command and which axes were clamped."""
+class CommandReport(NamedTuple):
+    """What was actually sent: the clamped command and which axes were clamped
+    (immutable; a named tuple, as :class:`HeadState`)."""
 
     sent: FloatArray
     clamped: tuple[bool, ...]

@@ -19,8 +19,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,9 +29,9 @@ from foveate.control.kinematics import Kinematics
 from foveate.control.types import FloatArray
 
 
-@dataclass(frozen=True)
-class TickInput:
-    """What a controller sees on one tick.
+class TickInput(NamedTuple):
+    """What a controller sees on one tick (immutable; a named tuple rather than a frozen
+    dataclass, whose ``__init__`` costs several times as much: one is made every tick).
 
     ``q``/``q_dot`` are the joint state now; ``estimate`` the world-frame estimate predicted
     to ``t_cmd_s`` (None without a target); ``x`` the newest fresh measurement (normalized)
@@ -161,7 +160,7 @@ class OracleController(ExactController):
             return inp
         omega, omega_dot = t
         est = Estimate(inp.t_cmd_s, omega, omega_dot, np.zeros((4, 4)))
-        return TickInput(**{**inp.__dict__, "estimate": est})
+        return inp._replace(estimate=est)
 
     def goal(self, inp: TickInput) -> FloatArray | None:
         return super().goal(self._true(inp))
