@@ -14,7 +14,12 @@ clock is ``time.monotonic`` with a configurable latency allowance.
 On a local serial device or pty (a pyserial ``Serial`` with a file descriptor) the three
 calls of every transaction go straight to the descriptor: ``clearPort`` is one
 ``tcflush``, ``writePort`` one ``write`` and ``readPort`` one non-blocking ``read``, with a
-``select`` only while nothing has arrived yet. pyserial's own ``read`` with a timeout
+``select`` only while nothing has arrived yet. Right after a write the reply cannot be
+there yet, so the first read of a transaction waits in ``select`` at once (no read that
+would find nothing); and a read takes every byte that has arrived, keeping what the SDK
+did not ask for yet for its next ``readPort`` (the SDK asks for a reply's header first,
+then for its rest), as a driver's buffer would. ``clearPort`` discards that buffer with
+the descriptor's input. pyserial's own ``read`` with a timeout
 reconfigures the terminal (``tcgetattr`` + ``tcsetattr``) whenever the timeout changes and
 adds a ``select`` and an ``ioctl`` around every read; the bytes and the failures are the
 same either way (a vanished device is a :class:`PortError`). Other URLs (``socket://``,
@@ -44,6 +49,9 @@ log = logging.getLogger(__name__)
 #: Margin added to every packet timeout, ms (the SDK uses 2 ms).
 DEFAULT_MARGIN_MS = 2.0
 
+#: Bytes asked of the descriptor per read (more than any status packet the head reads).
+_READ_CHUNK = 4096
+
 
 class PortError(FoveateError, ConnectionError):
     """The serial port could not be opened or went away."""
@@ -66,6 +74,8 @@ class PortHandler(_SdkPortHandler):
         self.margin_ms = float(margin_ms)
         self.read_calls = 0
         self._fd: int | None = None  # the descriptor of a local device, for the fast path
+        self._rx = b""  # bytes read from the descriptor that the SDK has not asked for yet
+        self._awaiting = False  # a request was written and nothing has been read since
 
     # -- opening ---------------------------------------------------------------------
 
@@ -90,10 +100,12 @@ class PortHandler(_SdkPortHandler):
 
     def closePort(self) -> None:
         self._fd = None
+        self._rx = b""
         super().closePort()
 
     def clearPort(self) -> None:
         """Discard unread input; a vanished device (``termios.error``) is a PortError."""
+        self._rx = b""
         try:
             if self._fd is not None:
                 termios.tcflush(self._fd, termios.TCIFLUSH)
@@ -151,16 +163,22 @@ class PortHandler(_SdkPortHandler):
 
     def _read_fd(self, fd: int, length: int) -> bytes:
         # pyserial leaves the terminal with VMIN = VTIME = 0: a read returns at once with
-        # what has arrived (up to ``length``), or nothing. Only when nothing has arrived
-        # does the handler wait in select; a device that is then "ready" but reads empty
-        # has hung up (as pyserial's read concludes).
+        # what has arrived, or nothing. Only when nothing has arrived does the handler wait
+        # in select; a device that is then "ready" but reads empty has hung up (as
+        # pyserial's read concludes). Bytes beyond ``length`` wait in ``_rx``.
+        rx = self._rx
+        if rx:
+            self._rx = rx[length:]
+            return rx[:length]
         try:
-            try:
-                data = os.read(fd, length)
-                if data:
-                    return data
-            except BlockingIOError:
-                pass
+            if not self._awaiting:
+                try:
+                    data = os.read(fd, _READ_CHUNK)
+                    if data:
+                        return self._take(data, length)
+                except BlockingIOError:
+                    pass
+            self._awaiting = False
             now_ms = time.monotonic() * 1000.0
             remaining_ms = self.packet_timeout - (now_ms - self.packet_start_time)
             if remaining_ms <= 0:
@@ -168,14 +186,21 @@ class PortHandler(_SdkPortHandler):
             ready, _, _ = select.select((fd,), (), (), remaining_ms / 1000.0)
             if not ready:
                 return b""
-            data = os.read(fd, length)
+            data = os.read(fd, _READ_CHUNK)
         except BlockingIOError:
             return b""  # woken without data: the caller checks its deadline
         except OSError as exc:
             raise self._failed(exc) from exc
         if not data:
             raise self._failed(OSError(errno.EIO, "device reports readiness but returned no data"))
-        return data
+        return self._take(data, length)
+
+    def _take(self, data: bytes, length: int) -> bytes:
+        """``length`` bytes of ``data`` for the SDK, the rest kept for its next read."""
+        if len(data) <= length:
+            return data
+        self._rx = data[length:]
+        return data[:length]
 
     def writePort(self, packet: list[int] | bytes) -> int:
         fd = self._fd
@@ -185,6 +210,7 @@ class PortHandler(_SdkPortHandler):
                 return written
             data = bytes(packet)
             n = os.write(fd, data)
+            self._awaiting = True
             while n < len(data):  # the output buffer was full: wait for room (rare)
                 select.select((), (fd,), (), 0.1)
                 n += os.write(fd, data[n:])
