@@ -64,16 +64,25 @@ class PoseHistory:
         self, t_s: float, positions_rad: ArrayLike, velocities_rad_s: ArrayLike | None = None
     ) -> None:
         """Record the pose (and rate, default zero) at ``t_s``; older times are ignored."""
-        q = np.array(positions_rad, dtype=float).ravel()
-        v = np.zeros_like(q) if velocities_rad_s is None else np.array(velocities_rad_s, float)
+        q = np.array(positions_rad, dtype=float)
+        if q.ndim != 1:
+            q = q.ravel()
+        if velocities_rad_s is None:
+            v = np.zeros_like(q)
+        else:
+            v = np.array(velocities_rad_s, dtype=float)
+            if v.ndim != 1:
+                v = v.ravel()
         with self._lock:
-            if self._t and t_s <= self._t[-1]:
+            ts = self._t
+            if ts and t_s <= ts[-1]:
                 return
-            self._t.append(float(t_s))
+            ts.append(float(t_s))
             self._q.append(q)
-            self._v.append(v.ravel())
-            while self._t[0] < t_s - self.horizon_s:
-                self._t.popleft()
+            self._v.append(v)
+            oldest = t_s - self.horizon_s
+            while ts[0] < oldest:
+                ts.popleft()
                 self._q.popleft()
                 self._v.popleft()
 
@@ -108,13 +117,12 @@ class PoseHistory:
                 dt = t_s - self._t[-1]
                 if dt > self.max_extrapolation_s:
                     return None
-                return self._q[-1] + self._v[-1] * dt, self._v[-1].copy()
+                q1, v1 = self._q[-1].tolist(), self._v[-1].tolist()
+                return np.array([q + v * dt for q, v in zip(q1, v1)]), np.array(v1)
             if t_s < self._t[0]:
                 return None
             lo, hi, w = self._bracket(t_s)
-            q = (1.0 - w) * self._q[lo] + w * self._q[hi]
-            v = (1.0 - w) * self._v[lo] + w * self._v[hi]
-            return q, v
+            return _lerp(self._q[lo], self._q[hi], w), _lerp(self._v[lo], self._v[hi], w)
 
     def held(self, t_s: float) -> FloatArray:
         """Pose at ``t_s``, interpolated inside the span and held constant beyond it.
@@ -129,5 +137,11 @@ class PoseHistory:
             if t_s <= self._t[0]:
                 return self._q[0].copy()
             lo, hi, w = self._bracket(t_s)
-            out: FloatArray = (1.0 - w) * self._q[lo] + w * self._q[hi]
-            return out
+            return _lerp(self._q[lo], self._q[hi], w)
+
+
+def _lerp(a: FloatArray, b: FloatArray, w: float) -> FloatArray:
+    """``(1 - w) a + w b`` element by element on the few axes' floats (the same operations
+    as on the arrays, at a fraction of the cost of numpy's on two elements)."""
+    u = 1.0 - w
+    return np.array([u * x + w * y for x, y in zip(a.tolist(), b.tolist())])

@@ -78,6 +78,8 @@ _PROFILE_ACCEL_RAD_S2 = 214.577 * 2.0 * math.pi / 3600.0  # one Profile Accelera
 #: One servo's part of a fast sync read reply of Present Velocity + Present Position:
 #: error, id, velocity (int32), position (int32).
 _FAST_SEGMENT = struct.Struct("<BBii")
+#: One axis's data of the sync write: Profile Velocity, Goal Position (unsigned 32-bit).
+_WRITE_DATA = struct.Struct("<II")
 _READ_LENGTH = 8  # Present Velocity (4) + Present Position (4), adjacent on Protocol 2.0
 
 
@@ -557,9 +559,10 @@ class DynamixelHead:
             pos, v = self._last
             return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc), kind)
         t1 = self.clock.now_s()
-        q = [ax.from_ticks(t) for ax, t in zip(self.axes, ticks, strict=True)]
+        axes = self.axes
+        q = [ax.from_ticks(t) for ax, t in zip(axes, ticks, strict=True)]
         pos = np.array(q)
-        v = np.array([ax.from_velocity_units(u) for ax, u in zip(self.axes, vel, strict=True)])
+        v = np.array([ax.from_velocity_units(u) for ax, u in zip(axes, vel, strict=True)])
         self._last = pos, v
         self._last_q = q
         self._last_t = 0.5 * (t0 + t1)
@@ -728,12 +731,12 @@ class DynamixelHead:
         if packet is not None:
             # Protocol 2.0: (Profile Velocity, Goal Position) per axis into the prebuilt
             # packet, sent through the SDK's txRxPacket as its syncWriteTxOnly does.
+            pack = _WRITE_DATA.pack
             for ax, off, g, sp in zip(
                 self.axes, self._write_offsets, goal_rad, speed_rad_s, strict=True
             ):
                 pv = max(1, ax.speed_units(sp))
-                packet[off : off + 4] = pv.to_bytes(4, "little")
-                packet[off + 4 : off + 8] = (ax.to_ticks(g) & 0xFFFFFFFF).to_bytes(4, "little")
+                packet[off : off + 8] = pack(pv, ax.to_ticks(g) & 0xFFFFFFFF)
             try:
                 result = self._ph().txRxPacket(self._port(), packet)[1]
             except PortError as exc:

@@ -348,13 +348,17 @@ class TrackingLoop:
         except ValueError:
             self.stats.singular += 1
             return False
-        if not np.all(np.isfinite(omega)):
+        if not all(map(math.isfinite, omega.tolist())):
             return False
         if not self.kf.update(omega, obs.t_capture_s, self.s.meas_sigma_rad):
             return False  # rejected as an outlier: not a sighting
         if self._x is not None and self._x_t is not None and obs.t_capture_s > self._x_t:
-            rate = (x - self._x) / (obs.t_capture_s - self._x_t)
-            self._x_dot = rate if self._x_dot is None else 0.5 * self._x_dot + 0.5 * rate
+            # The image rate, smoothed; on the two floats (the same operations as on arrays).
+            dt = obs.t_capture_s - self._x_t
+            rate = [(a - b) / dt for a, b in zip(x.tolist(), self._x.tolist(), strict=True)]
+            if self._x_dot is not None:
+                rate = [0.5 * a + 0.5 * b for a, b in zip(self._x_dot.tolist(), rate, strict=True)]
+            self._x_dot = np.array(rate)
         self._x, self._q_at_x, self._x_t = x, q_exp, obs.t_capture_s
         self._q_dot_at_x = pose[1]
         self._px = np.asarray(obs.centroid_px, dtype=float)
