@@ -98,10 +98,7 @@ class PanTiltKinematics:
         return pan_tilt.pose_for_target(omega, q, self._to_link(x_d))
 
     def pursuit(self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray) -> FloatArray:
-        x = pan_tilt.image_point(omega, q)
-        if not all(map(math.isfinite, x.tolist())):
-            return np.zeros(2)
-        return pan_tilt.pursuit_velocity(x, q, omega_dot)
+        return pan_tilt.target_pursuit_velocity(omega, omega_dot, q)
 
     def decoupled_error(self, x: FloatArray, x_d: FloatArray, q: FloatArray) -> FloatArray:
         x, x_d = self._to_link(x), self._to_link(x_d)

@@ -111,6 +111,21 @@ def singularity_margin(x: ArrayLike, theta: ArrayLike) -> Any:
     return yi * ns.sin(at) + ns.cos(at)
 
 
+def _image(ns: Any, phi: Any, psi: Any, ap: Any, at: Any) -> tuple[Any, Any]:
+    """Components of Table 5's ``F(Ω, Θ)``; NaN where the target is behind the camera."""
+    d = phi - ap
+    cps, sps = ns.cos(psi), ns.sin(psi)
+    cd = ns.cos(d)
+    st, ct = ns.sin(at), ns.cos(at)
+    z = cps * ct * cd + sps * st
+    if ns is M:
+        if z <= 0:
+            return math.nan, math.nan
+    else:
+        z = np.where(z > 0, z, np.nan)
+    return cps * ns.sin(d) / z, (cps * st * cd - sps * ct) / z
+
+
 @blocked
 def image_point(omega: ArrayLike, theta: ArrayLike) -> FloatArray:
     """Image point of a target at world angles ``omega`` seen from pose ``theta``.
@@ -119,17 +134,7 @@ def image_point(omega: ArrayLike, theta: ArrayLike) -> FloatArray:
     behind the camera.
     """
     ns, (phi, psi, ap, at) = pairs(omega, theta)
-    d = phi - ap
-    cps, sps = ns.cos(psi), ns.sin(psi)
-    cd = ns.cos(d)
-    st, ct = ns.sin(at), ns.cos(at)
-    z = cps * ct * cd + sps * st
-    if ns is M:
-        if z <= 0:
-            return np.array((np.nan, np.nan))
-    else:
-        z = np.where(z > 0, z, np.nan)
-    return pack(ns, cps * ns.sin(d) / z, (cps * st * cd - sps * ct) / z)
+    return pack(ns, *_image(ns, phi, psi, ap, at))
 
 
 @blocked
@@ -264,6 +269,14 @@ def velocity_command(
     return pack(ns, wp + u0, wt + u1)
 
 
+def _pursuit(ns: Any, xi: Any, yi: Any, at: Any, op: Any, ot: Any, eps: float) -> Any:
+    """Components of Eq. 55 at image point ``(xi, yi)``."""
+    j = _jacobians(ns, xi, yi, at)
+    r0 = -(j[0] * op + j[1] * ot)
+    r1 = -(j[2] * op + j[3] * ot)
+    return _solve(ns, j[4:], r0, r1, eps)
+
+
 @blocked
 def pursuit_velocity(
     x: ArrayLike, theta: ArrayLike, omega_dot: ArrayLike, *, eps: float = DEFAULT_EPS
@@ -273,11 +286,28 @@ def pursuit_velocity(
     Eq. 55: ``Θ̇_c = -(J_F^Θ)⁻¹ J_F^Ω Ω̇``.
     """
     ns, (xi, yi, _ap, at, op, ot) = pairs(x, theta, omega_dot)
-    j = _jacobians(ns, xi, yi, at)
-    r0 = -(j[0] * op + j[1] * ot)
-    r1 = -(j[2] * op + j[3] * ot)
-    u0, u1 = _solve(ns, j[4:], r0, r1, eps)
-    return pack(ns, u0, u1)
+    return pack(ns, *_pursuit(ns, xi, yi, at, op, ot, eps))
+
+
+@blocked
+def target_pursuit_velocity(
+    omega: ArrayLike, omega_dot: ArrayLike, theta: ArrayLike, *, eps: float = DEFAULT_EPS
+) -> FloatArray:
+    """Eq. 55 for a target at world angles ``omega`` moving at ``omega_dot``, seen from
+    pose ``theta``: :func:`pursuit_velocity` at the target's :func:`image_point`, in one
+    pass; zero where the target is behind the camera (it has no image point there).
+
+    Raises :class:`SingularityError` where the image point is on the singular row.
+    """
+    ns, (phi, psi, ap, at, op, ot) = pairs(omega, theta, omega_dot)
+    xi, yi = _image(ns, phi, psi, ap, at)
+    if ns is M:
+        if not (math.isfinite(xi) and math.isfinite(yi)):
+            return np.zeros(2)
+        return pack(ns, *_pursuit(ns, xi, yi, at, op, ot, eps))
+    seen = np.isfinite(xi) & np.isfinite(yi)
+    u0, u1 = _pursuit(ns, np.where(seen, xi, 0.0), np.where(seen, yi, 0.0), at, op, ot, eps)
+    return pack(ns, np.where(seen, u0, 0.0), np.where(seen, u1, 0.0))
 
 
 def decoupled_velocity_command(
