@@ -239,6 +239,62 @@ def test_pursuit_velocity_holds_a_moving_target_still(case: tuple[Arr, Arr], om_
     assert np.abs(motion_fd(om, om_dot, th, cmd)).max() < 1e-5 * (1 + np.abs(om_dot).max())
 
 
+@settings(max_examples=EXAMPLES, deadline=None)
+@given(image_and_pose(5e-2), vec2(rates))
+def test_target_pursuit_velocity_holds_a_target_at_its_world_angles_still(
+    case: tuple[Arr, Arr], om_dot: Arr
+) -> None:
+    x, th = case
+    assume(np.abs(x).max() < 1.5)
+    om = world_angles(ray_in_world(x, th))
+    cmd = pt.target_pursuit_velocity(om, om_dot, th)
+    assert cmd.shape == (2,)
+    assert np.abs(motion_fd(om, om_dot, th, cmd)).max() < 1e-5 * (1 + np.abs(om_dot).max())
+
+
+@settings(max_examples=EXAMPLES, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), pans, tilts, rates, rates),
+        min_size=1,
+        max_size=6,
+    )
+)
+def test_target_pursuit_velocity_is_pursuit_at_the_image_point(
+    rows: list[tuple[float, ...]],
+) -> None:
+    """One pass, single points and batches alike: bit for bit what the two laws give one
+    after the other; zero for a target behind the camera."""
+    data = np.array(rows)
+    om, th, om_dot = data[:, :2], data[:, 2:4], data[:, 4:]
+    x = pt.image_point(om, th)
+    seen = np.all(np.isfinite(x), axis=-1)
+    assume(np.all(np.abs(pt.singularity_margin(np.where(seen[:, None], x, 0.0), th)) > 1e-3))
+    batch = pt.target_pursuit_velocity(om, om_dot, th)
+    assert batch.shape == om.shape
+    for k in range(len(rows)):
+        single = pt.target_pursuit_velocity(om[k], om_dot[k], th[k])
+        if seen[k]:
+            expected = pt.pursuit_velocity(pt.image_point(om[k], th[k]), th[k], om_dot[k])
+        else:
+            expected = np.zeros(2)
+        assert single.tolist() == expected.tolist()
+        np.testing.assert_allclose(batch[k], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_target_pursuit_velocity_behind_the_camera_is_zero() -> None:
+    cmd = pt.target_pursuit_velocity(np.array([math.pi, 0.0]), np.array([1.0, -1.0]), np.zeros(2))
+    assert cmd.tolist() == [0.0, 0.0]
+
+
+def test_target_pursuit_velocity_refuses_the_singular_row() -> None:
+    th = np.array([0.2, 0.5])
+    x = np.array([0.3, -math.cos(0.5) / math.sin(0.5)])
+    om = world_angles(ray_in_world(x, th))
+    with pytest.raises(pt.SingularityError):
+        pt.target_pursuit_velocity(om, np.array([0.1, 0.1]), th)
+
+
 def test_decoupled_velocity_command_is_the_exact_law_at_the_image_centre() -> None:
     """Eq. 56 is Eq. 41 with the Jacobians taken at ``x = 0``."""
     rng = np.random.default_rng(RNG_SEED)

@@ -1,8 +1,13 @@
-"""The port handler's Linux helpers: the FTDI latency timer check."""
+"""The port handler: the FTDI latency timer check, and its reads on a descriptor."""
 
 from __future__ import annotations
 
 import logging
+import os
+import threading
+import time
+import tty
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -50,3 +55,84 @@ def test_unopenable_port_names_the_port() -> None:
     port = PortHandler("/dev/does-not-exist-42")
     with pytest.raises(PortError, match="does-not-exist-42"):
         port.openPort()
+
+
+# --- the descriptor path, over a real pty -----------------------------------------------
+
+
+@pytest.fixture
+def pty_port() -> Iterator[tuple[PortHandler, int]]:
+    """A PortHandler opened on a pty's device side, and the master descriptor (the "bus")."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    port = PortHandler(os.ttyname(slave), latency_ms=1.0)
+    port.setBaudRate(1_000_000)
+    assert port._fd is not None  # the descriptor fast path
+    try:
+        yield port, master
+    finally:
+        port.closePort()
+        os.close(master)
+        os.close(slave)
+
+
+def _count_reads(port: PortHandler, monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The sizes of the reads the handler makes on its descriptor from now on."""
+    calls: list[int] = []
+    real = os.read
+
+    def counting(fd: int, n: int) -> bytes:
+        if fd == port._fd:
+            calls.append(n)
+        return real(fd, n)
+
+    monkeypatch.setattr("foveate.drivers.dynamixel_port.os.read", counting)
+    return calls
+
+
+def test_a_reply_is_handed_out_as_asked_from_one_read(
+    pty_port: tuple[PortHandler, int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    port, bus = pty_port
+    reads = _count_reads(port, monkeypatch)
+    port.writePort([1, 2, 3])
+    assert os.read(bus, 3) == b"\x01\x02\x03"
+    os.write(bus, bytes(range(29)))
+    port.setPacketTimeout(29)
+    assert port.readPort(11) == bytes(range(11))
+    assert port.readPort(18) == bytes(range(11, 29))  # kept from the first read
+    assert len(reads) == 1
+    port.setPacketTimeout(1)
+    assert port.readPort(4) == b""  # nothing more: the deadline passes
+
+
+def test_the_first_read_after_a_request_waits_for_the_reply(
+    pty_port: tuple[PortHandler, int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    port, bus = pty_port
+    reads = _count_reads(port, monkeypatch)
+    port.writePort([0xFF])
+    os.read(bus, 1)
+    timer = threading.Timer(0.02, os.write, (bus, b"\xaa\xbb"))
+    timer.start()
+    try:
+        port.setPacketTimeout(2)
+        port.packet_timeout = 2000.0  # ms: the reply comes late, in another thread
+        assert port.readPort(2) == b"\xaa\xbb"
+    finally:
+        timer.join()
+    assert len(reads) == 1  # no read before the reply could be there
+
+
+def test_clear_port_discards_what_was_kept(pty_port: tuple[PortHandler, int]) -> None:
+    port, bus = pty_port
+    os.write(bus, b"abcdef")
+    time.sleep(0.01)
+    port.setPacketTimeout(6)
+    assert port.readPort(2) == b"ab"
+    os.write(bus, b"gh")
+    time.sleep(0.01)
+    port.clearPort()  # "cdef" kept and "gh" in the kernel: both stale
+    os.write(bus, b"XY")
+    port.setPacketTimeout(2)
+    assert port.readPort(2) == b"XY"
