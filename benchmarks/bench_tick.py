@@ -51,8 +51,8 @@ STAGES = ("bus_read", "perception", "estimate", "control", "bus_write", "status"
 DETAIL = ("history", "error", "behaviour", "law")
 
 
-def _cpu_ns() -> int:
-    return time.thread_time_ns()
+#: The loop thread's CPU time, ns (bound once: the meter's own cost is in every figure).
+_cpu_ns = time.thread_time_ns
 
 
 class _Meter:

@@ -377,6 +377,11 @@ def test_fast_sync_read_reply_parsed_in_any_order_and_incomplete_is_corrupt() ->
         [-5, 7],
         False,
     )
+    assert head._parse_fast(_fast_reply([(0, 1, -5, 2048), (0xA0, 2, 7, -3)])) == (
+        [2048, -3],
+        [-5, 7],
+        True,
+    )
     # Out of the order asked for, with the alert bit on one servo.
     assert head._parse_fast(_fast_reply([(0x80, 2, 7, 1000), (0, 1, -5, 2048)])) == (
         [2048, 1000],
