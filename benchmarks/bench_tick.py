@@ -19,6 +19,10 @@ Every wrapper costs two ``thread_time_ns`` system calls, which the tick total in
 the breakdown of ``control`` (``--detail``: pose history, error, behaviour, control law)
 adds eight more per tick and is off by default.
 
+``--profile`` runs cProfile on the loop thread with the thread's CPU clock as its timer
+(so that time asleep and other threads' work do not show; the profiler's own cost
+inflates every figure of such a run).
+
 Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ] [--detail] [--profile]``;
 last line one JSON object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``, ``stage_cpu_median_us``,
 ``backend``, ``process_cpu_per_tick_us``.
@@ -29,7 +33,6 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
-import os
 import pstats
 import resource
 import sys
@@ -89,7 +92,12 @@ class _Meter:
 
 
 def run(
-    duration_s: float, rate_hz: float, profile: bool = False, detail: bool = False
+    duration_s: float,
+    rate_hz: float,
+    profile: bool = False,
+    detail: bool = False,
+    profile_sort: str = "tottime",
+    profile_lines: int = 30,
 ) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -129,7 +137,8 @@ def run(
             fault, bus_errors = loop.fault_reason, dict(getattr(head, "errors", {}))
             daemon.shutdown()
             if prof is not None:
-                pstats.Stats(prof, stream=sys.stderr).sort_stats(os.environ.get("PSORT", "tottime")).print_stats(int(os.environ.get("PN", "30")))
+                stats = pstats.Stats(prof, stream=sys.stderr)
+                stats.sort_stats(profile_sort).print_stats(profile_lines)
         finally:
             stop_process(sim)
     n = len(meter.totals)
@@ -162,8 +171,12 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=200.0, help="loop rate, Hz")
     ap.add_argument("--profile", action="store_true", help="cProfile of the loop, on stderr")
     ap.add_argument("--detail", action="store_true", help="break the control stage down too")
+    ap.add_argument("--profile-sort", default="tottime", help="pstats sort key of --profile")
+    ap.add_argument("--profile-lines", type=int, default=30, help="functions --profile lists")
     args = ap.parse_args()
-    out = run(args.duration, args.rate, args.profile, args.detail)
+    out = run(
+        args.duration, args.rate, args.profile, args.detail, args.profile_sort, args.profile_lines
+    )
     print(
         f"tick CPU {out['tick_cpu_median_us']} µs median, {out['tick_cpu_p99_us']} µs p99 "
         f"(goal ≤ {GOAL_TICK_CPU_US:.0f} µs median); stages {out['stage_cpu_median_us']}; "

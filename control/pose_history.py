@@ -117,8 +117,13 @@ class PoseHistory:
                 dt = t_s - self._t[-1]
                 if dt > self.max_extrapolation_s:
                     return None
-                q1, v1 = self._q[-1].tolist(), self._v[-1].tolist()
-                return np.array([q + v * dt for q, v in zip(q1, v1)]), np.array(v1)
+                q1, v1 = self._q[-1], self._v[-1]
+                if q1.shape != v1.shape:
+                    return q1 + v1 * dt, v1.copy()
+                v = v1.tolist()
+                return np.array(
+                    [q + r * dt for q, r in zip(q1.tolist(), v, strict=True)]
+                ), np.array(v)
             if t_s < self._t[0]:
                 return None
             lo, hi, w = self._bracket(t_s)
@@ -144,4 +149,7 @@ def _lerp(a: FloatArray, b: FloatArray, w: float) -> FloatArray:
     """``(1 - w) a + w b`` element by element on the few axes' floats (the same operations
     as on the arrays, at a fraction of the cost of numpy's on two elements)."""
     u = 1.0 - w
-    return np.array([u * x + w * y for x, y in zip(a.tolist(), b.tolist())])
+    if a.shape != b.shape:
+        out: FloatArray = u * a + w * b
+        return out
+    return np.array([u * x + w * y for x, y in zip(a.tolist(), b.tolist(), strict=True)])

@@ -99,7 +99,7 @@ class Controller:
         goal = self.goal(inp)
         if goal is None:
             return None
-        return max(abs(g - q) for g, q in zip(goal.tolist(), inp.q.tolist(), strict=True))
+        return max([abs(g - q) for g, q in zip(goal.tolist(), inp.q.tolist(), strict=True)])
 
     def goal(self, inp: TickInput) -> FloatArray | None:
         """The pose that would put the target at the desired point.

@@ -449,7 +449,8 @@ class TrackingLoop:
     def _velocity(self, v: FloatArray) -> None:
         # Never drive the head with a non-finite command (math on the few axes' floats
         # costs a fraction of numpy's reductions on so small an array).
-        if not all(map(math.isfinite, np.asarray(v, dtype=float).ravel().tolist())):
+        values = v.tolist() if type(v) is np.ndarray and v.ndim == 1 else np.ravel(v).tolist()
+        if not all(map(math.isfinite, values)):
             self.stats.singular += 1
             v = np.zeros(self.kin.n_axes)
         rep = self.head.command_velocity(v)

@@ -242,3 +242,46 @@ def test_never_answers_outside_the_span_plus_extrapolation(times: list[float], t
     if out is not None and t_q <= kept[-1]:
         lo, hi = min(kept[0], kept[-1]), kept[-1]
         assert lo - 1e-9 <= out[0][0] <= hi + 1e-9  # a convex combination of samples
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-5, 5), st.floats(-5, 5)),
+        min_size=2,
+        max_size=8,
+    ),
+    st.floats(0.0, 1.0),
+)
+def test_interpolation_is_the_array_formula_exactly(
+    rows: list[tuple[float, float, float, float]], frac: float
+) -> None:
+    """The pose between samples is ``(1 - w) q_lo + w q_hi`` and beyond the newest
+    ``q + v dt``, to the last bit of the array arithmetic (on each axis's floats)."""
+    h = PoseHistory(max_extrapolation_s=0.05)
+    for k, (a, b, va, vb) in enumerate(rows):
+        h.add(0.01 * k, [a, b], [va, vb])
+    span = 0.01 * (len(rows) - 1)
+    t = frac * span
+    q, v = h.at(t)  # type: ignore[misc]
+    lo = min(int(t / 0.01), len(rows) - 2)
+    while lo + 1 < len(rows) - 1 and 0.01 * (lo + 1) <= t:
+        lo += 1
+    while lo > 0 and 0.01 * lo > t:
+        lo -= 1
+    samples = h.samples()
+    (t0, q0, v0), (t1, q1, v1) = samples[lo], samples[lo + 1]
+    if t >= samples[-1][0]:
+        tn, qn, vn = samples[-1]
+        assert q.tolist() == (qn + vn * (t - tn)).tolist()
+        assert v.tolist() == vn.tolist()
+    else:
+        w = (t - t0) / (t1 - t0)
+        assert q.tolist() == ((1.0 - w) * q0 + w * q1).tolist()
+        assert v.tolist() == ((1.0 - w) * v0 + w * v1).tolist()
+        assert h.held(t).tolist() == q.tolist()
+    t_ex = span + 0.03
+    q_ex, v_ex = h.at(t_ex)  # type: ignore[misc]
+    tn, qn, vn = samples[-1]
+    assert q_ex.tolist() == (qn + vn * (t_ex - tn)).tolist()
+    assert v_ex.tolist() == vn.tolist()
