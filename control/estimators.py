@@ -56,14 +56,12 @@ class Estimate:
     ) -> None:
         if (cov is None) == (blocks is None):
             raise ValueError("an Estimate needs either cov or blocks")
-        for name, value in (
-            ("t_s", t_s),
-            ("omega", omega),
-            ("omega_dot", omega_dot),
-            ("_cov", cov),
-            ("_blocks", blocks),
-        ):
-            object.__setattr__(self, name, value)
+        setattr_ = object.__setattr__
+        setattr_(self, "t_s", t_s)
+        setattr_(self, "omega", omega)
+        setattr_(self, "omega_dot", omega_dot)
+        setattr_(self, "_cov", cov)
+        setattr_(self, "_blocks", blocks)
 
     def __setattr__(self, name: str, value: object) -> None:
         raise AttributeError(f"Estimate is read-only ({name})")
