@@ -35,10 +35,11 @@ class Encoder:
         self.centre = model.ticks_per_rev / 2
         self.velocity_unit_rad_s = model.velocity_unit_rpm * RPM_TO_RAD_S
         self.turn_offset_ticks = 0
+        self._drive_mode = regs.byte_reader("drive_mode", 0)
 
     def reverse(self) -> int:
         """−1 in reverse mode (Drive Mode bit 0, Protocol 2.0), else +1."""
-        if self._protocol2 and self._regs.get_or("drive_mode", 0) & 0x01:
+        if self._protocol2 and self._drive_mode() & 0x01:
             return -1
         return 1
 
@@ -64,6 +65,13 @@ class Encoder:
             * (reg_ticks - self.offset_ticks() + self.turn_offset_ticks - self.centre)
             / self.ticks_per_rad
         )
+
+    def angles_of(self, *reg_ticks: float) -> list[float]:
+        """:meth:`angle_of` of several register positions (the registers read once)."""
+        rev = self.reverse()
+        off = self.offset_ticks()
+        turn, centre, k = self.turn_offset_ticks, self.centre, self.ticks_per_rad
+        return [rev * (r - off + turn - centre) / k for r in reg_ticks]
 
     def reset_turns(self, angle_rad: float) -> None:
         """Drop whole turns so that the position of ``angle_rad`` is within one turn (2.0)."""

@@ -71,6 +71,11 @@ class Instruction:
     instruction: int
     params: bytes
 
+    def __init__(self, id: int, instruction: int, params: bytes) -> None:
+        # built for every packet: fills the instance dictionary at once (the generated
+        # __init__ of a frozen dataclass calls object.__setattr__ per field)
+        self.__dict__.update(id=id, instruction=instruction, params=params)
+
 
 @dataclass(frozen=True)
 class Status:

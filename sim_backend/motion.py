@@ -43,6 +43,7 @@ import logging
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from foveate.control.errors import FoveateError
 
@@ -78,6 +79,12 @@ class ProfileType(enum.IntEnum):
     TRAPEZOIDAL = 3
 
 
+# The frozen dataclasses below are built on every request of the emulator: their
+# ``__init__`` fills the instance dictionary at once (the generated one of a frozen
+# dataclass calls ``object.__setattr__`` per field, three times slower); equality, hash,
+# repr and immutability are the dataclass's.
+
+
 @dataclass(frozen=True)
 class State:
     """Kinematic state at one instant."""
@@ -85,6 +92,15 @@ class State:
     position_rad: float
     velocity_rad_s: float
     acceleration_rad_s2: float
+
+    def __init__(
+        self, position_rad: float, velocity_rad_s: float, acceleration_rad_s2: float
+    ) -> None:
+        self.__dict__.update(
+            position_rad=position_rad,
+            velocity_rad_s=velocity_rad_s,
+            acceleration_rad_s2=acceleration_rad_s2,
+        )
 
 
 @dataclass(frozen=True)
@@ -97,10 +113,20 @@ class Segment:
     a_rad_s2: float
     duration_s: float
 
-    @property
-    def t1_s(self) -> float:
-        """End time of the segment."""
-        return self.t0_s + self.duration_s
+    def __init__(
+        self, t0_s: float, p0_rad: float, v0_rad_s: float, a_rad_s2: float, duration_s: float
+    ) -> None:
+        self.__dict__.update(
+            t0_s=t0_s,
+            p0_rad=p0_rad,
+            v0_rad_s=v0_rad_s,
+            a_rad_s2=a_rad_s2,
+            duration_s=duration_s,
+            t1_s=t0_s + duration_s,  # the end time (not a field: computed once here)
+        )
+
+    if TYPE_CHECKING:
+        t1_s: float  # the end time ``t0_s + duration_s``, set by ``__init__``
 
     def state_at(self, t_s: float) -> State:
         """State at ``t_s`` (clamped to the segment start)."""
@@ -125,6 +151,17 @@ class Trajectory:
     profile_type: ProfileType
     end_s: float
     goal_rad: float | None
+
+    def __init__(
+        self,
+        segments: tuple[Segment, ...],
+        profile_type: ProfileType,
+        end_s: float,
+        goal_rad: float | None,
+    ) -> None:
+        self.__dict__.update(
+            segments=segments, profile_type=profile_type, end_s=end_s, goal_rad=goal_rad
+        )
 
     def _segment_at(self, t_s: float) -> Segment:
         for seg in self.segments:

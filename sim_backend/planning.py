@@ -52,12 +52,11 @@ def velocity_limit_rad_s(regs: RegisterFile, encoder: Encoder, motor: MotorParam
     return motor.no_load_speed_rpm * RPM_TO_RAD_S
 
 
-def _profile_accel_rad_s2(regs: RegisterFile) -> float:
-    f = regs.fields.get("profile_acceleration")
-    reg = regs.get("profile_acceleration") if f is not None else 0
+def _profile_accel_rad_s2(regs: RegisterFile, reg: int) -> float:
+    """The acceleration of Profile Acceleration register value ``reg`` (0: a step)."""
     if reg == 0:
         return STEP_ACCELERATION_RAD_S2
-    return reg * unit_value(f, 214.577) * _REV_MIN2_TO_RAD_S2
+    return reg * unit_value(regs.fields.get("profile_acceleration"), 214.577) * _REV_MIN2_TO_RAD_S2
 
 
 def plan_protocol2(
@@ -82,7 +81,7 @@ def plan_protocol2(
         if time_based and prof_a > 0:
             a = max(abs(goal_v - v) / (prof_a / 1000.0), 1e-6)
         else:
-            a = _profile_accel_rad_s2(regs)
+            a = _profile_accel_rad_s2(regs, prof_a)
         traj = plan_velocity(t, p, v, goal_v, a)
         return traj, ProfileType.STEP if prof_a == 0 else traj.profile_type
     if mode in (OperatingMode.CURRENT, OperatingMode.PWM):
@@ -94,12 +93,16 @@ def plan_protocol2(
             frac = regs.get_or("goal_pwm", 0) / lim
         goal_v = encoder.reverse() * max(-1.0, min(1.0, frac)) * v_lim
         return plan_velocity(t, p, v, goal_v, OPEN_LOOP_ACCELERATION_RAD_S2), ProfileType.STEP
-    goal = encoder.angle_of(regs.get("goal_position"))
     bounds: tuple[float, float] | None = None
     if mode == OperatingMode.POSITION:
-        a1 = encoder.angle_of(regs.get_or("min_position_limit", 0))
-        a2 = encoder.angle_of(regs.get_or("max_position_limit", 4095))
+        goal, a1, a2 = encoder.angles_of(
+            regs.get("goal_position"),
+            regs.get_or("min_position_limit", 0),
+            regs.get_or("max_position_limit", 4095),
+        )
         bounds = (min(a1, a2), max(a1, a2))
+    else:
+        goal = encoder.angle_of(regs.get("goal_position"))
     if time_based and prof_v > 0:
         traj = plan_time_based(
             t, p, v, goal, prof_v / 1000.0, prof_a / 1000.0, v_lim, STEP_ACCELERATION_RAD_S2
@@ -109,7 +112,8 @@ def plan_protocol2(
             traj = plan_position(t, p, v, goal, v_lim, STEP_ACCELERATION_RAD_S2, bounds_rad=bounds)
         return traj, traj.profile_type
     v_max = v_lim if prof_v == 0 else min(v_lim, prof_v * encoder.velocity_unit_rad_s)
-    traj = plan_position(t, p, v, goal, v_max, _profile_accel_rad_s2(regs), bounds_rad=bounds)
+    accel = _profile_accel_rad_s2(regs, prof_a)
+    traj = plan_position(t, p, v, goal, v_max, accel, bounds_rad=bounds)
     if prof_v == 0:
         return traj, ProfileType.STEP
     if prof_a == 0:

@@ -159,6 +159,12 @@ class Measured:
     current_a: float
     position_noise_ticks: float
 
+    def __init__(self, duty: float, current_a: float, position_noise_ticks: float) -> None:
+        # built on every read: fills the instance dictionary at once (see motion.State)
+        self.__dict__.update(
+            duty=duty, current_a=current_a, position_noise_ticks=position_noise_ticks
+        )
+
 
 class IdealFollower:
     """A shaft that follows the setpoint exactly (no following error), with a thermal model.

@@ -76,6 +76,20 @@ class RegisterFile:
 
     # -- fields ----------------------------------------------------------------------
 
+    def byte_reader(self, name: str, default: int) -> Callable[[], int]:
+        """A function of no argument that returns :meth:`get_or` ``(name, default)``: an
+        index into the memory for a one-byte unsigned field (most flags and modes), which
+        is what the firmware model reads several times per request."""
+        f = self.fields.get(name)
+        if f is None:
+            return lambda: default
+        mem = self.mem
+        if f.size == 1 and not f.signed:
+            address = f.address
+            return lambda: mem[address]
+        unpack, address = self._readers[name]
+        return lambda: unpack(mem, address)[0]
+
     def has(self, name: str) -> bool:
         """Whether the model's table has the field ``name``."""
         return name in self.fields
@@ -137,6 +151,10 @@ class RegisterFile:
     def values_in(self, area: Area) -> dict[str, int]:
         """The values of every field of ``area``."""
         return {f.name: self.get(f.name) for f in self.model.fields if f.area == area}
+
+    def touches_indirect(self, address: int, length: int) -> bool:
+        """Whether the byte range ``[address, address + length)`` overlaps Indirect Data."""
+        return address < self._indirect_hi and address + length > self._indirect_lo
 
     # -- errors ----------------------------------------------------------------------
 

@@ -119,11 +119,13 @@ import enum
 import logging
 import math
 import random
+import struct
 import threading
 from collections.abc import Callable
 
 from foveate.drivers.control_tables import (
     PROTOCOL1_FAULT_BITS,
+    Access,
     Area,
     ErrorNumber,
     Field,
@@ -197,6 +199,27 @@ def _adjacent_span(fields: dict[str, Field], names: tuple[str, ...]) -> tuple[in
     return (lo, hi) if hi - lo == sum(f.size for f in found) else (0, 0)
 
 
+def _goal_write_layout(
+    model: ModelSpec, regs: RegisterFile
+) -> tuple[int, Callable[[bytes], tuple[int]]]:
+    """(address, decoder) of Goal Position when a 4-byte WRITE there may take the short path
+    (Protocol 2.0, a signed 4-byte RAM field of its own, no Indirect Data); (-1, ...) if not."""
+    f = regs.fields.get("goal_position")
+    unpack = struct.Struct("<i").unpack
+    if (
+        model.protocol != 2
+        or f is None
+        or f.size != 4
+        or not f.signed
+        or f.access != Access.RW
+        or f.area != Area.RAM
+        or any(model.covering(a) is not f for a in range(f.address, f.address + 4))
+        or regs.touches_indirect(f.address, 4)
+    ):
+        return -1, unpack
+    return f.address, unpack
+
+
 class EmulatedServo:
     """The firmware model of one Dynamixel servo (see the module docstring for semantics).
 
@@ -236,6 +259,12 @@ class EmulatedServo:
         self._set: Callable[[str, int], None] = regs.set
         self._set_if: Callable[[str, int], None] = regs.set_if
         self._has: Callable[[str], bool] = regs.has
+        # the one-byte registers read on every request, by index (RegisterFile.byte_reader)
+        self._id_reg = regs.byte_reader("id", 0)
+        self._torque_reg = regs.byte_reader("torque_enable", 0)
+        self._srl_reg = regs.byte_reader("status_return_level", 2)
+        self._rdt_reg = regs.byte_reader("return_delay_time", 0)
+        self._temp_limit_reg = regs.byte_reader("temperature_limit", 1000)
         if "id" in self._fields:
             self._set("id", servo_id)
         self._initial_servo_id = servo_id
@@ -278,6 +307,9 @@ class EmulatedServo:
         self._pv_lo, self._pv_hi = _adjacent_span(
             self._fields, ("present_velocity", "present_position")
         )
+        # A WRITE of exactly Goal Position (the control loop's command) takes a short path
+        # with the checks and effects the general one has for it (Protocol 2.0, torque on).
+        self._goal_addr, self._goal_unpack = _goal_write_layout(model, regs)
         self._reset_turns()
         self._refresh()
         self._goal_from_present()
@@ -287,8 +319,7 @@ class EmulatedServo:
     @property
     def id(self) -> int:
         """Current ID (from the ID register)."""
-        with self._lock:
-            return self._get("id")
+        return self._id_reg()
 
     @property
     def protocol(self) -> int:
@@ -298,14 +329,12 @@ class EmulatedServo:
     @property
     def status_return_level(self) -> int:
         """Status Return Level register (0 PING only, 1 also READ, 2 all)."""
-        with self._lock:
-            return self._get("status_return_level") if self._has("status_return_level") else 2
+        return self._srl_reg()
 
     @property
     def return_delay_s(self) -> float:
         """Return Delay Time in seconds (register in 2 µs units)."""
-        with self._lock:
-            return 2e-6 * self._get("return_delay_time") if self._has("return_delay_time") else 0.0
+        return 2e-6 * self._rdt_reg() if self._has("return_delay_time") else 0.0
 
     @property
     def alert(self) -> bool:
@@ -394,7 +423,15 @@ class EmulatedServo:
         with self._lock:
             self._advance()
             self._watchdog.last_s = self._t
-            self._write_block(address, bytes(data), apply=True)
+            if (
+                address == self._goal_addr
+                and len(data) == 4
+                and not self._watchdog.error
+                and self._torque()
+            ):
+                self._write_goal_position(data)
+            else:
+                self._write_block(address, bytes(data), apply=True)
 
     def write(self, address: int, data: bytes) -> None:
         """WRITE ``data`` at ``address``; atomic; raises :class:`ServoError` if refused."""
@@ -570,6 +607,27 @@ class EmulatedServo:
             self._set(name, value)
         self._after_write(values, old)
 
+    def _write_goal_position(self, data: bytes) -> None:
+        """:meth:`_write_block` of a write of exactly Goal Position with the torque on and no
+        watchdog error (Protocol 2.0): the same checks (the position limits in Position
+        Control Mode, else the range) and errors, the same store and re-plan, without the
+        general decoding and dispatch (tests compare both paths)."""
+        value: int = self._goal_unpack(data)[0]
+        get_or = self._get_or
+        if get_or("operating_mode", OperatingMode.POSITION) == OperatingMode.POSITION:
+            lo, hi = get_or("min_position_limit", 0), get_or("max_position_limit", 4095)
+            if not lo <= value <= hi:
+                raise self._regs.error(
+                    ErrorNumber.DATA_LIMIT,
+                    f"goal_position={value} outside position limits [{lo}, {hi}]",
+                )
+        elif abs(value) > 1_048_575:
+            raise self._regs.error(ErrorNumber.DATA_RANGE, f"goal_position={value}")
+        self._set("goal_position", value)
+        # _after_write of {"goal_position"} with the torque on: a re-plan of the profile only
+        self._replan(sync_drive=False)
+        self._stale()
+
     def _after_write(self, values: dict[str, int], old: dict[str, int]) -> None:
         t = self._t
         goal_names = GOAL_FIELDS_2 if self.protocol == 2 else _P1_GOAL_FIELDS
@@ -630,7 +688,7 @@ class EmulatedServo:
     # ------------------------------------------------------------------ state helpers
 
     def _torque(self) -> bool:
-        return self._get_or("torque_enable", 0) == 1
+        return self._torque_reg() == 1
 
     def _mode(self) -> int:
         return self._get_or("operating_mode", OperatingMode.POSITION)
@@ -737,7 +795,7 @@ class EmulatedServo:
             if t_ol is not None and not self._errors.has(HardwareFault.OVERLOAD) and t_ol <= t_next:
                 t_next, event = max(t_ol, self._t), _Event.OVERLOAD
             watch = not self._errors.has(HardwareFault.OVERHEATING)
-            limit = float(self._get_or("temperature_limit", 1000)) if watch else None
+            limit = float(self._temp_limit_reg()) if watch else None
             t_cross = self._plant.advance_temperature(self._t, t_next, torque, limit)
             if t_cross is not None:
                 self._t = t_cross

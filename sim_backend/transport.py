@@ -115,8 +115,8 @@ class PtyBus:
                 self._close_fds()
                 raise
         self._stop = threading.Event()
-        self._cpu_s = 0.0
-        self._cpu_lock = threading.Lock()
+        self._cpu_s = 0.0  # the thread's CPU time when it ended (read live while it runs)
+        self._cpu_clock: int | None = None  # the thread's CPU-time clock (Linux, POSIX)
         self.bytes_in = 0
         self.bytes_out = 0
         self._error: BaseException | None = None
@@ -137,9 +137,16 @@ class PtyBus:
 
     @property
     def cpu_time_s(self) -> float:
-        """CPU time consumed so far by the transport thread (``time.thread_time``)."""
-        with self._cpu_lock:
-            return self._cpu_s
+        """CPU time consumed so far by the transport thread.
+
+        Read from the thread's CPU-time clock while it runs (no system call on the
+        thread's own path); its final ``time.thread_time()`` once it has stopped.
+        """
+        clock = self._cpu_clock
+        if clock is not None and self._thread.is_alive():
+            with contextlib.suppress(OSError):
+                return time.clock_gettime(clock)
+        return self._cpu_s
 
     @property
     def running(self) -> bool:
@@ -242,14 +249,12 @@ class PtyBus:
         self._plugged.set()
         logger.info("emulated bus plugged in again on %s", self.path)
 
-    def _update_cpu(self) -> None:
-        with self._cpu_lock:
-            self._cpu_s = time.thread_time()
-
     def _run(self) -> None:
         pending: list[tuple[float, int, bytes]] = []  # (deadline, seq, data) heap
         seq = 0
         _precise_timeouts()
+        with contextlib.suppress(AttributeError, OSError):  # not on every platform
+            self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         try:
             while not self._stop.is_set():
                 if self._unplug_s is not None:
@@ -283,12 +288,12 @@ class PtyBus:
                 while pending and pending[0][0] <= now:
                     _, _, out = heapq.heappop(pending)
                     self._write_master(out)
-                self._update_cpu()
         except Exception as exc:  # pragma: no cover - reported through .error
             self._error = exc
             logger.exception("pty transport thread stopped")
         finally:
-            self._update_cpu()
+            self._cpu_s = time.thread_time()
+            self._cpu_clock = None
 
     def _read_master(self) -> bytes:
         try:

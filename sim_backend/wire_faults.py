@@ -64,6 +64,11 @@ class Reply:
     delay_s: float = 0.0
     source_id: int | None = None
 
+    def __init__(self, data: bytes, delay_s: float = 0.0, source_id: int | None = None) -> None:
+        # built for every reply: fills the instance dictionary at once (the generated
+        # __init__ of a frozen dataclass calls object.__setattr__ per field)
+        self.__dict__.update(data=data, delay_s=delay_s, source_id=source_id)
+
 
 class WireFaultError(FoveateError, ValueError):
     """A wire fault specification is invalid (names the offending key or value)."""
