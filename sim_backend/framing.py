@@ -116,11 +116,26 @@ class StreamParser(abc.ABC):
         self._header = header
         self._head_len = head_len
         self._buf = bytearray()
+        # The last chunk that was exactly one whole intact packet fed to an empty buffer,
+        # and that packet (immutable): a host repeats its requests byte for byte (the
+        # control loop's read), and the same bytes from an empty buffer parse the same.
+        self._memo_in = b""
+        self._memo_out: list[Packet] = []
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
         """Append ``data`` to the buffer and return every packet completed by it."""
-        self._buf += data
-        out: list[Packet] = []
+        buf = self._buf
+        if not buf:
+            if data == self._memo_in:
+                return list(self._memo_out)
+            buf += data
+            out: list[Packet] = []
+            self._parse(out)
+            if len(out) == 1 and not buf and not isinstance(out[0], Corrupt):
+                self._memo_in, self._memo_out = bytes(data), list(out)
+            return out
+        buf += data
+        out = []
         self._parse(out)
         return out
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 from foveate.sim_backend.dc_motor import DcMotor
 from foveate.sim_backend.firmware_control import (
@@ -101,6 +102,9 @@ class PhysicalPlant:
         self._i2_mark_s = t0_s
         self._i2_mark = 0.0
         self._stuck = True
+        # (inputs, supply, load, payload, physics, controller, the constants of
+        # _position_steps under them): recomputed when one of the six is another object
+        self._hoisted: tuple[Any, ...] | None = None
 
     # ------------------------------------------------------------------ Plant protocol
 
@@ -265,40 +269,100 @@ class PhysicalPlant:
         self._t = t + dt
         self.steps += 1
 
+    def _hoist(self) -> tuple[float, ...]:
+        """The constants of :meth:`_position_steps` under the present drive inputs, supply,
+        load and payload (kept until one of them changes)."""
+        inputs = self.inputs
+        dc = self.dc
+        fr = self.friction
+        payload = self.payload
+        return (
+            self.voltage_v * self.physics.drive_voltage_ratio,
+            dc.kt_nm_a,
+            dc.resistance_ohm,
+            dc.armature_kgm2 + payload.total_inertia_kgm2(),
+            -payload.mass_kg * GRAVITY_M_S2 * payload.arm_m,
+            payload.phase_rad,
+            self.load_nm,
+            self.controller.ticks_per_rad,
+            CONTROL_PERIOD_S,
+            inputs.p_gain / inputs.p_divisor,
+            inputs.i_gain / 65536.0,
+            inputs.d_gain / 16.0,
+            inputs.ff1_gain / 4.0,
+            inputs.ff2_gain / 4.0,
+            inputs.pwm_limit,
+            fr.friction_base,
+            fr.friction_viscous,
+            fr.friction_stribeck,
+            fr.load_friction_motor,
+            fr.load_friction_external,
+            fr.load_friction_motor_stribeck,
+            fr.load_friction_external_stribeck,
+            fr.load_friction_motor_quad,
+            fr.load_friction_external_quad,
+            fr.dtheta_stribeck,
+            fr.alpha,
+        )
+
     def _position_steps(self, n: int, dt: float) -> None:
         """``n`` steps of :meth:`_step` under the Position Control law, with every quantity
         that is constant over them hoisted out of the loop. The arithmetic is that of
         :meth:`_step` with :meth:`FirmwareController.duty`, :meth:`DcMotor.current_a`,
         :meth:`Payload.gravity_torque_nm` and :meth:`Friction.budget_nm` written out,
         operation for operation, so the result is bit-identical (tests check it)."""
-        inputs = self.inputs
         ctl = self.controller
-        dc = self.dc
-        fr = self.friction
-        payload = self.payload
         setpoint = self.setpoint
         segments = setpoint.segments
         goal = setpoint.goal_rad
         end_s = setpoint.end_s
-        volts = self.voltage_v * self.physics.drive_voltage_ratio
-        kt, resistance = dc.kt_nm_a, dc.resistance_ohm
-        inertia = dc.armature_kgm2 + payload.total_inertia_kgm2()
-        gravity = -payload.mass_kg * GRAVITY_M_S2 * payload.arm_m
-        phase = payload.phase_rad
-        load = self.load_nm
-        k = ctl.ticks_per_rad
-        ctl_dt = CONTROL_PERIOD_S
-        kp = inputs.p_gain / inputs.p_divisor
-        ki = inputs.i_gain / 65536.0
-        kd = inputs.d_gain / 16.0
-        kff1 = inputs.ff1_gain / 4.0
-        kff2 = inputs.ff2_gain / 4.0
-        lim = inputs.pwm_limit
-        f_base, f_visc, f_strib = fr.friction_base, fr.friction_viscous, fr.friction_stribeck
-        f_lm, f_le = fr.load_friction_motor, fr.load_friction_external
-        f_lms, f_les = fr.load_friction_motor_stribeck, fr.load_friction_external_stribeck
-        f_lmq, f_leq = fr.load_friction_motor_quad, fr.load_friction_external_quad
-        f_ds, f_alpha = fr.dtheta_stribeck, fr.alpha
+        hoisted = self._hoisted
+        if (
+            hoisted is None
+            or hoisted[0] is not self.inputs
+            or hoisted[1] is not self._voltage_v
+            or hoisted[2] is not self._load_nm
+            or hoisted[3] is not self.payload
+            or hoisted[4] is not self.physics
+            or hoisted[5] is not ctl
+        ):
+            hoisted = self._hoisted = (
+                self.inputs,
+                self._voltage_v,
+                self._load_nm,
+                self.payload,
+                self.physics,
+                ctl,
+                self._hoist(),
+            )
+        (
+            volts,
+            kt,
+            resistance,
+            inertia,
+            gravity,
+            phase,
+            load,
+            k,
+            ctl_dt,
+            kp,
+            ki,
+            kd,
+            kff1,
+            kff2,
+            lim,
+            f_base,
+            f_visc,
+            f_strib,
+            f_lm,
+            f_le,
+            f_lms,
+            f_les,
+            f_lmq,
+            f_leq,
+            f_ds,
+            f_alpha,
+        ) = hoisted[6]
         exp, sin = math.exp, math.sin
         integral, last_error = ctl.integral, ctl.last_error
         t, q, w = self._t, self.position_rad, self.velocity_rad_s

@@ -307,7 +307,14 @@ class PtyBus:
             raise
 
     def _write_master(self, data: bytes) -> None:
-        view = memoryview(data)
+        try:  # a reply fits the pty's buffer: one write
+            n = os.write(self._master_fd, data)
+        except BlockingIOError:
+            n = 0
+        self.bytes_out += n
+        if n == len(data):
+            return
+        view = memoryview(data)[n:]
         while view and not self._stop.is_set():
             try:
                 n = os.write(self._master_fd, view)
