@@ -68,6 +68,29 @@ __all__ = [
 MAX_ID = 252
 
 
+class _Op:
+    """The instruction codes the dispatch compares, as plain ints (comparing an int with an
+    ``IntEnum`` member costs three times as much, and the dispatch does it per packet)."""
+
+    PING = int(Opcode.PING)
+    READ = int(Opcode.READ)
+    WRITE = int(Opcode.WRITE)
+    REG_WRITE = int(Opcode.REG_WRITE)
+    ACTION = int(Opcode.ACTION)
+    FACTORY_RESET = int(Opcode.FACTORY_RESET)
+    REBOOT = int(Opcode.REBOOT)
+    CLEAR = int(Opcode.CLEAR)
+    SYNC_READ = int(Opcode.SYNC_READ)
+    FAST_SYNC_READ = int(Opcode.FAST_SYNC_READ)
+    BULK_READ = int(Opcode.BULK_READ)
+    FAST_BULK_READ = int(Opcode.FAST_BULK_READ)
+    SYNC_WRITE = int(Opcode.SYNC_WRITE)
+    BULK_WRITE = int(Opcode.BULK_WRITE)
+
+
+_READ_CLASS = frozenset(int(op) for op in READ_CLASS)
+
+
 class BusSetupError(FoveateError, ValueError):
     """A servo cannot be put on this bus (protocol mismatch, duplicate or invalid id)."""
 
@@ -181,6 +204,7 @@ class Bus:
         self.replies_out = 0
         self._wire_clock = wire_clock
         self._wire_free_s = -math.inf  # wire time at which the bus is next idle
+        self._sync_read_reqs: dict[bytes, tuple[tuple[int, int, int], ...]] = {}
 
     # -- servos --------------------------------------------------------------
 
@@ -342,9 +366,9 @@ class Bus:
     @staticmethod
     def _answers(servo: EmulatedServo, instruction: int) -> bool:
         level = servo.status_return_level
-        if instruction == Opcode.PING:
+        if instruction == _Op.PING:
             return True
-        if instruction in READ_CLASS:
+        if instruction in _READ_CLASS:
             return level >= 1
         return level >= 2
 
@@ -444,25 +468,25 @@ class Bus:
         def length_error() -> bytes:
             raise ServoError(ErrorNumber.DATA_LENGTH, f"bad parameter length {len(params)}")
 
-        if inst == Opcode.PING:
+        if inst == _Op.PING:
             if params:
                 return self._run(servo, inst, length_error)
             return self._run(servo, inst, lambda: _ping_params(servo))
-        if inst in (Opcode.READ, Opcode.WRITE, Opcode.REG_WRITE):
+        if inst in (_Op.READ, _Op.WRITE, _Op.REG_WRITE):
             return self._read_write(servo, inst, params, length_error)
-        if inst == Opcode.ACTION:
+        if inst == _Op.ACTION:
             if params:
                 return self._run(servo, inst, length_error)
             return self._run(servo, inst, servo.action)
-        if inst == Opcode.FACTORY_RESET:
+        if inst == _Op.FACTORY_RESET:
             if len(params) != 1:
                 return self._run(servo, inst, length_error)
             return self._deferred(servo, inst, lambda: servo.factory_reset(params[0]))
-        if inst == Opcode.REBOOT:
+        if inst == _Op.REBOOT:
             if params:
                 return self._run(servo, inst, length_error)
             return self._deferred(servo, inst, servo.reboot)
-        if inst == Opcode.CLEAR:
+        if inst == _Op.CLEAR:
             return self._run(servo, inst, lambda: servo.clear(params))
         # an unknown instruction, or a broadcast-only one (sync / bulk) sent to one id:
         # the firmware rejects it
@@ -473,13 +497,13 @@ class Bus:
     ) -> _Out | None:
         """READ / WRITE / REG_WRITE, the parameters decoded by the bus protocol's codec."""
         try:
-            if inst == Opcode.READ:
+            if inst == _Op.READ:
                 addr, length = self._codec.parse_read(params)
                 return self._run(servo, inst, lambda: bytes(servo.read(addr, length)))
             addr, data = self._codec.parse_write(params)
         except PacketFormatError:
             return self._run(servo, inst, malformed)
-        if inst == Opcode.WRITE:
+        if inst == _Op.WRITE:
             return self._run(servo, inst, lambda: servo.write(addr, data))
         return self._run(servo, inst, lambda: servo.reg_write(addr, data))
 
@@ -500,34 +524,40 @@ class Bus:
         return out
 
     def _broadcast2(self, inst: int, params: bytes) -> list[_Out]:
-        if inst == Opcode.PING:
+        if inst == _Op.PING:
             outs = []
             for servo in self._present(self.ids):
                 self._note(servo)
                 out = self._status(servo, 0, _ping_params(servo))
                 outs.append(out)
             return outs
-        if inst in (Opcode.SYNC_READ, Opcode.FAST_SYNC_READ):
-            return self._sync_read2(params, fast=inst == Opcode.FAST_SYNC_READ)
-        if inst in (Opcode.BULK_READ, Opcode.FAST_BULK_READ):
-            return self._bulk_read2(params, fast=inst == Opcode.FAST_BULK_READ)
-        if inst == Opcode.SYNC_WRITE:
+        if inst in (_Op.SYNC_READ, _Op.FAST_SYNC_READ):
+            return self._sync_read2(params, fast=inst == _Op.FAST_SYNC_READ)
+        if inst in (_Op.BULK_READ, _Op.FAST_BULK_READ):
+            return self._bulk_read2(params, fast=inst == _Op.FAST_BULK_READ)
+        if inst == _Op.SYNC_WRITE:
             self._sync_write(params)
             return []
-        if inst == Opcode.BULK_WRITE:
+        if inst == _Op.BULK_WRITE:
             self._bulk_write2(params)
             return []
         # WRITE / REG_WRITE / ACTION / REBOOT / CLEAR / FACTORY_RESET to everyone, no answer
-        if inst == Opcode.FACTORY_RESET and params[:1] == b"\xff":
+        if inst == _Op.FACTORY_RESET and params[:1] == b"\xff":
             return []  # the e-manual: not executed when broadcast with option 0xFF
         return self._to_all(inst, params, self._unicast2)
 
     def _sync_read2(self, params: bytes, *, fast: bool) -> list[_Out]:
-        try:
-            addr, length, ids = p2.parse_sync_read(params)
-        except PacketFormatError:
-            return []
-        return self._chained_reads([(sid, addr, length) for sid in ids], fast=fast)
+        reqs = self._sync_read_reqs.get(params)
+        if reqs is None:  # a host repeats its sync reads: their requests are kept by bytes
+            try:
+                addr, length, ids = p2.parse_sync_read(params)
+            except PacketFormatError:
+                return []
+            reqs = tuple((sid, addr, length) for sid in ids)
+            if len(self._sync_read_reqs) >= 16:
+                self._sync_read_reqs.clear()
+            self._sync_read_reqs[params] = reqs
+        return self._chained_reads(reqs, fast=fast)
 
     def _bulk_read2(self, params: bytes, *, fast: bool) -> list[_Out]:
         try:
@@ -549,7 +579,7 @@ class Bus:
                 if fast:
                     segments.append((0, sid, bytes(length)))
                 continue
-            inst = Opcode.FAST_SYNC_READ if fast else Opcode.SYNC_READ
+            inst = _Op.FAST_SYNC_READ if fast else _Op.SYNC_READ
             if (fast and not servo.model.supports_fast_sync_read) or not self._answers(servo, inst):
                 self._note(servo)
                 broken = True
@@ -580,7 +610,7 @@ class Bus:
         if answered < len(segments):
             cut = len(p2.encode_fast_read_status(segments[:answered]))
             full = full[:cut]
-        ids = tuple(seg[1] for seg in segments[:answered])
+        ids = tuple([seg[1] for seg in segments[:answered]])
         return [_Out(full, BROADCAST_ID, sum(rdts), ids)]
 
     def _sync_write(self, params: bytes) -> None:
@@ -617,11 +647,11 @@ class Bus:
 
     def _dispatch1(self, sid: int, inst: int, params: bytes) -> list[_Out]:
         if sid == BROADCAST_ID:
-            if inst == Opcode.SYNC_WRITE:
+            if inst == _Op.SYNC_WRITE:
                 self._sync_write(params)
-            elif inst == Opcode.BULK_READ:
+            elif inst == _Op.BULK_READ:
                 return self._bulk_read1(params)
-            elif inst in (Opcode.WRITE, Opcode.REG_WRITE, Opcode.ACTION, Opcode.FACTORY_RESET):
+            elif inst in (_Op.WRITE, _Op.REG_WRITE, _Op.ACTION, _Op.FACTORY_RESET):
                 return self._to_all(inst, params, self._unicast1)
             # broadcast PING is not answered in Protocol 1.0
             return []
@@ -631,13 +661,13 @@ class Bus:
         def instruction_error() -> bytes:
             raise ServoError(ErrorNumber.INSTRUCTION, f"instruction 0x{inst:02X}")
 
-        if inst == Opcode.PING:
+        if inst == _Op.PING:
             return self._run(servo, inst, lambda: b"")
-        if inst in (Opcode.READ, Opcode.WRITE, Opcode.REG_WRITE):
+        if inst in (_Op.READ, _Op.WRITE, _Op.REG_WRITE):
             return self._read_write(servo, inst, params, instruction_error)
-        if inst == Opcode.ACTION:
+        if inst == _Op.ACTION:
             return self._run(servo, inst, servo.action)
-        if inst == Opcode.FACTORY_RESET:
+        if inst == _Op.FACTORY_RESET:
             return self._deferred(servo, inst, lambda: servo.factory_reset(0xFF))
         return self._run(servo, inst, instruction_error)
 
@@ -652,9 +682,9 @@ class Bus:
             if servo is None or not servo.model.name.startswith("MX"):
                 break  # absent, off the bus, or an AX (no BULK_READ): later ids stay silent
             self._note(servo)
-            if not self._answers(servo, Opcode.BULK_READ):
+            if not self._answers(servo, _Op.BULK_READ):
                 break
-            out = self._run(servo, Opcode.BULK_READ, functools.partial(servo.read, addr, length))
+            out = self._run(servo, _Op.BULK_READ, functools.partial(servo.read, addr, length))
             if out is None:
                 break
             outs.append(out)

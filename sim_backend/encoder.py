@@ -49,11 +49,12 @@ class Encoder:
             return self._regs.get_or("homing_offset", 0)
         return self._regs.get_or("multi_turn_offset", 0)
 
-    def raw_ticks(self, angle_rad: float) -> float:
-        """Register position (float, before rounding) of a physical angle."""
+    def raw_ticks(self, angle_rad: float, reverse: int | None = None) -> float:
+        """Register position (float, before rounding) of a physical angle (``reverse``:
+        :meth:`reverse` if the caller has just read it)."""
         return (
             self.centre
-            + self.reverse() * angle_rad * self.ticks_per_rad
+            + (self.reverse() if reverse is None else reverse) * angle_rad * self.ticks_per_rad
             - self.turn_offset_ticks
             + self.offset_ticks()
         )

@@ -103,6 +103,10 @@ class Corrupt:
 Packet = Instruction | Status | Corrupt
 
 
+#: Repeated request packets a parser remembers (see :meth:`StreamParser.feed`).
+_MEMO_SIZE = 16
+
+
 class StreamParser(abc.ABC):
     """Streaming parser shell: feed bus bytes in any chunking, get packets back.
 
@@ -116,23 +120,26 @@ class StreamParser(abc.ABC):
         self._header = header
         self._head_len = head_len
         self._buf = bytearray()
-        # The last chunk that was exactly one whole intact packet fed to an empty buffer,
-        # and that packet (immutable): a host repeats its requests byte for byte (the
-        # control loop's read), and the same bytes from an empty buffer parse the same.
-        self._memo_in = b""
-        self._memo_out: list[Packet] = []
+        # Chunks that were exactly one whole intact packet fed to an empty buffer, and that
+        # packet (immutable): a host repeats its requests byte for byte (the control loop's
+        # read), and the same bytes from an empty buffer parse the same.
+        self._memo: dict[bytes, Packet] = {}
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
         """Append ``data`` to the buffer and return every packet completed by it."""
         buf = self._buf
         if not buf:
-            if data == self._memo_in:
-                return list(self._memo_out)
-            buf += data
+            key = bytes(data)
+            known = self._memo.get(key)
+            if known is not None:
+                return [known]
+            buf += key
             out: list[Packet] = []
             self._parse(out)
             if len(out) == 1 and not buf and not isinstance(out[0], Corrupt):
-                self._memo_in, self._memo_out = bytes(data), list(out)
+                if len(self._memo) >= _MEMO_SIZE:
+                    self._memo.clear()
+                self._memo[key] = out[0]
             return out
         buf += data
         out = []

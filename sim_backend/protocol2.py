@@ -121,6 +121,7 @@ INSTRUCTION_NAMES = instruction_names(PROTOCOL2, 2)
 
 
 _HEADER3 = b"\xff\xff\xfd"
+_STATUS = int(Opcode.STATUS)  # compared per packet: as a plain int
 _STUFFED = b"\xff\xff\xfd\xfd"
 
 
@@ -258,20 +259,23 @@ def fast_read_chunks(
     """
     if not segments:
         raise ValueError("a fast read reply needs at least one segment")
-    length = 1 + sum(len(data) + 4 for _, _, data in segments)
+    length = 1
+    for segment in segments:
+        length += len(segment[2]) + 4
     if length > max_length:
         raise ValueError(f"fast read reply too long: LEN={length} exceeds {max_length} bytes")
     chunks: list[bytes] = []
     # ``head`` is what the running CRC has not covered yet: the header before the first
     # segment, the previous segment's CRC bytes before the others (one crc16 call each).
-    head = HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, Opcode.STATUS))
+    head = HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, _STATUS))
     prefix = head
     crc = 0
     for error, servo_id, data in segments:
-        _check_id(servo_id, allow_broadcast=False)
+        if not 0 <= servo_id <= MAX_ID:
+            _check_id(servo_id, allow_broadcast=False)
         if not 0 <= error <= 0xFF:
             raise ValueError(f"invalid error byte {error} in fast read segment of ID {servo_id}")
-        piece = bytes((error, servo_id)) + bytes(data)
+        piece = bytes((error, servo_id)) + (data if type(data) is bytes else bytes(data))
         crc = crc16(head + piece, crc)
         head = bytes((crc & 0xFF, crc >> 8))
         chunks.append(prefix + piece + head)
@@ -384,7 +388,7 @@ class Parser(StreamParser):
     def _decode(self, buf: bytearray, i: int, end: int) -> Packet:
         packet_id, instruction = buf[i + 4], buf[i + 7]
         raw = bytes(buf[i + 7 : end - 2])
-        if instruction == Opcode.STATUS:
+        if instruction == _STATUS:
             if packet_id != BROADCAST_ID:
                 raw = raw.replace(_STUFFED, _HEADER3)
             if len(raw) < 2:

@@ -106,6 +106,14 @@ class RegisterFile:
             return default
         return reader[0](self.mem, reader[1])[0]
 
+    def setter(self, name: str) -> Callable[[int], None]:
+        """A function that does :meth:`set_if` ``(name, value)`` (bound once)."""
+        writer = self._writers.get(name)
+        if writer is None:
+            return lambda value: None
+        store = self._store
+        return lambda value: store(writer, value)
+
     def set(self, name: str, value: int) -> None:
         """Store ``value`` in field ``name`` (clamped to its width, see :meth:`encode`)."""
         self._store(self._writers[name], value)
@@ -178,6 +186,10 @@ class RegisterFile:
         A range outside the table (or of length 0) is refused with ACCESS.
         """
         self.check_read(address, length)
+        return self.read_checked(address, length)
+
+    def read_checked(self, address: int, length: int) -> bytes:
+        """:meth:`read` of a range :meth:`check_read` has accepted."""
         mem = self.mem
         if address >= self._indirect_hi or address + length <= self._indirect_lo:
             return bytes(mem[address : address + length])

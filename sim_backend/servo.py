@@ -154,7 +154,13 @@ from foveate.sim_backend.plant import (
     motor_current_a,
     motor_for,
 )
-from foveate.sim_backend.protections import BusWatchdog, ErrorLatch, OverloadDetector
+from foveate.sim_backend.protections import (
+    OVERLOAD_DETECT_S,
+    WATCHDOG_UNIT_S,
+    BusWatchdog,
+    ErrorLatch,
+    OverloadDetector,
+)
 from foveate.sim_backend.registers import RegisterFile, unit_value
 from foveate.sim_backend.servo_physics import physics_for
 from foveate.sim_backend.write_rules import GOAL_FIELDS_2, WriteContext, validate_write
@@ -170,6 +176,8 @@ REBOOT_DURATION_S = 0.5
 FOLLOWING_ERROR_TICKS = 128
 
 _TICK_WRAP = 32768
+_OVERLOAD_BIT = HardwareFault.OVERLOAD.value
+_OVERHEATING_BIT = HardwareFault.OVERHEATING.value
 _CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
 _P1_GOAL_FIELDS = ("goal_position", "moving_speed", "goal_acceleration")
 _REPLAN_FIELDS = ("operating_mode", "cw_angle_limit", "ccw_angle_limit", "drive_mode")
@@ -265,6 +273,13 @@ class EmulatedServo:
         self._srl_reg = regs.byte_reader("status_return_level", 2)
         self._rdt_reg = regs.byte_reader("return_delay_time", 0)
         self._temp_limit_reg = regs.byte_reader("temperature_limit", 1000)
+        self._set_present_position = regs.setter("present_position")
+        self._set_present_velocity = regs.setter("present_velocity")
+        self._watchdog_reg: Callable[[], int] | None = (
+            regs.byte_reader("bus_watchdog", 0)
+            if self._protocol2 and "bus_watchdog" in self._fields
+            else None
+        )
         if "id" in self._fields:
             self._set("id", servo_id)
         self._initial_servo_id = servo_id
@@ -408,10 +423,11 @@ class EmulatedServo:
         with self._lock:
             self._advance()
             self._watchdog.last_s = self._t
+            regs = self._regs
             try:
-                self._regs.check_read(address, length)
+                regs.check_read(address, length)
                 self._refresh_for(address, length)
-                data: bytes | None = self._regs.read(address, length)
+                data: bytes | None = regs.read_checked(address, length)
                 kind = None
             except ServoError as exc:
                 data, kind = None, exc.kind
@@ -771,14 +787,12 @@ class EmulatedServo:
 
     # ------------------------------------------------------------------ time evolution
 
-    def _watchdog_expiry_s(self, torque_on: bool) -> float | None:
-        if not self._protocol2 or not self._has("bus_watchdog"):
-            return None
-        return self._watchdog.expiry_s(self._get("bus_watchdog"), torque_on)
-
     def _advance(self) -> None:
         target = self._clock.now_s()
         guard = 0
+        watchdog = self._watchdog
+        overload = self._overload
+        wd_reg = self._watchdog_reg
         while self._t < target:
             guard += 1
             if guard > 10_000:  # pragma: no cover - defensive
@@ -788,14 +802,20 @@ class EmulatedServo:
             t_next = target
             event: _Event | None = None
             torque = self._torque()
-            wd = self._watchdog_expiry_s(torque)
-            if wd is not None and wd <= t_next:
-                t_next, event = max(wd, self._t), _Event.WATCHDOG
-            t_ol = self._overload.due_s()
-            if t_ol is not None and not self._errors.has(HardwareFault.OVERLOAD) and t_ol <= t_next:
-                t_next, event = max(t_ol, self._t), _Event.OVERLOAD
-            watch = not self._errors.has(HardwareFault.OVERHEATING)
-            limit = float(self._temp_limit_reg()) if watch else None
+            # BusWatchdog.expiry_s, written out (active with the torque on and a value >= 1)
+            if wd_reg is not None and torque and not watchdog.error:
+                value = wd_reg()
+                if value >= 1:
+                    wd = watchdog.last_s + value * WATCHDOG_UNIT_S
+                    if wd <= t_next:
+                        t_next, event = max(wd, self._t), _Event.WATCHDOG
+            bits = self._errors.bits
+            since = overload.since_s  # OverloadDetector.due_s, written out
+            if since is not None and not bits & _OVERLOAD_BIT:
+                t_ol = since + OVERLOAD_DETECT_S
+                if t_ol <= t_next:
+                    t_next, event = max(t_ol, self._t), _Event.OVERLOAD
+            limit = None if bits & _OVERHEATING_BIT else float(self._temp_limit_reg())
             t_cross = self._plant.advance_temperature(self._t, t_next, torque, limit)
             if t_cross is not None:
                 self._t = t_cross
@@ -850,7 +870,11 @@ class EmulatedServo:
         over = torque and abs(self._plant.load_nm) > self._motor.stall_torque_nm
         if torque and not over and self._physical:
             over = self._plant.at_stall()  # type: ignore[attr-defined]
-        self._overload.update(self._t, over)
+        overload = self._overload  # OverloadDetector.update, written out
+        if not over:
+            overload.since_s = None
+        elif overload.since_s is None:
+            overload.since_s = self._t
 
     def _do_reboot(self) -> None:
         self._errors.clear()
@@ -913,15 +937,16 @@ class EmulatedServo:
         plant = self._plant
         encoder = self._encoder
         s = plant.state_at(self._t)
-        pos_f = encoder.raw_ticks(s.position_rad)
+        rev = encoder.reverse()
+        pos_f = encoder.raw_ticks(s.position_rad, rev)
         measured = plant.measured()
         if measured is not None and measured.position_noise_ticks > 0.0:
             pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
-        vel_reg = _round(encoder.reverse() * s.velocity_rad_s / encoder.velocity_unit_rad_s)
+        vel_reg = _round(rev * s.velocity_rad_s / encoder.velocity_unit_rad_s)
         self._pv = (pos_f, vel_reg)
         if self._protocol2:
-            self._set_if("present_position", _round(pos_f))
-            self._set_if("present_velocity", vel_reg)
+            self._set_present_position(_round(pos_f))
+            self._set_present_velocity(vel_reg)
 
     def _refresh(self, *, reuse_pv: bool = False) -> None:
         """Write the measured/derived values into the register image (``reuse_pv``: keep
