@@ -255,39 +255,45 @@ class PtyBus:
         _precise_timeouts()
         with contextlib.suppress(AttributeError, OSError):  # not on every platform
             self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
+        stopping = self._stop.is_set
+        feed = self._bus.feed
+        monotonic = time.monotonic
+        wait = select.select
+        wake_r = self._wake_r
         try:
-            while not self._stop.is_set():
+            while not stopping():
                 if self._unplug_s is not None:
                     for_s, self._unplug_s = self._unplug_s, None
                     pending.clear()  # replies in flight are lost with the cable
                     self._do_unplug(for_s)
                     continue
+                master = self._master_fd
                 timeout_s: float | None = None
                 if pending:
-                    timeout_s = max(0.0, pending[0][0] - time.monotonic())
-                readable, _, _ = select.select([self._master_fd, self._wake_r], [], [], timeout_s)
-                if self._wake_r in readable:
+                    timeout_s = max(0.0, pending[0][0] - monotonic())
+                readable, _, _ = wait([master, wake_r], [], [], timeout_s)
+                if wake_r in readable:
                     with contextlib.suppress(OSError):
-                        os.read(self._wake_r, 64)
-                    if self._stop.is_set():
+                        os.read(wake_r, 64)
+                    if stopping():
                         break
-                if self._master_fd in readable:
+                if master in readable:
                     data = self._read_master()
                     if data:
-                        t_rx = time.monotonic()
+                        t = monotonic()
                         self.bytes_in += len(data)
-                        t = t_rx
-                        for reply in self._bus.feed(data):
+                        for reply in feed(data):
                             t += reply.delay_s
                             if not pending and reply.delay_s <= 0.0:
                                 self._write_master(reply.data)  # due now, nothing before it
                                 continue
                             heapq.heappush(pending, (t, seq, reply.data))
                             seq += 1
-                now = time.monotonic()
-                while pending and pending[0][0] <= now:
-                    _, _, out = heapq.heappop(pending)
-                    self._write_master(out)
+                if pending:
+                    now = monotonic()
+                    while pending and pending[0][0] <= now:
+                        _, _, out = heapq.heappop(pending)
+                        self._write_master(out)
         except Exception as exc:  # pragma: no cover - reported through .error
             self._error = exc
             logger.exception("pty transport thread stopped")
