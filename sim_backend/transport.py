@@ -256,7 +256,6 @@ class PtyBus:
         with contextlib.suppress(AttributeError, OSError):  # not on every platform
             self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         stopping = self._stop.is_set
-        feed = self._bus.feed
         monotonic = time.monotonic
         wait = select.select
         wake_r = self._wake_r
@@ -282,7 +281,8 @@ class PtyBus:
                     if data:
                         t = monotonic()
                         self.bytes_in += len(data)
-                        for reply in feed(data):
+                        # looked up per chunk: a bench may wrap the bus's feed while it runs
+                        for reply in self._bus.feed(data):
                             t += reply.delay_s
                             if not pending and reply.delay_s <= 0.0:
                                 self._write_master(reply.data)  # due now, nothing before it
