@@ -114,8 +114,11 @@ def _open(emu: _Emulator, baud: int) -> tuple[Any, Any]:
     spec = ct.get_model(MODEL)
     for sid in IDS:
         for name, value in (("return_delay_time", 0), ("torque_enable", 1)):
-            result, error = ph.write1ByteTxRx(port, sid, spec.field(name).address, value)
-            if result != sdk.COMM_SUCCESS or error:
+            for _attempt in range(3):  # the stock 34 ms timeout is short on a loaded machine
+                result, error = ph.write1ByteTxRx(port, sid, spec.field(name).address, value)
+                if result == sdk.COMM_SUCCESS and not error:
+                    break
+            else:
                 raise SystemExit(f"servo {sid}: cannot set {name}: {result} {error}")
     return port, ph
 
