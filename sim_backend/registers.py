@@ -76,6 +76,20 @@ class RegisterFile:
 
     # -- fields ----------------------------------------------------------------------
 
+    def byte_reader(self, name: str, default: int) -> Callable[[], int]:
+        """A function of no argument that returns :meth:`get_or` ``(name, default)``: an
+        index into the memory for a one-byte unsigned field (most flags and modes), which
+        is what the firmware model reads several times per request."""
+        f = self.fields.get(name)
+        if f is None:
+            return lambda: default
+        mem = self.mem
+        if f.size == 1 and not f.signed:
+            address = f.address
+            return lambda: mem[address]
+        unpack, address = self._readers[name]
+        return lambda: unpack(mem, address)[0]
+
     def has(self, name: str) -> bool:
         """Whether the model's table has the field ``name``."""
         return name in self.fields
@@ -91,6 +105,14 @@ class RegisterFile:
         if reader is None:
             return default
         return reader[0](self.mem, reader[1])[0]
+
+    def setter(self, name: str) -> Callable[[int], None]:
+        """A function that does :meth:`set_if` ``(name, value)`` (bound once)."""
+        writer = self._writers.get(name)
+        if writer is None:
+            return lambda value: None
+        store = self._store
+        return lambda value: store(writer, value)
 
     def set(self, name: str, value: int) -> None:
         """Store ``value`` in field ``name`` (clamped to its width, see :meth:`encode`)."""
@@ -138,6 +160,10 @@ class RegisterFile:
         """The values of every field of ``area``."""
         return {f.name: self.get(f.name) for f in self.model.fields if f.area == area}
 
+    def touches_indirect(self, address: int, length: int) -> bool:
+        """Whether the byte range ``[address, address + length)`` overlaps Indirect Data."""
+        return address < self._indirect_hi and address + length > self._indirect_lo
+
     # -- errors ----------------------------------------------------------------------
 
     def error(self, kind: ErrorNumber, text: str) -> ServoError:
@@ -160,6 +186,10 @@ class RegisterFile:
         A range outside the table (or of length 0) is refused with ACCESS.
         """
         self.check_read(address, length)
+        return self.read_checked(address, length)
+
+    def read_checked(self, address: int, length: int) -> bytes:
+        """:meth:`read` of a range :meth:`check_read` has accepted."""
         mem = self.mem
         if address >= self._indirect_hi or address + length <= self._indirect_lo:
             return bytes(mem[address : address + length])

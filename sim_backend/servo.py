@@ -119,11 +119,13 @@ import enum
 import logging
 import math
 import random
+import struct
 import threading
 from collections.abc import Callable
 
 from foveate.drivers.control_tables import (
     PROTOCOL1_FAULT_BITS,
+    Access,
     Area,
     ErrorNumber,
     Field,
@@ -152,7 +154,13 @@ from foveate.sim_backend.plant import (
     motor_current_a,
     motor_for,
 )
-from foveate.sim_backend.protections import BusWatchdog, ErrorLatch, OverloadDetector
+from foveate.sim_backend.protections import (
+    OVERLOAD_DETECT_S,
+    WATCHDOG_UNIT_S,
+    BusWatchdog,
+    ErrorLatch,
+    OverloadDetector,
+)
 from foveate.sim_backend.registers import RegisterFile, unit_value
 from foveate.sim_backend.servo_physics import physics_for
 from foveate.sim_backend.write_rules import GOAL_FIELDS_2, WriteContext, validate_write
@@ -168,6 +176,8 @@ REBOOT_DURATION_S = 0.5
 FOLLOWING_ERROR_TICKS = 128
 
 _TICK_WRAP = 32768
+_OVERLOAD_BIT = HardwareFault.OVERLOAD.value
+_OVERHEATING_BIT = HardwareFault.OVERHEATING.value
 _CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
 _P1_GOAL_FIELDS = ("goal_position", "moving_speed", "goal_acceleration")
 _REPLAN_FIELDS = ("operating_mode", "cw_angle_limit", "ccw_angle_limit", "drive_mode")
@@ -195,6 +205,27 @@ def _adjacent_span(fields: dict[str, Field], names: tuple[str, ...]) -> tuple[in
     lo = min(f.address for f in found)
     hi = max(f.address + f.size for f in found)
     return (lo, hi) if hi - lo == sum(f.size for f in found) else (0, 0)
+
+
+def _goal_write_layout(
+    model: ModelSpec, regs: RegisterFile
+) -> tuple[int, Callable[[bytes], tuple[int]]]:
+    """(address, decoder) of Goal Position when a 4-byte WRITE there may take the short path
+    (Protocol 2.0, a signed 4-byte RAM field of its own, no Indirect Data); (-1, ...) if not."""
+    f = regs.fields.get("goal_position")
+    unpack = struct.Struct("<i").unpack
+    if (
+        model.protocol != 2
+        or f is None
+        or f.size != 4
+        or not f.signed
+        or f.access != Access.RW
+        or f.area != Area.RAM
+        or any(model.covering(a) is not f for a in range(f.address, f.address + 4))
+        or regs.touches_indirect(f.address, 4)
+    ):
+        return -1, unpack
+    return f.address, unpack
 
 
 class EmulatedServo:
@@ -236,6 +267,19 @@ class EmulatedServo:
         self._set: Callable[[str, int], None] = regs.set
         self._set_if: Callable[[str, int], None] = regs.set_if
         self._has: Callable[[str], bool] = regs.has
+        # the one-byte registers read on every request, by index (RegisterFile.byte_reader)
+        self._id_reg = regs.byte_reader("id", 0)
+        self._torque_reg = regs.byte_reader("torque_enable", 0)
+        self._srl_reg = regs.byte_reader("status_return_level", 2)
+        self._rdt_reg = regs.byte_reader("return_delay_time", 0)
+        self._temp_limit_reg = regs.byte_reader("temperature_limit", 1000)
+        self._set_present_position = regs.setter("present_position")
+        self._set_present_velocity = regs.setter("present_velocity")
+        self._watchdog_reg: Callable[[], int] | None = (
+            regs.byte_reader("bus_watchdog", 0)
+            if self._protocol2 and "bus_watchdog" in self._fields
+            else None
+        )
         if "id" in self._fields:
             self._set("id", servo_id)
         self._initial_servo_id = servo_id
@@ -278,6 +322,9 @@ class EmulatedServo:
         self._pv_lo, self._pv_hi = _adjacent_span(
             self._fields, ("present_velocity", "present_position")
         )
+        # A WRITE of exactly Goal Position (the control loop's command) takes a short path
+        # with the checks and effects the general one has for it (Protocol 2.0, torque on).
+        self._goal_addr, self._goal_unpack = _goal_write_layout(model, regs)
         self._reset_turns()
         self._refresh()
         self._goal_from_present()
@@ -287,8 +334,7 @@ class EmulatedServo:
     @property
     def id(self) -> int:
         """Current ID (from the ID register)."""
-        with self._lock:
-            return self._get("id")
+        return self._id_reg()
 
     @property
     def protocol(self) -> int:
@@ -298,14 +344,12 @@ class EmulatedServo:
     @property
     def status_return_level(self) -> int:
         """Status Return Level register (0 PING only, 1 also READ, 2 all)."""
-        with self._lock:
-            return self._get("status_return_level") if self._has("status_return_level") else 2
+        return self._srl_reg()
 
     @property
     def return_delay_s(self) -> float:
         """Return Delay Time in seconds (register in 2 µs units)."""
-        with self._lock:
-            return 2e-6 * self._get("return_delay_time") if self._has("return_delay_time") else 0.0
+        return 2e-6 * self._rdt_reg() if self._has("return_delay_time") else 0.0
 
     @property
     def alert(self) -> bool:
@@ -379,10 +423,11 @@ class EmulatedServo:
         with self._lock:
             self._advance()
             self._watchdog.last_s = self._t
+            regs = self._regs
             try:
-                self._regs.check_read(address, length)
+                regs.check_read(address, length)
                 self._refresh_for(address, length)
-                data: bytes | None = self._regs.read(address, length)
+                data: bytes | None = regs.read_checked(address, length)
                 kind = None
             except ServoError as exc:
                 data, kind = None, exc.kind
@@ -394,7 +439,15 @@ class EmulatedServo:
         with self._lock:
             self._advance()
             self._watchdog.last_s = self._t
-            self._write_block(address, bytes(data), apply=True)
+            if (
+                address == self._goal_addr
+                and len(data) == 4
+                and not self._watchdog.error
+                and self._torque()
+            ):
+                self._write_goal_position(data)
+            else:
+                self._write_block(address, bytes(data), apply=True)
 
     def write(self, address: int, data: bytes) -> None:
         """WRITE ``data`` at ``address``; atomic; raises :class:`ServoError` if refused."""
@@ -570,6 +623,27 @@ class EmulatedServo:
             self._set(name, value)
         self._after_write(values, old)
 
+    def _write_goal_position(self, data: bytes) -> None:
+        """:meth:`_write_block` of a write of exactly Goal Position with the torque on and no
+        watchdog error (Protocol 2.0): the same checks (the position limits in Position
+        Control Mode, else the range) and errors, the same store and re-plan, without the
+        general decoding and dispatch (tests compare both paths)."""
+        value: int = self._goal_unpack(data)[0]
+        get_or = self._get_or
+        if get_or("operating_mode", OperatingMode.POSITION) == OperatingMode.POSITION:
+            lo, hi = get_or("min_position_limit", 0), get_or("max_position_limit", 4095)
+            if not lo <= value <= hi:
+                raise self._regs.error(
+                    ErrorNumber.DATA_LIMIT,
+                    f"goal_position={value} outside position limits [{lo}, {hi}]",
+                )
+        elif abs(value) > 1_048_575:
+            raise self._regs.error(ErrorNumber.DATA_RANGE, f"goal_position={value}")
+        self._set("goal_position", value)
+        # _after_write of {"goal_position"} with the torque on: a re-plan of the profile only
+        self._replan(sync_drive=False)
+        self._stale()
+
     def _after_write(self, values: dict[str, int], old: dict[str, int]) -> None:
         t = self._t
         goal_names = GOAL_FIELDS_2 if self.protocol == 2 else _P1_GOAL_FIELDS
@@ -630,7 +704,7 @@ class EmulatedServo:
     # ------------------------------------------------------------------ state helpers
 
     def _torque(self) -> bool:
-        return self._get_or("torque_enable", 0) == 1
+        return self._torque_reg() == 1
 
     def _mode(self) -> int:
         return self._get_or("operating_mode", OperatingMode.POSITION)
@@ -713,14 +787,12 @@ class EmulatedServo:
 
     # ------------------------------------------------------------------ time evolution
 
-    def _watchdog_expiry_s(self, torque_on: bool) -> float | None:
-        if not self._protocol2 or not self._has("bus_watchdog"):
-            return None
-        return self._watchdog.expiry_s(self._get("bus_watchdog"), torque_on)
-
     def _advance(self) -> None:
         target = self._clock.now_s()
         guard = 0
+        watchdog = self._watchdog
+        overload = self._overload
+        wd_reg = self._watchdog_reg
         while self._t < target:
             guard += 1
             if guard > 10_000:  # pragma: no cover - defensive
@@ -730,14 +802,20 @@ class EmulatedServo:
             t_next = target
             event: _Event | None = None
             torque = self._torque()
-            wd = self._watchdog_expiry_s(torque)
-            if wd is not None and wd <= t_next:
-                t_next, event = max(wd, self._t), _Event.WATCHDOG
-            t_ol = self._overload.due_s()
-            if t_ol is not None and not self._errors.has(HardwareFault.OVERLOAD) and t_ol <= t_next:
-                t_next, event = max(t_ol, self._t), _Event.OVERLOAD
-            watch = not self._errors.has(HardwareFault.OVERHEATING)
-            limit = float(self._get_or("temperature_limit", 1000)) if watch else None
+            # BusWatchdog.expiry_s, written out (active with the torque on and a value >= 1)
+            if wd_reg is not None and torque and not watchdog.error:
+                value = wd_reg()
+                if value >= 1:
+                    wd = watchdog.last_s + value * WATCHDOG_UNIT_S
+                    if wd <= t_next:
+                        t_next, event = max(wd, self._t), _Event.WATCHDOG
+            bits = self._errors.bits
+            since = overload.since_s  # OverloadDetector.due_s, written out
+            if since is not None and not bits & _OVERLOAD_BIT:
+                t_ol = since + OVERLOAD_DETECT_S
+                if t_ol <= t_next:
+                    t_next, event = max(t_ol, self._t), _Event.OVERLOAD
+            limit = None if bits & _OVERHEATING_BIT else float(self._temp_limit_reg())
             t_cross = self._plant.advance_temperature(self._t, t_next, torque, limit)
             if t_cross is not None:
                 self._t = t_cross
@@ -792,7 +870,11 @@ class EmulatedServo:
         over = torque and abs(self._plant.load_nm) > self._motor.stall_torque_nm
         if torque and not over and self._physical:
             over = self._plant.at_stall()  # type: ignore[attr-defined]
-        self._overload.update(self._t, over)
+        overload = self._overload  # OverloadDetector.update, written out
+        if not over:
+            overload.since_s = None
+        elif overload.since_s is None:
+            overload.since_s = self._t
 
     def _do_reboot(self) -> None:
         self._errors.clear()
@@ -855,15 +937,16 @@ class EmulatedServo:
         plant = self._plant
         encoder = self._encoder
         s = plant.state_at(self._t)
-        pos_f = encoder.raw_ticks(s.position_rad)
+        rev = encoder.reverse()
+        pos_f = encoder.raw_ticks(s.position_rad, rev)
         measured = plant.measured()
         if measured is not None and measured.position_noise_ticks > 0.0:
             pos_f += self._rng.gauss(0.0, measured.position_noise_ticks)
-        vel_reg = _round(encoder.reverse() * s.velocity_rad_s / encoder.velocity_unit_rad_s)
+        vel_reg = _round(rev * s.velocity_rad_s / encoder.velocity_unit_rad_s)
         self._pv = (pos_f, vel_reg)
         if self._protocol2:
-            self._set_if("present_position", _round(pos_f))
-            self._set_if("present_velocity", vel_reg)
+            self._set_present_position(_round(pos_f))
+            self._set_present_velocity(vel_reg)
 
     def _refresh(self, *, reuse_pv: bool = False) -> None:
         """Write the measured/derived values into the register image (``reuse_pv``: keep

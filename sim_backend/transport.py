@@ -115,8 +115,8 @@ class PtyBus:
                 self._close_fds()
                 raise
         self._stop = threading.Event()
-        self._cpu_s = 0.0
-        self._cpu_lock = threading.Lock()
+        self._cpu_s = 0.0  # the thread's CPU time when it ended (read live while it runs)
+        self._cpu_clock: int | None = None  # the thread's CPU-time clock (Linux, POSIX)
         self.bytes_in = 0
         self.bytes_out = 0
         self._error: BaseException | None = None
@@ -137,9 +137,16 @@ class PtyBus:
 
     @property
     def cpu_time_s(self) -> float:
-        """CPU time consumed so far by the transport thread (``time.thread_time``)."""
-        with self._cpu_lock:
-            return self._cpu_s
+        """CPU time consumed so far by the transport thread.
+
+        Read from the thread's CPU-time clock while it runs (no system call on the
+        thread's own path); its final ``time.thread_time()`` once it has stopped.
+        """
+        clock = self._cpu_clock
+        if clock is not None and self._thread.is_alive():
+            with contextlib.suppress(OSError):
+                return time.clock_gettime(clock)
+        return self._cpu_s
 
     @property
     def running(self) -> bool:
@@ -242,36 +249,39 @@ class PtyBus:
         self._plugged.set()
         logger.info("emulated bus plugged in again on %s", self.path)
 
-    def _update_cpu(self) -> None:
-        with self._cpu_lock:
-            self._cpu_s = time.thread_time()
-
     def _run(self) -> None:
         pending: list[tuple[float, int, bytes]] = []  # (deadline, seq, data) heap
         seq = 0
         _precise_timeouts()
+        with contextlib.suppress(AttributeError, OSError):  # not on every platform
+            self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
+        stopping = self._stop.is_set
+        monotonic = time.monotonic
+        wait = select.select
+        wake_r = self._wake_r
         try:
-            while not self._stop.is_set():
+            while not stopping():
                 if self._unplug_s is not None:
                     for_s, self._unplug_s = self._unplug_s, None
                     pending.clear()  # replies in flight are lost with the cable
                     self._do_unplug(for_s)
                     continue
+                master = self._master_fd
                 timeout_s: float | None = None
                 if pending:
-                    timeout_s = max(0.0, pending[0][0] - time.monotonic())
-                readable, _, _ = select.select([self._master_fd, self._wake_r], [], [], timeout_s)
-                if self._wake_r in readable:
+                    timeout_s = max(0.0, pending[0][0] - monotonic())
+                readable, _, _ = wait([master, wake_r], [], [], timeout_s)
+                if wake_r in readable:
                     with contextlib.suppress(OSError):
-                        os.read(self._wake_r, 64)
-                    if self._stop.is_set():
+                        os.read(wake_r, 64)
+                    if stopping():
                         break
-                if self._master_fd in readable:
+                if master in readable:
                     data = self._read_master()
                     if data:
-                        t_rx = time.monotonic()
+                        t = monotonic()
                         self.bytes_in += len(data)
-                        t = t_rx
+                        # looked up per chunk: a bench may wrap the bus's feed while it runs
                         for reply in self._bus.feed(data):
                             t += reply.delay_s
                             if not pending and reply.delay_s <= 0.0:
@@ -279,16 +289,17 @@ class PtyBus:
                                 continue
                             heapq.heappush(pending, (t, seq, reply.data))
                             seq += 1
-                now = time.monotonic()
-                while pending and pending[0][0] <= now:
-                    _, _, out = heapq.heappop(pending)
-                    self._write_master(out)
-                self._update_cpu()
+                if pending:
+                    now = monotonic()
+                    while pending and pending[0][0] <= now:
+                        _, _, out = heapq.heappop(pending)
+                        self._write_master(out)
         except Exception as exc:  # pragma: no cover - reported through .error
             self._error = exc
             logger.exception("pty transport thread stopped")
         finally:
-            self._update_cpu()
+            self._cpu_s = time.thread_time()
+            self._cpu_clock = None
 
     def _read_master(self) -> bytes:
         try:
@@ -302,7 +313,14 @@ class PtyBus:
             raise
 
     def _write_master(self, data: bytes) -> None:
-        view = memoryview(data)
+        try:  # a reply fits the pty's buffer: one write
+            n = os.write(self._master_fd, data)
+        except BlockingIOError:
+            n = 0
+        self.bytes_out += n
+        if n == len(data):
+            return
+        view = memoryview(data)[n:]
         while view and not self._stop.is_set():
             try:
                 n = os.write(self._master_fd, view)
