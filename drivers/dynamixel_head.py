@@ -32,6 +32,8 @@ from dynamixel_sdk import (
     COMM_RX_CORRUPT,
     COMM_RX_TIMEOUT,
     COMM_SUCCESS,
+    COMM_TX_FAIL,
+    DXL_MAKEWORD,
     GroupSyncWrite,
     PacketHandler,
 )
@@ -225,6 +227,8 @@ class DynamixelHead:
         # SDK frames them (header, CRC), writes and receives them as its own group calls
         # would (see _read_fast and _send).
         self._fast_read_packet: list[int] | None = None
+        self._fast_read_framed: bytes | None = None  # the request as the SDK framed it
+        self._bus_clean = False  # the last cycle's transaction ended cleanly
         self._write_packet: list[int] | None = None
         if self.family.protocol == 2:
             read_start = self.family.reg("present_velocity").address
@@ -577,18 +581,36 @@ class DynamixelHead:
         packet = self._fast_read_packet
         assert packet is not None
         last = COMM_RX_TIMEOUT
+        clean = self._bus_clean
+        self._bus_clean = False
         try:
             for _ in range(self.bus.retries + 1):
-                result = ph.txPacket(port, packet)
-                if result != COMM_SUCCESS:
-                    last = result
-                    continue
+                if clean:
+                    port.input_known_clean()
+                framed = self._fast_read_framed
+                if framed is None:
+                    result = ph.txPacket(port, packet)
+                    if result != COMM_SUCCESS:
+                        last = result
+                        continue
+                    # The request never changes: the bytes the SDK framed (header, CRC,
+                    # stuffing) are sent as they are from now on.
+                    total = DXL_MAKEWORD(packet[PKT_LENGTH_L], packet[PKT_LENGTH_H]) + 7
+                    self._fast_read_framed = bytes(packet[:total])
+                else:
+                    port.clearPort()
+                    if port.writePort(framed) != len(framed):
+                        last = COMM_TX_FAIL
+                        continue
                 port.setPacketTimeout(self._rx_timeout_length)
                 rx, result = ph.rxPacket(port, True)
                 if result != COMM_SUCCESS:
                     last = result
+                    clean = False
                     continue
-                return self._parse_fast(rx)
+                parsed = self._parse_fast(rx)
+                self._bus_clean = True
+                return parsed
         except PortError as exc:
             raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
         raise self._comm_error(last, "sync read")
@@ -737,9 +759,13 @@ class DynamixelHead:
             ):
                 pv = max(1, ax.speed_units(sp))
                 packet[off : off + 8] = pack(pv, ax.to_ticks(g) & 0xFFFFFFFF)
+            port = self._port()
+            if self._bus_clean:
+                port.input_known_clean()  # after a whole reply; the write gets none
             try:
-                result = self._ph().txRxPacket(self._port(), packet)[1]
+                result = self._ph().txRxPacket(port, packet)[1]
             except PortError as exc:
+                self._bus_clean = False
                 self.errors[BusErrorKind.PORT_GONE] += 1
                 self._release_if_gone()
                 raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
@@ -753,6 +779,7 @@ class DynamixelHead:
             with self._port_errors():
                 result = group.txPacket()
         if result != COMM_SUCCESS:
+            self._bus_clean = False
             self.errors[BusErrorKind.TIMEOUT] += 1
             return False
         return ok

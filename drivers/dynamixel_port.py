@@ -76,6 +76,7 @@ class PortHandler(_SdkPortHandler):
         self._fd: int | None = None  # the descriptor of a local device, for the fast path
         self._rx = b""  # bytes read from the descriptor that the SDK has not asked for yet
         self._awaiting = False  # a request was written and nothing has been read since
+        self._input_clean = False  # the caller vouched that no stale byte can be waiting
 
     # -- opening ---------------------------------------------------------------------
 
@@ -103,8 +104,19 @@ class PortHandler(_SdkPortHandler):
         self._rx = b""
         super().closePort()
 
+    def input_known_clean(self) -> None:
+        """The caller's last transaction ended with a whole, valid reply (or needed none)
+        and nothing has timed out since: the next :meth:`clearPort` may skip the kernel
+        flush (one system call) when no byte is kept here either. One-shot; a timed-out
+        read cancels it."""
+        self._input_clean = True
+
     def clearPort(self) -> None:
         """Discard unread input; a vanished device (``termios.error``) is a PortError."""
+        if self._input_clean:
+            self._input_clean = False
+            if not self._rx and self._fd is not None:
+                return
         self._rx = b""
         try:
             if self._fd is not None:
@@ -182,9 +194,11 @@ class PortHandler(_SdkPortHandler):
             now_ms = time.monotonic() * 1000.0
             remaining_ms = self.packet_timeout - (now_ms - self.packet_start_time)
             if remaining_ms <= 0:
+                self._input_clean = False
                 return b""
             ready, _, _ = select.select((fd,), (), (), remaining_ms / 1000.0)
             if not ready:
+                self._input_clean = False  # a reply may still come late
                 return b""
             data = os.read(fd, _READ_CHUNK)
         except BlockingIOError:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+import termios
 import threading
 import time
 import tty
@@ -136,3 +137,44 @@ def test_clear_port_discards_what_was_kept(pty_port: tuple[PortHandler, int]) ->
     os.write(bus, b"XY")
     port.setPacketTimeout(2)
     assert port.readPort(2) == b"XY"
+
+
+def test_a_vouched_clean_input_skips_the_flush_once(
+    pty_port: tuple[PortHandler, int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    port, bus = pty_port
+    flushes: list[int] = []
+    real = termios.tcflush
+    monkeypatch.setattr(termios, "tcflush", lambda fd, q: (flushes.append(q), real(fd, q)))
+    port.input_known_clean()
+    port.clearPort()
+    assert flushes == []  # vouched for, nothing kept: no system call
+    port.clearPort()
+    assert len(flushes) == 1  # one-shot
+    os.write(bus, b"abcd")
+    time.sleep(0.01)
+    port.setPacketTimeout(4)
+    assert port.readPort(2) == b"ab"
+    port.input_known_clean()
+    port.clearPort()  # "cd" is kept here: flushed whatever the caller said
+    os.write(bus, b"XY")
+    port.setPacketTimeout(2)
+    assert port.readPort(2) == b"XY"
+
+
+def test_a_timed_out_read_cancels_the_vouching(
+    pty_port: tuple[PortHandler, int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    port, bus = pty_port
+    port.input_known_clean()
+    port.writePort([1])
+    os.read(bus, 1)
+    port.setPacketTimeout(1)
+    port.packet_timeout = 5.0  # ms: no reply comes in time
+    assert port.readPort(4) == b""
+    os.write(bus, b"late")  # the reply that was given up on
+    time.sleep(0.01)
+    port.clearPort()  # must flush: the late reply is stale
+    os.write(bus, b"OK")
+    port.setPacketTimeout(2)
+    assert port.readPort(2) == b"OK"
