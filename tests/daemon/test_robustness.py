@@ -133,8 +133,7 @@ def test_reload_applies_the_tracking_keys(tmp_path) -> None:
                 'controller = "exact"',
                 'controller = "exact"\nlost_action = "search"\n'
                 "saccade_threshold_deg = 9.0\ndesired_px = [400.0, 260.0]",
-            )
-            + "\n[estimator]\naccel_psd = 3.0\n"
+            ).replace("[estimator]\n", "[estimator]\naccel_psd = 3.0\n")
         )
         daemon.reload()
         rig = daemon.rig
