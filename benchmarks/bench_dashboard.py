@@ -13,9 +13,19 @@ the daemon's first status message carrying the change (its ``t_mono_ns``, the ti
 published it, on the machine's monotonic clock) until the page shows it (polled through
 Selenium every few milliseconds).
 
+Load-insensitive proxies, read over each phase (CPU time from ``/proc``, per cent of one
+core): ``browser_cpu_pct`` (every process of the Chromium under chromedriver, summed) and
+``browser_cpu_pct_by_type`` (browser, renderer, gpu-process, utility), ``dashboard_cpu_pct``
+(the ``foveate dashboard`` process), ``daemon_threads_cpu_pct_*`` (each of the daemon's
+threads by name: ``loop`` is its main thread) and ``loop_runqueue_wait_pct_*`` (the share of
+wall time the loop thread spent runnable but not running, from ``schedstat``: CPU
+contention) with ``loop_runqueue_wait_us_per_slice_*`` (that wait per time slice), and
+``loop_involuntary_switches_per_s_*`` (the loop thread preempted).
+
 Last line: one JSON object with the keys ``lateness_p99_us_alone``,
 ``lateness_p99_us_with_dashboard``, ``lateness_ratio_median``, ``pairs``, ``preview_fps``,
-``daemon_cpu_pct_alone``, ``daemon_cpu_pct_with_dashboard``, ``change_to_pixels_ms_median``.
+``daemon_cpu_pct_alone``, ``daemon_cpu_pct_with_dashboard``, ``change_to_pixels_ms_median``,
+the proxies above and ``ratios`` (each pair's).
 """
 
 from __future__ import annotations
@@ -49,6 +59,115 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _schedstat(path: str) -> tuple[float, float, int]:
+    """(on-CPU s, runnable-but-waiting s, time slices) of a task, 0 when it is gone."""
+    try:
+        run_ns, wait_ns, slices = Path(path).read_text().split()[:3]
+    except (OSError, ValueError):
+        return 0.0, 0.0, 0
+    return int(run_ns) / 1e9, int(wait_ns) / 1e9, int(slices)
+
+
+def _children(pid: int) -> list[int]:
+    """Every descendant of ``pid``."""
+    kids: dict[int, list[int]] = {}
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            ppid = int(Path(f"/proc/{name}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        kids.setdefault(ppid, []).append(int(name))
+    out, stack = [], [pid]
+    while stack:
+        for k in kids.get(stack.pop(), []):
+            out.append(k)
+            stack.append(k)
+    return out
+
+
+def _chromium_type(pid: int) -> str:
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return "gone"
+    for arg in cmd.split():
+        if arg.startswith("--type="):
+            return arg[len("--type=") :]
+    return "browser" if "chrom" in cmd.split()[0] else "other"
+
+
+def _switches(path: str) -> int:
+    try:
+        for line in Path(path).read_text().splitlines():
+            if line.startswith("nonvoluntary_ctxt_switches:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+class _Usage:
+    """CPU of the daemon's threads, the dashboard and the browser over one phase."""
+
+    def __init__(self, daemon_pid: int, dashboard_pid: int | None, driver_pid: int | None):
+        self.daemon_pid = daemon_pid
+        self.dashboard_pid = dashboard_pid
+        self.browser = [] if driver_pid is None else _children(driver_pid)
+        self.t0 = time.monotonic()
+        self.threads0 = self._threads()
+        self.browser0 = {p: _schedstat(f"/proc/{p}/schedstat")[0] for p in self.browser}
+        self.dash0 = self._dash()
+        self.loop_path = f"/proc/{daemon_pid}/task/{daemon_pid}"
+        self.loop0 = _schedstat(f"{self.loop_path}/schedstat")
+        self.inv0 = _switches(f"{self.loop_path}/status")
+
+    def _threads(self) -> dict[int, tuple[str, float]]:
+        out = {}
+        base = f"/proc/{self.daemon_pid}/task"
+        for tid in os.listdir(base):
+            try:
+                comm = Path(f"{base}/{tid}/comm").read_text().strip()
+            except OSError:
+                continue
+            name = "loop" if int(tid) == self.daemon_pid else comm
+            out[int(tid)] = (name, _schedstat(f"{base}/{tid}/schedstat")[0])
+        return out
+
+    def _dash(self) -> float:
+        if self.dashboard_pid is None:
+            return 0.0
+        return _schedstat(f"/proc/{self.dashboard_pid}/schedstat")[0]
+
+    def finish(self) -> dict[str, Any]:
+        dt = time.monotonic() - self.t0
+        pct = 100.0 / dt
+        threads: dict[str, float] = {}
+        for tid, (name, cpu) in self._threads().items():
+            if tid in self.threads0:
+                threads[name] = threads.get(name, 0.0) + (cpu - self.threads0[tid][1]) * pct
+        by_type: dict[str, float] = {}
+        for p, c0 in self.browser0.items():
+            c1 = _schedstat(f"/proc/{p}/schedstat")[0]
+            if c1:
+                kind = _chromium_type(p)
+                by_type[kind] = by_type.get(kind, 0.0) + (c1 - c0) * pct
+        run1, wait1, slices1 = _schedstat(f"{self.loop_path}/schedstat")
+        run0, wait0, slices0 = self.loop0
+        return {
+            "threads": {k: round(v, 2) for k, v in sorted(threads.items()) if v >= 0.05},
+            "browser": round(sum(by_type.values()), 1),
+            "browser_by_type": {k: round(v, 1) for k, v in sorted(by_type.items())},
+            "dashboard": round((self._dash() - self.dash0) * pct, 1),
+            "loop_wait_pct": round((wait1 - wait0) * pct, 2),
+            "loop_wait_us_per_slice": round(1e6 * (wait1 - wait0) / max(1, slices1 - slices0), 1),
+            "loop_involuntary_per_s": round(
+                (_switches(f"{self.loop_path}/status") - self.inv0) / dt, 1
+            ),
+        }
+
+
 def _latest_status(sub: zmq.Socket[Any], timeout_s: float = 3.0) -> dict[str, Any]:
     last: dict[str, Any] = {}
     end = time.monotonic() + timeout_s
@@ -61,14 +180,22 @@ def _latest_status(sub: zmq.Socket[Any], timeout_s: float = 3.0) -> dict[str, An
     raise RuntimeError("no status from the daemon")
 
 
-def _phase(d: Daemon, sub: zmq.Socket[Any], phase_s: float) -> tuple[float, float]:
+def _phase(
+    d: Daemon,
+    sub: zmq.Socket[Any],
+    phase_s: float,
+    dashboard_pid: int | None = None,
+    driver_pid: int | None = None,
+) -> tuple[float, float, dict[str, Any]]:
     assert d.proc is not None
     _latest_status(sub)
+    usage = _Usage(d.proc.pid, dashboard_pid, driver_pid)
     c0, t0 = _cpu_s(d.proc.pid), time.monotonic()
     time.sleep(phase_s)
     c1, t1 = _cpu_s(d.proc.pid), time.monotonic()
+    use = usage.finish()
     p99 = float(_latest_status(sub)["loop"]["lateness_p99_us"])
-    return p99, 100.0 * (c1 - c0) / (t1 - t0)
+    return p99, 100.0 * (c1 - c0) / (t1 - t0), use
 
 
 def _open_dashboard(d: Daemon, tmp: Path) -> tuple[Any, Any, str]:
@@ -114,6 +241,15 @@ def _change_to_pixels_ms(drv: Any, sub: zmq.Socket[Any], n: int) -> list[float]:
     return out
 
 
+def _median(phases: list[tuple[float, float, dict[str, Any]]], key: str) -> float:
+    return round(statistics.median(p[2][key] for p in phases), 2)
+
+
+def _median_dict(phases: list[tuple[float, float, dict[str, Any]]], key: str) -> dict[str, float]:
+    names = sorted({n for p in phases for n in p[2][key]})
+    return {n: round(statistics.median(p[2][key].get(n, 0.0) for p in phases), 2) for n in names}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=5)
@@ -137,8 +273,8 @@ def main() -> int:
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
     sub.setsockopt(zmq.SUBSCRIBE, b"status")
-    alone: list[tuple[float, float]] = []
-    withd: list[tuple[float, float]] = []
+    alone: list[tuple[float, float, dict[str, Any]]] = []
+    withd: list[tuple[float, float, dict[str, Any]]] = []
     fps: list[float] = []
     changes: list[float] = []
     try:
@@ -152,13 +288,14 @@ def main() -> int:
             for which in order:
                 if which == "alone":
                     alone.append(_phase(d, sub, args.phase_s))
-                    print(f"pair {k}: alone p99 {alone[-1][0]:.0f} us cpu {alone[-1][1]:.0f} %")
+                    print(f"pair {k}: alone p99 {alone[-1][0]:.0f} us cpu {alone[-1][1]:.0f} %"
+                          f" {json.dumps(alone[-1][2])}")  # fmt: skip
                     continue
                 proc, drv, _url = _open_dashboard(d, tmp / f"chromium-{k}")
                 try:
                     _wait_js(drv, "window.foveate.frameSeq")
                     f0, t0 = drv.execute_script("return window.foveate.frames"), time.monotonic()
-                    withd.append(_phase(d, sub, args.phase_s))
+                    withd.append(_phase(d, sub, args.phase_s, proc.pid, drv.service.process.pid))
                     f1, t1 = drv.execute_script("return window.foveate.frames"), time.monotonic()
                     fps.append((f1 - f0) / (t1 - t0))
                     if k == 0:
@@ -167,7 +304,7 @@ def main() -> int:
                     drv.quit()
                     _stop(proc)
                 print(f"pair {k}: with  p99 {withd[-1][0]:.0f} us cpu {withd[-1][1]:.0f} %"
-                      f" preview {fps[-1]:.1f} fps")  # fmt: skip
+                      f" preview {fps[-1]:.1f} fps {json.dumps(withd[-1][2])}")  # fmt: skip
     finally:
         sub.close(linger=0)
         ctx.term()
@@ -183,6 +320,18 @@ def main() -> int:
         "daemon_cpu_pct_with_dashboard": round(statistics.median(w[1] for w in withd), 1),
         "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
         "sched_fifo_priority": args.sched_fifo,
+        "ratios": [round(r, 3) for r in ratios],
+        "browser_cpu_pct": _median(withd, "browser"),
+        "browser_cpu_pct_by_type": _median_dict(withd, "browser_by_type"),
+        "dashboard_cpu_pct": _median(withd, "dashboard"),
+        "daemon_threads_cpu_pct_alone": _median_dict(alone, "threads"),
+        "daemon_threads_cpu_pct_with_dashboard": _median_dict(withd, "threads"),
+        "loop_runqueue_wait_pct_alone": _median(alone, "loop_wait_pct"),
+        "loop_runqueue_wait_pct_with_dashboard": _median(withd, "loop_wait_pct"),
+        "loop_runqueue_wait_us_per_slice_alone": _median(alone, "loop_wait_us_per_slice"),
+        "loop_runqueue_wait_us_per_slice_with_dashboard": _median(withd, "loop_wait_us_per_slice"),
+        "loop_involuntary_switches_per_s_alone": _median(alone, "loop_involuntary_per_s"),
+        "loop_involuntary_switches_per_s_with_dashboard": _median(withd, "loop_involuntary_per_s"),
     }
     print(json.dumps(result))
     return 0
