@@ -33,7 +33,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -66,6 +69,15 @@ def _schedstat(path: str) -> tuple[float, float, int]:
     except (OSError, ValueError):
         return 0.0, 0.0, 0
     return int(run_ns) / 1e9, int(wait_ns) / 1e9, int(slices)
+
+
+def _process_cpu_s(pid: int) -> float:
+    """On-CPU time of every thread of a process (ns-resolution schedstat), 0 when gone."""
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0.0
+    return sum(_schedstat(f"/proc/{pid}/task/{t}/schedstat")[0] for t in tids)
 
 
 def _children(pid: int) -> list[int]:
@@ -108,8 +120,26 @@ def _switches(path: str) -> int:
     return 0
 
 
+def _thread_names(pid: int) -> dict[int, str]:
+    """The daemon's Python thread names by native id (``py-spy dump``; {} without it)."""
+    if shutil.which("py-spy") is None:
+        return {}
+    try:
+        out = subprocess.run(
+            ["py-spy", "dump", "--pid", str(pid)], capture_output=True, text=True, timeout=20
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    names = {}
+    for m in re.finditer(r'^Thread (\d+) \(\w+\): "([^"]+)"', out, re.MULTILINE):
+        names[int(m.group(1))] = m.group(2).split("[")[0]
+    return names
+
+
 class _Usage:
     """CPU of the daemon's threads, the dashboard and the browser over one phase."""
+
+    names: dict[int, str] = {}
 
     def __init__(self, daemon_pid: int, dashboard_pid: int | None, driver_pid: int | None):
         self.daemon_pid = daemon_pid
@@ -117,7 +147,7 @@ class _Usage:
         self.browser = [] if driver_pid is None else _children(driver_pid)
         self.t0 = time.monotonic()
         self.threads0 = self._threads()
-        self.browser0 = {p: _schedstat(f"/proc/{p}/schedstat")[0] for p in self.browser}
+        self.browser0 = {p: _process_cpu_s(p) for p in self.browser}
         self.dash0 = self._dash()
         self.loop_path = f"/proc/{daemon_pid}/task/{daemon_pid}"
         self.loop0 = _schedstat(f"{self.loop_path}/schedstat")
@@ -131,14 +161,14 @@ class _Usage:
                 comm = Path(f"{base}/{tid}/comm").read_text().strip()
             except OSError:
                 continue
-            name = "loop" if int(tid) == self.daemon_pid else comm
+            name = "loop" if int(tid) == self.daemon_pid else self.names.get(int(tid), comm)
             out[int(tid)] = (name, _schedstat(f"{base}/{tid}/schedstat")[0])
         return out
 
     def _dash(self) -> float:
         if self.dashboard_pid is None:
             return 0.0
-        return _schedstat(f"/proc/{self.dashboard_pid}/schedstat")[0]
+        return _process_cpu_s(self.dashboard_pid)
 
     def finish(self) -> dict[str, Any]:
         dt = time.monotonic() - self.t0
@@ -149,7 +179,7 @@ class _Usage:
                 threads[name] = threads.get(name, 0.0) + (cpu - self.threads0[tid][1]) * pct
         by_type: dict[str, float] = {}
         for p, c0 in self.browser0.items():
-            c1 = _schedstat(f"/proc/{p}/schedstat")[0]
+            c1 = _process_cpu_s(p)
             if c1:
                 kind = _chromium_type(p)
                 by_type[kind] = by_type.get(kind, 0.0) + (c1 - c0) * pct
@@ -283,6 +313,7 @@ def main() -> int:
         sub.connect(d.endpoints["status"])
         _latest_status(sub, 30.0)
         time.sleep(2.0)
+        _Usage.names = _thread_names(d.proc.pid)
         for k in range(args.pairs):
             order = ("alone", "with") if k % 2 == 0 else ("with", "alone")
             for which in order:
