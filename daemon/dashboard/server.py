@@ -4,8 +4,11 @@ It subscribes to the status stream (topics ``status``, ``snapshot``, ``event``) 
 preview stream, and forwards them to every open page over a WebSocket: JSON text messages
 ``{"type": "status" | "snapshot" | "event", "msg": …}`` and ``{"type": "conn", …}`` (whether
 a daemon is there), and binary preview messages (4 bytes big-endian meta length, the meta
-JSON, the JPEG). A slow page never holds anything up: each page has a small queue for
-text and a one-frame slot for the preview; what does not fit is dropped.
+JSON, the JPEG). Status samples are sent to a page at most every :data:`STATUS_BATCH_S`,
+those that came in between as one ``{"type": "batch", "msgs": [...]}`` (every sample
+reaches the page, in order); any other message goes at once (with the samples before it).
+A slow page never holds anything up: each page has a small queue for text and a one-frame
+slot for the preview; what does not fit is dropped.
 
 The page sends ``{"cmd": …, <args>, "id"?: …}``; the server forwards it to the daemon's
 command channel (a DEALER; the daemon validates it like any other client's) and answers
@@ -27,6 +30,7 @@ import ipaddress
 import itertools
 import json
 import logging
+import os
 import struct
 import time
 from importlib import resources
@@ -45,10 +49,14 @@ COOKIE = "foveate_dashboard_token"
 NO_DAEMON_AFTER_S = 2.5
 #: Text messages queued per page before newer ones are dropped.
 PAGE_QUEUE = 256
+#: Status samples go to a page at most this often (those in between batched).
+STATUS_BATCH_S = 0.04
 #: A command not answered by the daemon within this time gets an error reply.
 COMMAND_TIMEOUT_S = 5.0
 #: Largest WebSocket message accepted from a page.
 MAX_WS_MESSAGE_BYTES = 16384
+#: Status fields whose change is sent to the pages at once, not with the next batch.
+_SHOWN_AT_ONCE = ("state", "paused", "controller", "faults")
 STATIC_FILES = {
     "index.html": "text/html",
     "app.js": "text/javascript",
@@ -93,6 +101,9 @@ class DashboardSettings:
     preview_endpoint: str = "tcp://127.0.0.1:7712"
     token: str | None = None
     read_only: bool = False
+    #: The server's scheduling priority (Linux nice, raised to this, never lowered): it
+    #: yields the CPU to the daemon's loop on the same machine.
+    nice: int = 10
 
 
 class _Page:
@@ -100,17 +111,33 @@ class _Page:
 
     def __init__(self, ws: web.WebSocketResponse) -> None:
         self.ws = ws
-        self.text: asyncio.Queue[str] = asyncio.Queue(PAGE_QUEUE)
+        self.text: list[str] = []
+        self.urgent = False  # a message other than a status sample is queued
+        self.last_text_s = -float("inf")
+        self.timer: asyncio.TimerHandle | None = None
         self.frame: bytes | None = None
         self.wake = asyncio.Event()
         self.dropped = 0
+        self.sent_text = 0  # WebSocket text messages sent (a batch counts once)
 
-    def send_text(self, data: str) -> None:
-        try:
-            self.text.put_nowait(data)
-        except asyncio.QueueFull:
+    def send_text(self, data: str, *, batch: bool = False) -> None:
+        """Queue a text message; ``batch`` ones (status samples) may wait for the next
+        batch, any other goes out at once with what is queued before it."""
+        if len(self.text) >= PAGE_QUEUE:
             self.dropped += 1
+        else:
+            self.text.append(data)
+            self.urgent = self.urgent or not batch
         self.wake.set()
+
+    def due(self) -> None:
+        self.timer = None
+        self.wake.set()
+
+    def take_text(self) -> str:
+        """What is queued, as one message."""
+        texts, self.text, self.urgent = self.text, [], False
+        return texts[0] if len(texts) == 1 else '{"type":"batch","msgs":[' + ",".join(texts) + "]}"
 
     def send_frame(self, data: bytes) -> None:
         if self.frame is not None:
@@ -129,6 +156,7 @@ class Dashboard:
         self.last_status_s: float | None = None
         self.connected = False
         self.rig_name: str | None = None
+        self._shown: tuple[str, ...] = ()
         self.forwarded = 0
         self._ids = itertools.count(1)
         self._pending: dict[str, asyncio.Future[dict[str, Any]]] = {}
@@ -214,6 +242,8 @@ class Dashboard:
                     log.info("page connection error: %s", ws.exception())
         finally:
             self.pages.discard(page)
+            if page.timer is not None:
+                page.timer.cancel()
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await sender
@@ -221,15 +251,30 @@ class Dashboard:
 
     async def _sender(self, page: _Page) -> None:
         ws = page.ws
+        loop = asyncio.get_running_loop()
+        clock = loop.time
         try:
             while not ws.closed:
                 await page.wake.wait()
                 page.wake.clear()
-                while not page.text.empty():
-                    await ws.send_str(page.text.get_nowait())
                 frame, page.frame = page.frame, None
                 if frame is not None:
                     await ws.send_bytes(frame)
+                if not page.text:
+                    continue
+                wait_s = page.last_text_s + STATUS_BATCH_S - clock()
+                if wait_s > 0 and not page.urgent:
+                    # Only samples: the batch fills until it is due (or something else
+                    # comes: a frame, a reply, a change of state).
+                    if page.timer is None:
+                        page.timer = loop.call_later(wait_s, page.due)
+                    continue
+                if page.timer is not None:
+                    page.timer.cancel()
+                    page.timer = None
+                page.last_text_s = clock()
+                page.sent_text += 1
+                await ws.send_str(page.take_text())
         except (ConnectionError, RuntimeError) as exc:
             log.debug("page gone: %s", exc)
 
@@ -312,25 +357,41 @@ class Dashboard:
             while True:
                 if not await sub.poll(500):
                     continue
-                frames = await sub.recv_multipart()
-                if len(frames) != 2:
-                    continue
-                name = frames[0].decode("ascii", "replace")
-                try:
-                    msg = json.loads(frames[1])
-                except ValueError:
-                    log.warning("unreadable %s message from the daemon", name)
-                    continue
-                if name in ("status", "snapshot"):
-                    self.last_status_s = time.monotonic()
-                    if isinstance(msg, dict):
-                        self.rig_name = msg.get("rig_name", self.rig_name)
-                    if not self.connected:
-                        self.connected = True
-                        self._broadcast(json.dumps(self.info() | {"type": "conn"}))
-                self._broadcast(json.dumps({"type": name, "msg": msg}))
+                # Everything that is there, with one wake-up of the event loop.
+                while True:
+                    try:
+                        frames = await sub.recv_multipart(zmq.NOBLOCK)
+                    except zmq.Again:
+                        break
+                    self._on_status(frames)
         finally:
             sub.close(linger=0)
+
+    def _on_status(self, frames: list[bytes]) -> None:
+        """One message of the status stream, forwarded to every page as it came."""
+        if len(frames) != 2:
+            return
+        name = frames[0].decode("ascii", "replace")
+        try:
+            msg = json.loads(frames[1])
+            raw = frames[1].decode()
+        except ValueError:
+            log.warning("unreadable %s message from the daemon", name)
+            return
+        batch = False
+        if name in ("status", "snapshot"):
+            self.last_status_s = time.monotonic()
+            if isinstance(msg, dict):
+                self.rig_name = msg.get("rig_name", self.rig_name)
+                # A sample that changes what the page shows as state goes at once.
+                shown = tuple(repr(msg.get(k)) for k in _SHOWN_AT_ONCE)
+                batch = name == "status" and shown == self._shown
+                self._shown = shown
+            if not self.connected:
+                self.connected = True
+                self._broadcast(json.dumps(self.info() | {"type": "conn"}))
+        # The daemon's JSON as it came (it parsed above), not serialized again.
+        self._broadcast(f'{{"type":{json.dumps(name)},"msg":{raw}}}', batch=batch)
 
     async def _preview(self) -> None:
         sub = self.context.socket(zmq.SUB)
@@ -363,9 +424,9 @@ class Dashboard:
                 self.connected = alive
                 self._broadcast(json.dumps(self.info() | {"type": "conn"}))
 
-    def _broadcast(self, data: str) -> None:
+    def _broadcast(self, data: str, *, batch: bool = False) -> None:
         for page in list(self.pages):
-            page.send_text(data)
+            page.send_text(data, batch=batch)
 
     # -- life cycle ------------------------------------------------------------------------
 
@@ -419,8 +480,20 @@ def _reply(rid: Any, ok: bool, result: Any = None, error: Any = None) -> str:
     return json.dumps(out)
 
 
+def lower_priority(nice: int) -> None:
+    """Raise this thread's nice value to ``nice`` (never lower it); threads started
+    afterwards (ZMQ's, the event loop's executor) inherit it."""
+    try:
+        current = os.getpriority(os.PRIO_PROCESS, 0)
+        if nice > current:
+            os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except OSError as exc:
+        log.debug("could not lower the dashboard's priority: %s", exc)
+
+
 async def serve(settings: DashboardSettings, stop: asyncio.Event, ready: Any = None) -> None:
     """Run a dashboard until ``stop`` is set; ``ready(dashboard)`` once it listens."""
+    lower_priority(settings.nice)
     dash = Dashboard(settings)
     await dash.start()
     try:

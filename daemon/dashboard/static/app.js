@@ -1,14 +1,24 @@
 "use strict";
 // The dashboard page: one WebSocket to the dashboard server; status, events and preview
 // frames in, commands out. `window.foveate` exposes what the page shows, for tests.
+//
+// What a message costs: a status sample is parsed and pushed into the plots' ring buffers,
+// nothing else; what changes rarely (state, pause, faults, controller) is written to the
+// DOM at the next animation frame; numbers that change with every sample are written at
+// most TEXT_HZ times a second and the plots redrawn at most PLOT_HZ; a preview frame is
+// decoded off the main thread (createImageBitmap) only when the previous decode is done
+// (the newest waiting frame wins) and drawn at the next animation frame. A hidden tab
+// decodes and draws nothing (the plots still receive every sample) and catches up when
+// shown. All DOM writes skip values that did not change.
 (() => {
   const $ = (id) => document.getElementById(id);
   const view = $("view"), g = view.getContext("2d");
   const DEG = 180 / Math.PI;
+  const TEXT_HZ = 10, PLOT_HZ = 5, STALE_MS = 1000;
   const state = window.foveate = {
     frameSeq: null, frames: 0, meta: null, lastState: null, stateSeenAtMs: null,
     plotPoints: 0, events: 0, replies: [], lastLookAt: null, lastSetDesired: null,
-    connected: false, info: null, faults: [], errors: [],
+    connected: false, info: null, faults: [], errors: [], messages: 0, renders: 0,
   };
   const plots = {
     error: new TimePlot($("plot-error"), ["error"], ["#c00"]),
@@ -17,6 +27,21 @@
     lateness: new TimePlot($("plot-lateness"), ["p99"], ["#555"]),
   };
   let ws = null, nextId = 1, lastFrameAtMs = 0, bitmap = null, lastStatus = null;
+  let pendingFrame = null, decoding = false, viewDirty = false, statusDirty = false;
+  let textDirty = false, lastTextMs = -Infinity, lastPlotMs = -Infinity, lastStale = null;
+  let rafId = null, timerId = null;
+
+  // DOM writes only when the value changes: a write of the same text still relayouts.
+  const shown = new Map();
+  function setText(id, text) {
+    if (shown.get(id) === text) return;
+    shown.set(id, text);
+    $(id).textContent = text;
+  }
+  function setHidden(id, hidden) {
+    const el = $(id);
+    if (el.hidden !== hidden) el.hidden = hidden;
+  }
 
   function connect() {
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
@@ -34,16 +59,22 @@
   function setConn(ok, text) {
     state.connected = ok;
     const c = $("conn");
-    c.textContent = text;
-    c.className = ok ? "ok" : "warn";
+    setText("conn", text);
+    const cls = ok ? "ok" : "warn";
+    if (c.className !== cls) c.className = cls;
   }
 
   function onText(m) {
+    state.messages += 1;
+    if (m.type === "batch") {
+      for (const x of m.msgs) onText(x);
+      return;
+    }
     if (m.type === "info" || m.type === "conn") {
       state.info = m;
-      $("endpoints").textContent =
-        `status ${m.status_endpoint} · commands ${m.commands_endpoint} · preview ${m.preview_endpoint}`;
-      if (m.rig_name) $("rig-name").textContent = m.rig_name;
+      setText("endpoints",
+        `status ${m.status_endpoint} · commands ${m.commands_endpoint} · preview ${m.preview_endpoint}`);
+      if (m.rig_name) setText("rig-name", m.rig_name);
       document.body.classList.toggle("read-only", !!m.read_only);
       if (m.connected) setConn(true, "connected");
       else setConn(false, `no daemon at ${m.status_endpoint}`);
@@ -54,22 +85,17 @@
     } else if (m.type === "reply") {
       state.replies.push(m);
       if (state.replies.length > 50) state.replies.shift();
-      $("reply").textContent = m.ok ? `ok: ${JSON.stringify(m.result).slice(0, 160)}` : `refused: ${m.error}`;
+      setText("reply", m.ok ? `ok: ${JSON.stringify(m.result).slice(0, 160)}` : `refused: ${m.error}`);
     }
   }
 
   function onStatus(s) {
     lastStatus = s;
     if (!state.connected) setConn(true, "connected");
-    if (s.rig_name) $("rig-name").textContent = s.rig_name;
     if (s.state !== state.lastState) {
       state.lastState = s.state;
       state.stateSeenAtMs = performance.timeOrigin + performance.now();
     }
-    $("state").textContent = s.state;
-    $("controller").textContent = s.controller;
-    $("error-px").textContent = s.error_px === null ? "—" : `${s.error_px.toFixed(2)} px`;
-    $("paused-flag").hidden = !s.paused;
     const t = s.t_mono_ns / 1e9;
     plots.error.push(t, [s.error_px]);
     plots.angles.push(t, s.theta_rad.map((x) => x * DEG));
@@ -77,13 +103,24 @@
     plots.lateness.push(t, [s.loop.lateness_p99_us]);
     state.plotPoints = plots.error.received;
     state.faults = s.faults;
-    const banner = $("fault-banner");
+    statusDirty = true;
+    textDirty = true;
+    schedule();
+  }
+
+  // What the last status says that changes rarely: written at the next animation frame.
+  function showStatus(s) {
+    if (s.rig_name) setText("rig-name", s.rig_name);
+    setText("state", s.state);
+    setText("controller", s.controller);
+    setHidden("paused-flag", !s.paused);
     if (s.faults && s.faults.length) {
-      banner.hidden = false;
-      $("fault-text").textContent = s.faults.join("; ");
-      const id = servoOf(s.faults.join(" "));
-      $("fault-servo").textContent = id === null ? "" : id;
-    } else banner.hidden = true;
+      setHidden("fault-banner", false);
+      const text = s.faults.join("; ");
+      setText("fault-text", text);
+      const id = servoOf(text);
+      setText("fault-servo", id === null ? "" : String(id));
+    } else setHidden("fault-banner", true);
   }
 
   function servoOf(text) {
@@ -102,23 +139,92 @@
     while (list.children.length > 200) list.removeChild(list.lastChild);
   }
 
-  async function onFrame(buf) {
-    const dv = new DataView(buf);
-    const n = dv.getUint32(0);
-    const meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
-    const blob = new Blob([new Uint8Array(buf, 4 + n)], { type: "image/jpeg" });
-    let bmp;
-    try { bmp = await createImageBitmap(blob); } catch (err) { return; }
-    if (state.meta && meta.seq <= state.meta.seq) { bmp.close(); return; }
-    if (bitmap) bitmap.close();
-    bitmap = bmp;
-    state.meta = meta;
-    state.frameSeq = meta.seq;
-    state.frames += 1;
-    lastFrameAtMs = performance.now();
-    $("frame-seq").textContent = meta.seq;
-    drawView();
+  function onFrame(buf) {
+    pendingFrame = buf; // the newest wins; an older one waiting is dropped
+    if (!decoding && !document.hidden) decodeNext();
   }
+
+  async function decodeNext() {
+    const buf = pendingFrame;
+    if (!buf) return;
+    pendingFrame = null;
+    decoding = true;
+    try {
+      const dv = new DataView(buf);
+      const n = dv.getUint32(0);
+      const meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
+      if (state.meta && meta.seq <= state.meta.seq) return;
+      const blob = new Blob([new Uint8Array(buf, 4 + n)], { type: "image/jpeg" });
+      let bmp;
+      try { bmp = await createImageBitmap(blob); } catch (err) { return; }
+      if (state.meta && meta.seq <= state.meta.seq) { bmp.close(); return; }
+      if (bitmap) bitmap.close();
+      bitmap = bmp;
+      state.meta = meta;
+      state.frameSeq = meta.seq;
+      state.frames += 1;
+      lastFrameAtMs = performance.now();
+      viewDirty = true;
+      schedule();
+    } finally {
+      decoding = false;
+      if (pendingFrame && !document.hidden) decodeNext();
+    }
+  }
+
+  // One animation frame draws what is due; work not yet due is scheduled by a timer, so
+  // that no frame is requested while nothing changes.
+  function schedule(delayMs = 0) {
+    if (rafId !== null || document.hidden) return;
+    if (delayMs > 0) {
+      if (timerId === null) {
+        timerId = setTimeout(() => { timerId = null; schedule(); }, delayMs);
+      }
+      return;
+    }
+    rafId = requestAnimationFrame(render);
+  }
+
+  function render(now) {
+    rafId = null;
+    state.renders += 1;
+    if (statusDirty && lastStatus) { statusDirty = false; showStatus(lastStatus); }
+    if (viewDirty) { viewDirty = false; drawView(); }
+    let wait = Infinity;
+    if (textDirty) {
+      if (now - lastTextMs >= 1000 / TEXT_HZ) {
+        textDirty = false;
+        lastTextMs = now;
+        const s = lastStatus;
+        if (s) setText("error-px", s.error_px === null ? "—" : `${s.error_px.toFixed(2)} px`);
+        if (state.meta) setText("frame-seq", String(state.meta.seq));
+      } else wait = Math.min(wait, lastTextMs + 1000 / TEXT_HZ - now);
+    }
+    const plotsDirty = Object.values(plots).some((p) => p.dirty);
+    if (plotsDirty) {
+      if (now - lastPlotMs >= 1000 / PLOT_HZ) {
+        lastPlotMs = now;
+        for (const p of Object.values(plots)) p.draw();
+      } else wait = Math.min(wait, lastPlotMs + 1000 / PLOT_HZ - now);
+    }
+    checkStale(now);
+    if (wait < Infinity) schedule(Math.max(1, wait));
+  }
+
+  function checkStale(now) {
+    const stale = !!(state.meta && now - lastFrameAtMs > STALE_MS);
+    if (stale !== lastStale) { lastStale = stale; setHidden("stale", !stale); }
+  }
+  // Frames that stop are noticed without any message arriving.
+  setInterval(() => { if (!document.hidden) checkStale(performance.now()); }, 250);
+
+  document.addEventListener("visibilitychange", () => {
+    if (document.hidden) return;
+    statusDirty = textDirty = true;
+    for (const p of Object.values(plots)) p.dirty = p.count > 0;
+    if (pendingFrame && !decoding) decodeNext();
+    schedule();
+  });
 
   function drawView() {
     const meta = state.meta;
@@ -177,15 +283,5 @@
   $("btn-reboot").onclick = () => send("reboot_servo", { servo_id: Number($("reboot-id").value) });
   $("fault-reboot").onclick = () => send("reboot_servo", { servo_id: servoOf($("fault-text").textContent) });
 
-  let lastDraw = 0;
-  function animate(now) {
-    if (now - lastDraw > 100) {
-      lastDraw = now;
-      for (const p of Object.values(plots)) p.draw();
-      $("stale").hidden = !(state.meta && now - lastFrameAtMs > 1000);
-    }
-    requestAnimationFrame(animate);
-  }
-  requestAnimationFrame(animate);
   connect();
 })();

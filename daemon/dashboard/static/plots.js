@@ -1,7 +1,7 @@
 "use strict";
 // Time plots of the last `windowS` seconds on a <canvas>: fixed-size ring buffers (no
-// growth over an hour), samples closer than windowS / capacity are skipped, redrawn at
-// most `fps` times a second.
+// growth over an hour), samples closer than windowS / capacity are skipped; `draw()` (the
+// page calls it at a bounded rate) redraws only when a sample came since the last one.
 class TimePlot {
   constructor(canvas, names, colors, windowS = 30, capacity = 2000) {
     this.canvas = canvas;
@@ -55,16 +55,28 @@ class TimePlot {
     g.fillText((hi - pad).toPrecision(3), 2, Y(hi - pad) + 4);
     g.fillText((lo + pad).toPrecision(3), 2, Y(lo + pad) + 4);
     g.fillText("-30 s", 40, h - 2); g.fillText("now", w - 24, h - 2);
+    // Per pixel column: its first sample, its min and max, its last; the path has at
+    // most four vertices per column whatever the sample rate.
     this.v.forEach((arr, k) => {
-      g.strokeStyle = this.colors[k]; g.lineWidth = 1.2; g.beginPath();
-      let pen = false;
+      g.strokeStyle = this.colors[k]; g.lineWidth = 1; g.beginPath();
+      let pen = false, col = -1, first = 0, mn = 0, mx = 0, last = 0;
+      const flush = () => {
+        if (col < 0) return;
+        if (pen) g.lineTo(col, Y(first)); else { g.moveTo(col, Y(first)); pen = true; }
+        if (mn !== mx) { g.lineTo(col, Y(mn)); g.lineTo(col, Y(mx)); g.lineTo(col, Y(last)); }
+      };
       for (let j = 0; j < n; j++) {
         const i = (s + j) % cap, x = arr[i];
-        if (!isFinite(x)) { pen = false; continue; }
-        if (pen) g.lineTo(X(this.t[i]), Y(x)); else { g.moveTo(X(this.t[i]), Y(x)); pen = true; }
+        if (!isFinite(x)) { flush(); col = -1; pen = false; continue; }
+        const c = Math.round(X(this.t[i]));
+        if (c !== col) { flush(); col = c; first = mn = mx = last = x; continue; }
+        if (x < mn) mn = x;
+        if (x > mx) mx = x;
+        last = x;
       }
+      flush();
       g.stroke();
-      g.fillStyle = this.colors[k]; g.fillText(this.names[k], w - 60 + 0 * k, 10 + 11 * k);
+      g.fillStyle = this.colors[k]; g.fillText(this.names[k], w - 60, 10 + 11 * k);
     });
   }
 }
