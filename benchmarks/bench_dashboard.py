@@ -16,7 +16,8 @@ Selenium every few milliseconds).
 Load-insensitive proxies, read over each phase (CPU time from ``/proc``, per cent of one
 core): ``browser_cpu_pct`` (every process of the Chromium under chromedriver, summed) and
 ``browser_cpu_pct_by_type`` (browser, renderer, gpu-process, utility), ``dashboard_cpu_pct``
-(the ``foveate dashboard`` process), ``daemon_threads_cpu_pct_*`` (each of the daemon's
+(the ``foveate dashboard`` process), ``page_renders_per_s`` (the first tab's animation-frame
+callbacks per second), ``daemon_threads_cpu_pct_*`` (each of the daemon's
 threads by name: ``loop`` is its main thread) and ``loop_runqueue_wait_pct_*`` (the share of
 wall time the loop thread spent runnable but not running, from ``schedstat``: CPU
 contention) with ``loop_runqueue_wait_us_per_slice_*`` (that wait per time slice), and
@@ -325,10 +326,12 @@ def main() -> int:
                 proc, drv, _url = _open_dashboard(d, tmp / f"chromium-{k}")
                 try:
                     _wait_js(drv, "window.foveate.frameSeq")
-                    f0, t0 = drv.execute_script("return window.foveate.frames"), time.monotonic()
+                    js = "return [window.foveate.frames, window.foveate.renders]"
+                    (f0, r0), t0 = drv.execute_script(js), time.monotonic()
                     withd.append(_phase(d, sub, args.phase_s, proc.pid, drv.service.process.pid))
-                    f1, t1 = drv.execute_script("return window.foveate.frames"), time.monotonic()
+                    (f1, r1), t1 = drv.execute_script(js), time.monotonic()
                     fps.append((f1 - f0) / (t1 - t0))
+                    withd[-1][2]["renders_per_s"] = round((r1 - r0) / (t1 - t0), 1)
                     if k == 0:
                         changes = _change_to_pixels_ms(drv, sub, args.changes)
                 finally:
@@ -355,6 +358,7 @@ def main() -> int:
         "browser_cpu_pct": _median(withd, "browser"),
         "browser_cpu_pct_by_type": _median_dict(withd, "browser_by_type"),
         "dashboard_cpu_pct": _median(withd, "dashboard"),
+        "page_renders_per_s": _median(withd, "renders_per_s"),
         "daemon_threads_cpu_pct_alone": _median_dict(alone, "threads"),
         "daemon_threads_cpu_pct_with_dashboard": _median_dict(withd, "threads"),
         "loop_runqueue_wait_pct_alone": _median(alone, "loop_wait_pct"),

@@ -13,7 +13,10 @@ the perception thread with every detected frame) returns at once unless a subscr
 there and a preview frame is due; it then leaves the frame in a one-slot mailbox (a frame
 not yet encoded is replaced, and counted as dropped — never queued). Encoding and sending
 run on the publisher's own thread, which also owns the socket and reads the subscriptions
-(XPUB, verbose), so that it knows whether anyone is subscribed.
+(XPUB, verbose), so that it knows whether anyone is subscribed. That thread runs at a lower
+priority (``thread_nice``, Linux per-thread nice) so that it yields the CPU to the loop; the
+JPEG encoding (OpenCV) releases the interpreter lock, and what holds it (the meta, the
+overlay, the send) is a fraction of a millisecond per frame.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ import zmq
 
 from foveate.daemon.config.schema import ConfigError
 from foveate.daemon.io.security import CurveServer, check_bind, is_loopback
+from foveate.daemon.io.status import _renice
 from foveate.drivers.interfaces import Frame, Observation
 
 log = logging.getLogger(__name__)
@@ -39,6 +43,8 @@ PREVIEW_SCHEMA_ID = "foveate.preview/1"
 TOPIC = b"preview"
 #: How often the publisher thread wakes to read subscriptions when idle, seconds.
 WAKE_S = 0.02
+#: The publisher thread's nice value (it yields the CPU to the loop thread).
+THREAD_NICE = 10
 
 
 class PreviewPublisher:
@@ -56,6 +62,7 @@ class PreviewPublisher:
         curve: CurveServer | None = None,
         overlay: Callable[[], dict[str, Any]] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        thread_nice: int = THREAD_NICE,
     ) -> None:
         check_bind("preview.endpoint", endpoint, curve)
         if context is None and curve is not None:
@@ -67,6 +74,7 @@ class PreviewPublisher:
         self.max_width_px = int(max_width_px)
         self.overlay = overlay
         self._clock = clock
+        self.thread_nice = int(thread_nice)
         sock = self.context.socket(zmq.XPUB)
         sock.setsockopt(zmq.LINGER, 0)
         sock.setsockopt(zmq.SNDHWM, 2)
@@ -117,6 +125,8 @@ class PreviewPublisher:
     # -- the publisher thread -------------------------------------------------------------
 
     def _run(self) -> None:
+        if self.thread_nice > 0:
+            _renice(threading.get_native_id(), self.thread_nice)
         while not self._stop.is_set():
             self._wake.wait(WAKE_S)
             self._wake.clear()

@@ -5,7 +5,9 @@
 // What a message costs: a status sample is parsed and pushed into the plots' ring buffers,
 // nothing else; what changes rarely (state, pause, faults, controller) is written to the
 // DOM at the next animation frame; numbers that change with every sample are written at
-// most TEXT_HZ times a second and the plots redrawn at most PLOT_HZ; a preview frame is
+// most TEXT_HZ times a second and the plots redrawn at most PLOT_HZ, in the render of the
+// next preview frame (without frames, a timer asks for that render when they are due: no
+// render is requested for a sample alone); a preview frame is
 // decoded off the main thread (createImageBitmap) only when the previous decode is done
 // (the newest waiting frame wins) and drawn at the next animation frame. A hidden tab
 // decodes and draws nothing (the plots still receive every sample) and catches up when
@@ -29,7 +31,7 @@
   let ws = null, nextId = 1, lastFrameAtMs = 0, bitmap = null, lastStatus = null;
   let pendingFrame = null, decoding = false, viewDirty = false, statusDirty = false;
   let textDirty = false, lastTextMs = -Infinity, lastPlotMs = -Infinity, lastStale = null;
-  let rafId = null, timerId = null;
+  let rafId = null, timerId = null, timerDue = Infinity, lastKey = null;
 
   // DOM writes only when the value changes: a write of the same text still relayouts.
   const shown = new Map();
@@ -103,9 +105,18 @@
     plots.lateness.push(t, [s.loop.lateness_p99_us]);
     state.plotPoints = plots.error.received;
     state.faults = s.faults;
-    statusDirty = true;
     textDirty = true;
-    schedule();
+    // A change of what the page shows as state is drawn at the next animation frame; a
+    // sample that changes only numbers waits for the next text update.
+    const key = `${s.state}|${s.paused}|${s.controller}|${s.rig_name}|${(s.faults || []).join(";")}`;
+    if (key !== lastKey) { lastKey = key; statusDirty = true; schedule(); }
+    else if (!framesFlowing()) schedule(Math.max(1, lastTextMs + 1000 / TEXT_HZ - performance.now()));
+  }
+
+  // While preview frames arrive, numbers and plots are drawn with them (one render for
+  // all); without frames, a timer asks for the render when they are due.
+  function framesFlowing() {
+    return performance.now() - lastFrameAtMs < 250;
   }
 
   // What the last status says that changes rarely: written at the next animation frame.
@@ -177,9 +188,13 @@
   function schedule(delayMs = 0) {
     if (rafId !== null || document.hidden) return;
     if (delayMs > 0) {
-      if (timerId === null) {
-        timerId = setTimeout(() => { timerId = null; schedule(); }, delayMs);
+      const due = performance.now() + delayMs;
+      if (timerId !== null) {
+        if (timerDue <= due) return;
+        clearTimeout(timerId);
       }
+      timerDue = due;
+      timerId = setTimeout(() => { timerId = null; timerDue = Infinity; schedule(); }, delayMs);
       return;
     }
     rafId = requestAnimationFrame(render);
@@ -208,7 +223,7 @@
       } else wait = Math.min(wait, lastPlotMs + 1000 / PLOT_HZ - now);
     }
     checkStale(now);
-    if (wait < Infinity) schedule(Math.max(1, wait));
+    if (wait < Infinity && !framesFlowing()) schedule(Math.max(1, wait));
   }
 
   function checkStale(now) {
