@@ -226,7 +226,11 @@ class Dashboard:
         }
 
     async def _ws(self, request: web.Request) -> web.StreamResponse:
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=MAX_WS_MESSAGE_BYTES)
+        # No permessage-deflate: the JPEGs do not compress, and deflating (and the page
+        # inflating) every message cost more CPU than anything else on either side.
+        ws = web.WebSocketResponse(
+            heartbeat=10.0, max_msg_size=MAX_WS_MESSAGE_BYTES, compress=False
+        )
         await ws.prepare(request)
         page = _Page(ws)
         self.pages.add(page)
