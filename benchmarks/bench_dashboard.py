@@ -331,7 +331,8 @@ def main() -> int:
                     withd.append(_phase(d, sub, args.phase_s, proc.pid, drv.service.process.pid))
                     (f1, r1), t1 = drv.execute_script(js), time.monotonic()
                     fps.append((f1 - f0) / (t1 - t0))
-                    withd[-1][2]["renders_per_s"] = round((r1 - r0) / (t1 - t0), 1)
+                    if r0 is not None and r1 is not None:
+                        withd[-1][2]["renders_per_s"] = round((r1 - r0) / (t1 - t0), 1)
                     if k == 0:
                         changes = _change_to_pixels_ms(drv, sub, args.changes)
                 finally:
@@ -358,7 +359,9 @@ def main() -> int:
         "browser_cpu_pct": _median(withd, "browser"),
         "browser_cpu_pct_by_type": _median_dict(withd, "browser_by_type"),
         "dashboard_cpu_pct": _median(withd, "dashboard"),
-        "page_renders_per_s": _median(withd, "renders_per_s"),
+        "page_renders_per_s": (
+            _median(withd, "renders_per_s") if all("renders_per_s" in w[2] for w in withd) else None
+        ),
         "daemon_threads_cpu_pct_alone": _median_dict(alone, "threads"),
         "daemon_threads_cpu_pct_with_dashboard": _median_dict(withd, "threads"),
         "loop_runqueue_wait_pct_alone": _median(alone, "loop_wait_pct"),

@@ -32,6 +32,16 @@
   let pendingFrame = null, decoding = false, viewDirty = false, statusDirty = false;
   let textDirty = false, lastTextMs = -Infinity, lastPlotMs = -Infinity, lastStale = null;
   let rafId = null, timerId = null, timerDue = Infinity, lastKey = null;
+  // The times of the last status samples (topic status) received, for tests: none is lost.
+  const sampleTimes = new Float64Array(1024);
+  let sampleCount = 0;
+  state.samplesBetween = (t0Ns, t1Ns) => {
+    let n = 0;
+    for (let i = 0; i < Math.min(sampleCount, sampleTimes.length); i++) {
+      if (sampleTimes[i] >= t0Ns && sampleTimes[i] <= t1Ns) n += 1;
+    }
+    return n;
+  };
 
   // DOM writes only when the value changes: a write of the same text still relayouts.
   const shown = new Map();
@@ -81,6 +91,7 @@
       if (m.connected) setConn(true, "connected");
       else setConn(false, `no daemon at ${m.status_endpoint}`);
     } else if (m.type === "status" || m.type === "snapshot") {
+      if (m.type === "status") sampleTimes[sampleCount++ % sampleTimes.length] = m.msg.t_mono_ns;
       onStatus(m.msg);
     } else if (m.type === "event") {
       onEvent(m.msg);

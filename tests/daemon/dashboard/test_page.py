@@ -146,3 +146,26 @@ def test_a_servo_fault_shows_the_banner_and_the_fix_clears_it(rig, dashboard, br
     browser.execute_script("document.getElementById('reboot-id').value = 2")
     browser.find_element("id", "fault-reboot").click()
     wait_js(browser, "document.getElementById('fault-banner').hidden", 15.0)
+
+
+def test_the_plots_receive_every_status_sample(rig, dashboard, browser) -> None:
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate.connected && window.foveate.plotPoints > 0")
+    stream = Stream(rig.endpoints["status"])
+    try:
+        stream.wait(lambda t, m: t == "status")
+        first = stream.wait(lambda t, m: t == "status")["t_mono_ns"]
+        n = 1
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            stream.wait(lambda t, m: t == "status")
+            n += 1
+        last = stream.last["t_mono_ns"]
+    finally:
+        stream.close()
+    # The page saw each sample of that span (batched by the server, drawn at a bounded
+    # rate): it counts the samples whose time lies in [first, last].
+    js = f"window.foveate.samplesBetween({first}, {last})"
+    got = wait_js(browser, f"{js} >= {n} && {js}", timeout_s=10.0)
+    assert got == n
+    assert n > 50  # 50 Hz for 3 s
