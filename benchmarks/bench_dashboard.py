@@ -1,12 +1,15 @@
 """What the dashboard costs the loop, and how fast a state change reaches the page.
 
-One plant process (``foveate sim``) and one daemon (``foveate run``, real clock, 200 Hz)
-run throughout. Phases alternate, ``--pairs`` times: *alone* (no dashboard process, no
-browser) and *with dashboard* (``foveate dashboard`` and one headless Chromium with three
-tabs on it), each ``--phase-s`` long (≥ 10 s, the span of the loop's lateness window); the
-order inside each pair alternates too. At the end of each phase the daemon's own
-``loop.lateness_p99_us`` and its CPU time (``/proc/<pid>/stat``) over the phase are read.
-The ratio is the median over the pairs of p99(with) / p99(alone).
+One plant process (``foveate sim``) and one daemon (``foveate run``, real clock, 200 Hz) run
+throughout. Phases alternate, ``--pairs`` times: *alone* (no dashboard process, no browser)
+and *with dashboard* (``foveate dashboard`` and one headless Chromium with three tabs on it,
+run as a user's browser: when the bench runs as root, Chromium is started without
+CAP_SYS_NICE, which a user's browser does not have either — with it, Chromium raises its
+display threads to nice -8, above the loop; ``--browser-sys-nice`` measures that), each
+``--phase-s`` long (≥ 10 s, the span of the loop's lateness window); the order inside each
+pair alternates too. At the end of each phase the daemon's own ``loop.lateness_p99_us`` and
+its CPU time (``/proc/<pid>/stat``) over the phase are read. The ratio is the median over
+the pairs of p99(with) / p99(alone).
 
 The change-to-pixels latency: ``pause``/``resume`` are sent from the page; the time from
 the daemon's first status message carrying the change (its ``t_mono_ns``, the tick that
@@ -17,10 +20,12 @@ Load-insensitive proxies, read over each phase (CPU time from ``/proc``, per cen
 core): ``browser_cpu_pct`` (every process of the Chromium under chromedriver, summed) and
 ``browser_cpu_pct_by_type`` (browser, renderer, gpu-process, utility), ``dashboard_cpu_pct``
 (the ``foveate dashboard`` process), ``page_renders_per_s`` (the first tab's animation-frame
-callbacks per second), ``daemon_threads_cpu_pct_*`` (each of the daemon's
-threads by name: ``loop`` is its main thread) and ``loop_runqueue_wait_pct_*`` (the share of
-wall time the loop thread spent runnable but not running, from ``schedstat``: CPU
-contention) with ``loop_runqueue_wait_us_per_slice_*`` (that wait per time slice), and
+callbacks per second), ``browser_min_nice`` (the lowest nice value of the browser's threads:
+-8 when it could raise its display threads, see ``--browser-sys-nice``),
+``daemon_threads_cpu_pct_*`` (each of the daemon's threads by name: ``loop`` is its main
+thread) and ``loop_runqueue_wait_pct_*`` (the share of wall time the loop thread spent
+runnable but not running, from ``schedstat``: CPU contention) with
+``loop_runqueue_wait_us_per_slice_*`` (that wait per time slice), and
 ``loop_involuntary_switches_per_s_*`` (the loop thread preempted).
 
 Last line: one JSON object with the keys ``lateness_p99_us_alone``,
@@ -79,6 +84,20 @@ def _process_cpu_s(pid: int) -> float:
     except OSError:
         return 0.0
     return sum(_schedstat(f"/proc/{pid}/task/{t}/schedstat")[0] for t in tids)
+
+
+def _tasks(pid: int) -> list[str]:
+    try:
+        return os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return []
+
+
+def _nice(pid: int, tid: str) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _children(pid: int) -> list[int]:
@@ -184,11 +203,13 @@ class _Usage:
             if c1:
                 kind = _chromium_type(p)
                 by_type[kind] = by_type.get(kind, 0.0) + (c1 - c0) * pct
+        nices = [_nice(p, t) for p in self.browser0 for t in _tasks(p)]
         run1, wait1, slices1 = _schedstat(f"{self.loop_path}/schedstat")
         run0, wait0, slices0 = self.loop0
         return {
             "threads": {k: round(v, 2) for k, v in sorted(threads.items()) if v >= 0.05},
             "browser": round(sum(by_type.values()), 1),
+            "browser_min_nice": min((n for n in nices if n is not None), default=None),
             "browser_by_type": {k: round(v, 1) for k, v in sorted(by_type.items())},
             "dashboard": round((self._dash() - self.dash0) * pct, 1),
             "loop_wait_pct": round((wait1 - wait0) * pct, 2),
@@ -229,9 +250,9 @@ def _phase(
     return p99, 100.0 * (c1 - c0) / (t1 - t0), use
 
 
-def _open_dashboard(d: Daemon, tmp: Path) -> tuple[Any, Any, str]:
+def _open_dashboard(d: Daemon, tmp: Path, sys_nice: bool) -> tuple[Any, Any, str]:
     proc, url = start_dashboard(d.endpoints)
-    drv = make_browser(tmp)
+    drv = make_browser(tmp, sys_nice=sys_nice)
     drv.get(url)
     for _ in range(2):
         drv.switch_to.new_window("tab")
@@ -293,6 +314,12 @@ def main() -> int:
         metavar="PRIO",
         help="loop.sched_fifo_priority of the daemon (needs root or CAP_SYS_NICE)",
     )
+    ap.add_argument(
+        "--browser-sys-nice",
+        action="store_true",
+        help="let Chromium keep CAP_SYS_NICE when run as root: it then raises its display "
+        "threads to nice -8, above the loop (a user's browser cannot)",
+    )
     args = ap.parse_args()
     why = browser_available()
     if why is not None:
@@ -323,7 +350,7 @@ def main() -> int:
                     print(f"pair {k}: alone p99 {alone[-1][0]:.0f} us cpu {alone[-1][1]:.0f} %"
                           f" {json.dumps(alone[-1][2])}")  # fmt: skip
                     continue
-                proc, drv, _url = _open_dashboard(d, tmp / f"chromium-{k}")
+                proc, drv, _url = _open_dashboard(d, tmp / f"chromium-{k}", args.browser_sys_nice)
                 try:
                     _wait_js(drv, "window.foveate.frameSeq")
                     js = "return [window.foveate.frames, window.foveate.renders]"
@@ -356,6 +383,8 @@ def main() -> int:
         "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
         "sched_fifo_priority": args.sched_fifo,
         "ratios": [round(r, 3) for r in ratios],
+        "browser_sys_nice": args.browser_sys_nice,
+        "browser_min_nice": min((w[2]["browser_min_nice"] for w in withd), default=None),
         "browser_cpu_pct": _median(withd, "browser"),
         "browser_cpu_pct_by_type": _median_dict(withd, "browser_by_type"),
         "dashboard_cpu_pct": _median(withd, "dashboard"),

@@ -230,7 +230,24 @@ def dashboard(rig: Daemon) -> Iterator[str]:
         _stop(proc)
 
 
-def make_browser(tmp: Path) -> Any:
+def _driver(tmp: Path, sys_nice: bool) -> str:
+    """The chromedriver to start. Chromium raises its display threads (the browser's main
+    and IO threads, each renderer's compositor and IO threads, the GPU process's viz
+    compositor) to nice -8 when it may: run as root, it may (CAP_SYS_NICE), a user's
+    browser may not. Unless ``sys_nice``, a root process starts it without that
+    capability (``setpriv``), so that the browser runs as a user's would."""
+    if sys_nice or os.geteuid() != 0 or shutil.which("setpriv") is None:
+        return CHROMEDRIVER
+    tmp.mkdir(parents=True, exist_ok=True)
+    wrapper = tmp / "chromedriver-without-sys-nice"
+    wrapper.write_text(f'#!/bin/sh\nexec setpriv --bounding-set=-sys_nice -- {CHROMEDRIVER} "$@"\n')
+    wrapper.chmod(0o755)
+    return str(wrapper)
+
+
+def make_browser(tmp: Path, *, sys_nice: bool = False) -> Any:
+    """Headless Chromium driven by Selenium, its profile in ``tmp`` (see :func:`_driver`
+    for ``sys_nice``)."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -240,7 +257,7 @@ def make_browser(tmp: Path) -> Any:
         opts.add_argument(flag)
     opts.add_argument(f"--user-data-dir={tmp}")
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    return webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=opts)
+    return webdriver.Chrome(service=Service(executable_path=_driver(tmp, sys_nice)), options=opts)
 
 
 @pytest.fixture(scope="module")
