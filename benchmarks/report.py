@@ -530,9 +530,14 @@ def soak_lines(soak: Doc) -> list[str]:
 
 
 NOTES = [
-    "- **exact vs oracle:** the feedforward uses the Kalman estimate of the target's rate,",
-    "  whose noise the position loop turns into position error (see `docs/controllers.md`);",
-    "  the gap is widest at 30 fps, where the filter has half the measurements.",
+    "- **exact vs oracle:** the oracle knows the target from the first tick; exact knows its",
+    "  rate only from the second frame, and the servo cannot act on it before the third. A",
+    "  controller fed the true target from the second frame on scores what exact scores at",
+    "  30 fps (1.65 × the oracle), so no estimator closes that gap at this gain",
+    '  (`docs/controllers.md`, "Where exact\'s error comes from").',
+    "- **tick CPU:** the same code costs the loop thread ~290 µs per tick with the other",
+    "  core busy and ~370–390 µs on an idle machine (each tick wakes an idle virtual CPU",
+    "  with cold caches); the SDK's own Python is ~320 K instructions of every bus cycle.",
     "- **exposure → command latency:** the simulated camera delivers a frame 8 ms after its",
     "  exposure starts, and a frame waits up to one frame period for the next tick to use it;",
     "  the part the daemon owns is frame arrival → command (`latency_arrival_p99_ms`).",
