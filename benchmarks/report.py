@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from foveate.daemon.bench.realtime import TABLE_COLUMNS
-from foveate.daemon.bench.scoreboard import table
+from foveate.daemon.bench.scoreboard import PURSUIT_SCENARIOS, table
 
 ROOT = Path(__file__).resolve().parents[1]
 DASH = "—"
@@ -546,17 +546,6 @@ NOTES = [
     "  simulated-clock figures (the scoreboard, the calibration) are deterministic.",
 ]
 
-PURSUIT = (
-    "sine-pan",
-    "figure-eight",
-    "fast-crossing",
-    "high-tilt",
-    "occlusion",
-    "noisy-detector",
-    "camera-30fps",
-    "camera-120fps",
-)
-
 
 def _rms(b: Doc | None, scenario: str, controller: str) -> float | None:
     for r in get(b, "runs") or []:
@@ -601,7 +590,7 @@ def goals(parts: Doc) -> list[Goal]:
     # tracking (the scoreboard)
     ratios = [
         (sc, e / o)
-        for sc in PURSUIT
+        for sc in PURSUIT_SCENARIOS
         if (e := _rms(b, sc, "exact")) is not None and (o := _rms(b, sc, "oracle"))
     ]
     worst = max(ratios, key=lambda x: x[1]) if ratios else None

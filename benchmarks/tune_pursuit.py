@@ -42,7 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from foveate.daemon.bench.scoreboard import SCENARIOS, Scenario, _config, run_once
+from foveate.daemon.bench.scoreboard import (
+    PURSUIT_SCENARIOS,
+    SCENARIOS,
+    Scenario,
+    _config,
+    run_once,
+)
 
 TUNING: dict[str, Scenario] = {
     s.name: s
@@ -127,18 +133,6 @@ TUNING: dict[str, Scenario] = {
         ),
     )
 }
-
-#: The scoreboard's pan-tilt pursuit scenarios (for the final check, ``--scoreboard``).
-PURSUIT = (
-    "sine-pan",
-    "figure-eight",
-    "fast-crossing",
-    "high-tilt",
-    "occlusion",
-    "noisy-detector",
-    "camera-30fps",
-    "camera-120fps",
-)
 
 
 def parse_value(text: str) -> Any:
@@ -288,7 +282,7 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     controllers = args.controller or ["exact"]
-    names = args.scenario or (list(PURSUIT) if args.scoreboard else list(TUNING))
+    names = args.scenario or (list(PURSUIT_SCENARIOS) if args.scoreboard else list(TUNING))
     axes: list[tuple[str, str, list[Any]]] = []
     for s in args.set:
         key, _, vals = s.partition("=")

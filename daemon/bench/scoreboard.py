@@ -167,6 +167,19 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 
+#: The pan-tilt pursuit scenarios (the ones the tracking goals are judged on).
+PURSUIT_SCENARIOS = (
+    "sine-pan",
+    "figure-eight",
+    "fast-crossing",
+    "high-tilt",
+    "occlusion",
+    "noisy-detector",
+    "camera-30fps",
+    "camera-120fps",
+)
+
+
 #: Keys the bench sets for every run, whatever a ``--config`` file says.
 BENCH_KEYS = {"tracking": {"controller"}, "sim": {"realtime", "seed"}}
 
