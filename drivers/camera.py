@@ -103,6 +103,22 @@ class FrameSizeCheck:
         return False
 
 
+class SizeCheckedSource:
+    """What a frame source with a :class:`FrameSizeCheck` (``_size``) reports of it."""
+
+    _size: FrameSizeCheck
+
+    @property
+    def size_error(self) -> str | None:
+        """Why frames are being refused (their size is not ``expect_size_px``), else None."""
+        return self._size.error
+
+    @property
+    def refused(self) -> int:
+        """Frames refused because their size was not ``expect_size_px``."""
+        return self._size.refused
+
+
 class SourceKind(enum.Enum):
     """What an :class:`OpenCVCamera` source string was recognised as."""
 
@@ -142,7 +158,7 @@ def _classify(source: int | str | os.PathLike[str]) -> tuple[SourceKind, int | s
     return SourceKind.FILE, text, cv2.CAP_ANY
 
 
-class OpenCVCamera:
+class OpenCVCamera(SizeCheckedSource):
     """A camera (or video file) read by ``cv2.VideoCapture`` in a background thread.
 
     Parameters:
@@ -280,16 +296,6 @@ class OpenCVCamera:
         """How many times the source came back after an outage."""
         with self._cond:
             return self._reconnects
-
-    @property
-    def size_error(self) -> str | None:
-        """Why frames are being refused (their size is not ``expect_size_px``), else None."""
-        return self._size.error
-
-    @property
-    def refused(self) -> int:
-        """Frames refused because their size was not ``expect_size_px``."""
-        return self._size.refused
 
     @property
     def is_open(self) -> bool:

@@ -36,7 +36,7 @@ import numpy as np
 import zmq
 
 from foveate.control.errors import FoveateError
-from foveate.drivers.camera import FrameSizeCheck
+from foveate.drivers.camera import FrameSizeCheck, SizeCheckedSource
 from foveate.drivers.interfaces import Frame
 
 logger = logging.getLogger(__name__)
@@ -300,7 +300,7 @@ class ZmqFramePublisher:
         self.close()
 
 
-class ZmqFrameSource:
+class ZmqFrameSource(SizeCheckedSource):
     """A :class:`FrameSource` fed by a :class:`ZmqFramePublisher` over a SUB socket.
 
     A receive thread polls the socket with a timeout, drains every message waiting,
@@ -372,16 +372,6 @@ class ZmqFrameSource:
         """Messages dropped because they were not valid frames."""
         with self._cond:
             return self._malformed
-
-    @property
-    def size_error(self) -> str | None:
-        """Why frames are being refused (their size is not ``expect_size_px``), else None."""
-        return self._size.error
-
-    @property
-    def refused(self) -> int:
-        """Frames refused because their size was not ``expect_size_px``."""
-        return self._size.refused
 
     @property
     def dropped(self) -> int:
