@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from foveate.control.errors import FoveateError
-from foveate.control.estimators import ConstantVelocityKalman, make_estimator
+from foveate.control.estimators import ConstantVelocityKalman
 from foveate.control.types import FloatArray
 from foveate.daemon.app.rig import (
     apply_live,
@@ -46,6 +46,7 @@ from foveate.daemon.app.rig import (
     controller_for,
     derive,
     detector,
+    estimator_for,
     kinematics_for,
     loop_settings,
     set_pose_filter,
@@ -391,14 +392,7 @@ def replay(
     kin = kinematics_for(cfg, cam, d)
     ctrl = controller_for(name, cfg, kin, d, None)
     behaviour = Behaviour(behaviour_config(cfg, ctrl.saccades))
-    e = cfg.estimator
-    kf = make_estimator(
-        e.model,
-        accel_psd=e.accel_psd,
-        jerk_psd=e.jerk_psd,
-        meas_sigma_rad=d.meas_sigma_rad,
-        accel_smoothing_s=e.accel_smoothing_s,
-    )
+    kf = estimator_for(cfg, d.meas_sigma_rad)
     head = ReplayHead(axis_configs(cfg), cfg.bus.pursuit_lead_s)
     frames = ReplayFrames()
     recorded_det = RecordedDetector()
@@ -417,7 +411,7 @@ def replay(
         size_range=size_range_for(cfg, d),
         range_source=d.range_source,
     )
-    set_pose_filter(loop, e.pose_filter_gain)
+    set_pose_filter(loop, cfg.estimator.pose_filter_gain)
     if rec.states:
         try:
             restore(loop, rec.states[0][1])
@@ -442,13 +436,7 @@ def replay(
         _ctrl, new_d = apply_live(new, cam, loop, behaviour, None, previous=live[-1][0])
         live.append((new, new_d))
 
-    probe = make_estimator(
-        e.model,
-        accel_psd=e.accel_psd,
-        jerk_psd=e.jerk_psd,
-        meas_sigma_rad=kf.r,
-        accel_smoothing_s=e.accel_smoothing_s,
-    )
+    probe = estimator_for(cfg, kf.r)
     t_wall = time.perf_counter()
     for tick in rec.ticks:
         clock.set(max(clock.now_s(), float(tick["t_s"])))

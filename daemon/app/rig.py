@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from foveate.control.cameras import CameraModel, Catadioptric, Perspective
-from foveate.control.estimators import make_estimator, process_psd
+from foveate.control.estimators import Estimator, make_estimator, process_psd
 from foveate.control.kinematics import Kinematics, OmniKinematics, PanTiltKinematics, RigKind
 from foveate.control.mount import CameraMount, MountError, RangeSource, SizeRange
 from foveate.control.pose_filter import FilteredPoseHistory, QuantizedPoseFilter
@@ -201,6 +201,18 @@ class Rig:
                     self.sim.pty.close()
 
 
+def estimator_for(cfg: Config, meas_sigma_rad: float) -> Estimator:
+    """The target filter of ``cfg.estimator``, with measurement noise ``meas_sigma_rad``."""
+    e = cfg.estimator
+    return make_estimator(
+        e.model,
+        accel_psd=e.accel_psd,
+        jerk_psd=e.jerk_psd,
+        meas_sigma_rad=meas_sigma_rad,
+        accel_smoothing_s=e.accel_smoothing_s,
+    )
+
+
 def apply_live(
     cfg: Config,
     cam: Camera,
@@ -226,13 +238,7 @@ def apply_live(
         previous.estimator.jerk_psd,
         previous.estimator.accel_smoothing_s,
     ):  # a new filter, started afresh
-        loop.kf = make_estimator(
-            e.model,
-            accel_psd=e.accel_psd,
-            jerk_psd=e.jerk_psd,
-            meas_sigma_rad=d.meas_sigma_rad,
-            accel_smoothing_s=e.accel_smoothing_s,
-        )
+        loop.kf = estimator_for(cfg, d.meas_sigma_rad)
     loop.kf.q = process_psd(e.model, accel_psd=e.accel_psd, jerk_psd=e.jerk_psd)
     loop.kf.r = d.meas_sigma_rad
     set_pose_filter(loop, e.pose_filter_gain)
@@ -567,14 +573,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
     controller = controller_for(cfg.tracking.controller, cfg, kin, d, truth)
     events: list[Event] = []
     behaviour = Behaviour(behaviour_config(cfg, controller.saccades), on_event=events.append)
-    e = cfg.estimator
-    estimator = make_estimator(
-        e.model,
-        accel_psd=e.accel_psd,
-        jerk_psd=e.jerk_psd,
-        meas_sigma_rad=d.meas_sigma_rad,
-        accel_smoothing_s=e.accel_smoothing_s,
-    )
+    estimator = estimator_for(cfg, d.meas_sigma_rad)
     perception = Perception(
         source, perception_detector(cfg, cam, det, clock), threaded=not clock.simulated
     )
@@ -592,7 +591,7 @@ def build(cfg: Config, clock: Clock | None = None) -> Rig:
         size_range=size_range_for(cfg, d),
         range_source=d.range_source,
     )
-    set_pose_filter(loop, e.pose_filter_gain)
+    set_pose_filter(loop, cfg.estimator.pose_filter_gain)
     rig = Rig(
         cfg,
         clock,
