@@ -39,6 +39,7 @@ import serial
 
 from foveate.control.errors import FoveateError
 from foveate.drivers.control_tables import MessageKeyError
+from foveate.drivers.scheduling import set_thread_slice_us, set_thread_timer_slack_ns
 from foveate.sim_backend.wire_faults import Reply
 
 logger = logging.getLogger(__name__)
@@ -85,8 +86,11 @@ class PtyBus:
     """Serve ``bus`` on a pseudo-terminal; see the module documentation.
 
     ``link``: optional path of a symlink to the slave device, kept for the lifetime of the
-    transport (an existing symlink there is replaced; any other file is an error). Use as
-    a context manager, or call :meth:`close`.
+    transport (an existing symlink there is replaced; any other file is an error).
+    ``slice_us``: the serving thread's scheduler slice (:mod:`foveate.drivers.scheduling`;
+    0 = the kernel's default), short so that a request is answered as soon as it is in, as
+    a servo answers, even when the host is busy. Use as a context manager, or call
+    :meth:`close`.
     """
 
     def __init__(
@@ -95,8 +99,10 @@ class PtyBus:
         *,
         link: str | os.PathLike[str] | None = None,
         name: str = "pty-bus",
+        slice_us: float = 100.0,
     ) -> None:
         self._bus = bus
+        self._slice_us = slice_us
         self._master_fd, self._slave_fd = os.openpty()
         try:
             tty.setraw(self._slave_fd)
@@ -252,7 +258,12 @@ class PtyBus:
     def _run(self) -> None:
         pending: list[tuple[float, int, bytes]] = []  # (deadline, seq, data) heap
         seq = 0
-        _precise_timeouts()
+        # A reply scheduled by the wire-time model leaves at its deadline, not 50 µs late.
+        set_thread_timer_slack_ns(1000)
+        if self._slice_us > 0:
+            # Answer as a servo does, as soon as the request is in, also on a busy host.
+            res = set_thread_slice_us(self._slice_us)
+            logger.debug("emulated bus thread's scheduler slice: %s", res)
         with contextlib.suppress(AttributeError, OSError):  # not on every platform
             self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         stopping = self._stop.is_set
@@ -329,22 +340,6 @@ class PtyBus:
                 continue
             self.bytes_out += n
             view = view[n:]
-
-
-def _precise_timeouts() -> None:
-    """Set this thread's timer slack to 1 µs (Linux; default 50 µs), so a reply scheduled
-    by the wire-time model leaves at its deadline rather than up to 50 µs after it."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        pr_set_timerslack = 29
-        if libc.prctl(pr_set_timerslack, 1000, 0, 0, 0) != 0:
-            logger.debug("prctl(PR_SET_TIMERSLACK) failed: errno %d", ctypes.get_errno())
-    except (OSError, AttributeError) as exc:  # pragma: no cover - no libc prctl
-        logger.debug("timer slack unchanged: %s", exc)
 
 
 # --------------------------------------------------------------------------- registry

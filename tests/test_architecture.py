@@ -2,9 +2,9 @@
 
 Every ``import`` is read with :mod:`ast`, those inside functions included: a lazy import
 is still a dependency. The rules: ``control`` imports nothing of ours; ``drivers`` only
-``control``; ``sim_backend`` only ``control``, the hardware-neutral interfaces and the
-register table of ``drivers``; nothing outside ``daemon`` imports ``daemon``; and there is
-no import cycle between modules.
+``control``; ``sim_backend`` only ``control``, the hardware-neutral interfaces, the
+register table and the host's scheduling requests of ``drivers``; nothing outside
+``daemon`` imports ``daemon``; and there is no import cycle between modules.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ ALLOWED = {
         "foveate.control",
         "foveate.drivers.interfaces",
         "foveate.drivers.control_tables",
+        "foveate.drivers.scheduling",
     ),
     "daemon": ("foveate.control", "foveate.drivers", "foveate.sim_backend"),
 }

@@ -370,7 +370,7 @@ def sim_plant(
         mount_offset_m=tuple(v / 1000.0 for v in m.camera_offset_mm),  # type: ignore[arg-type]
     )
     camera = SimCamera(sim_lens(cfg, cam), cfg.rig.kind, true_pose.at, trajectory, clock, sim_cfg)
-    pty = PtyBus(bus, link=link)
+    pty = PtyBus(bus, link=link, slice_us=cfg.sim.bus_slice_us)
     return SimParts(bus, pty, camera, trajectory, true_pose)
 
 
@@ -480,6 +480,7 @@ def loop_settings(cfg: Config, d: Derived) -> LoopSettings:
         home_rad=d.home_rad,
         meas_sigma_rad=d.meas_sigma_rad,
         sched_fifo_priority=cfg.loop.sched_fifo_priority,
+        sched_slice_us=cfg.loop.sched_slice_us,
         rearm_after_late_s=d.rearm_after_late_s,
     )
 

@@ -93,6 +93,7 @@ def start_sim(
     wire_model: bool,
     target: str = "disc",
     fps: float = 60.0,
+    bus_slice_us: float | None = None,
 ) -> tuple[subprocess.Popen[str], Path, str]:
     """``foveate sim`` in its own process (bus on a pty link, frames over ZMQ ipc) under
     ``tmp``, its camera showing ``target`` (``camera.target``); returns once it is ready,
@@ -103,6 +104,7 @@ def start_sim(
     sim_cfg.write_text(
         f"[bus]\nbaudrate = {baud}\nwire_model = {str(wire_model).lower()}\n"
         f"[camera]\nfps = {fps}\ntarget = '{target}'\n[sim]\ntrajectory = 'figure_eight'\n"
+        + ("" if bus_slice_us is None else f"bus_slice_us = {bus_slice_us}\n")
     )
     cmd = [sys.executable, "-m", "foveate.daemon", "sim", "--config", str(sim_cfg)]
     sim = subprocess.Popen(
@@ -127,6 +129,7 @@ def hardware_config(
     switch_interval_us: float | None = None,
     detector_kind: str = "blob",
     fps: float = 60.0,
+    sched_slice_us: float | None = None,
 ) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
@@ -145,6 +148,7 @@ def hardware_config(
             base.loop,
             rate_hz=rate_hz,
             gil_switch_interval_us=switch_interval_us or base.loop.gil_switch_interval_us,
+            sched_slice_us=(base.loop.sched_slice_us if sched_slice_us is None else sched_slice_us),
         ),
         detector=dataclasses.replace(base.detector, kind=detector_kind, process=detector_process),
         status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
@@ -163,16 +167,25 @@ def run_config(
     switch_interval_us: float | None = None,
     detector_kind: str = "blob",
     fps: float = 60.0,
+    sched_slice_us: float | None = None,
 ) -> dict[str, Any]:
     """One run of one configuration (a row of the table); ``detector_process``,
     ``switch_interval_us`` and ``detector_kind`` override the config's
     ``detector.process``, ``loop.gil_switch_interval_us`` and ``detector.kind`` (a
-    ``"marker"`` detector gets a marker to see); ``fps`` is the camera's rate."""
+    ``"marker"`` detector gets a marker to see); ``fps`` is the camera's rate;
+    ``sched_slice_us`` overrides both ``loop.sched_slice_us`` and the emulator's
+    ``sim.bus_slice_us``."""
     from foveate.daemon.app.service import Daemon
 
     target = "marker" if detector_kind == "marker" else "disc"
     sim, link, frames = start_sim(
-        tmp, f"{int(rate_hz)}-{baud}", baud, wire_model=True, target=target, fps=fps
+        tmp,
+        f"{int(rate_hz)}-{baud}",
+        baud,
+        wire_model=True,
+        target=target,
+        fps=fps,
+        bus_slice_us=sched_slice_us,
     )
     try:
         cfg = hardware_config(
@@ -185,6 +198,7 @@ def run_config(
             switch_interval_us=switch_interval_us,
             detector_kind=detector_kind,
             fps=fps,
+            sched_slice_us=sched_slice_us,
         )
         daemon = Daemon(cfg)
         daemon.start()
@@ -238,6 +252,7 @@ def run_config(
         ticks = stats.ticks
         lateness = list(stats.lateness_s)
         compute = list(stats.compute_s)
+        slice_us = stats.sched_slice_us
         daemon.shutdown()
     finally:
         stop_process(sim)
@@ -257,6 +272,7 @@ def run_config(
         "latency_arrival_p50_ms": round(_pct(arrival_s, 50) * 1e3, 2),
         "latency_arrival_p99_ms": round(_pct(arrival_s, 99) * 1e3, 2),
         "detections_per_s": round(detections / wall, 1),
+        "sched_slice_us": slice_us,  # the loop thread's, as the kernel holds it (0: default)
         "detect_p99_ms": round(_pct(detect_s, 99) * 1e3, 2),  # hand-over to a process included
         "detector_process": detector_process,
         "gil_switch_interval_us": cfg.loop.gil_switch_interval_us,

@@ -257,6 +257,14 @@ class LoopSection:
     sched_fifo_priority: int = key(
         0, "SCHED_FIFO priority for the loop thread (0 = normal scheduling)", min=0, max=99
     )
+    sched_slice_us: float = key(
+        100.0,
+        "the loop thread's scheduler slice (Linux 6.12+, EEVDF; no privilege needed): woken at "
+        "its deadline, a thread with a shorter slice than the one running takes the CPU at "
+        "once instead of after the other's slice (0 = the kernel's default, 0.75-3 ms)",
+        min=0,
+        max=100000,
+    )
     gil_switch_interval_us: float = key(
         500.0,
         "while the daemon runs, the interpreter's switch interval (sys.setswitchinterval): "
@@ -514,6 +522,14 @@ class SimSection:
         "(the shaft follows the profile exactly)",
     )
     payload: SimPayloadSection = field(default_factory=SimPayloadSection)
+    bus_slice_us: float = key(
+        100.0,
+        "the emulated bus thread's scheduler slice (as loop.sched_slice_us), so that it "
+        "answers a request as soon as it is in, as a servo does, also on a busy host "
+        "(0 = the kernel's default)",
+        min=0,
+        max=100000,
+    )
 
 
 @dataclass(frozen=True)

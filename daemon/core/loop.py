@@ -37,6 +37,12 @@ from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
 from foveate.drivers.interfaces import BusErrorKind, Clock, CommandReport, Head, HeadState
+from foveate.drivers.scheduling import (
+    SLICE_MIN_US,
+    SliceOutcome,
+    set_thread_slice_us,
+    set_thread_timer_slack_ns,
+)
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +141,7 @@ class LoopSettings:
     search_rate_rad_s: float = 0.3
     search_amplitude_rad: float = 0.8
     sched_fifo_priority: int = 0
+    sched_slice_us: float = 0.0  # 0: the kernel's default
     rearm_after_late_s: float = 0.04  # below half the servos' bus watchdog time
 
 
@@ -152,6 +159,7 @@ class LoopStats:
     lateness_s: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
     compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
     t_start_s: float = 0.0
+    sched_slice_us: float = 0.0  # the loop thread's slice as the kernel holds it (0: default)
 
     def percentile_us(self, which: str, p: float) -> float:
         data = self.lateness_s if which == "lateness" else self.compute_s
@@ -583,6 +591,7 @@ class TrackingLoop:
         return self.stats.ticks / dt if dt > 0 else 0.0
 
     def _set_priority(self) -> None:
+        self._set_slice()
         prio = self.s.sched_fifo_priority
         if prio <= 0:
             return
@@ -596,6 +605,25 @@ class TrackingLoop:
                 prio,
                 exc,
                 prio,
+            )
+
+    def _set_slice(self) -> None:
+        """The latency requests for the thread that runs the loop, on the real clock."""
+        if self.clock.simulated:
+            return  # simulated time has no deadlines to wake at
+        set_thread_timer_slack_ns(1000)  # wake at the deadline, not up to 50 µs after it
+        if self.s.sched_slice_us <= 0:
+            return
+        res = set_thread_slice_us(max(SLICE_MIN_US, self.s.sched_slice_us))
+        self.stats.sched_slice_us = res.slice_us
+        if res.outcome is SliceOutcome.APPLIED:
+            log.info("loop thread's scheduler slice: %.0f µs", res.slice_us)
+        else:
+            log.warning(
+                "loop.sched_slice_us = %g not applied (%s): the loop waits up to the "
+                "kernel's default slice for the CPU when the machine is busy",
+                self.s.sched_slice_us,
+                res.detail,
             )
 
 

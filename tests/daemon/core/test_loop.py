@@ -591,3 +591,38 @@ def test_landing_leaves_a_head_that_lands_moves_fast_or_is_past_the_goal_alone()
     assert _landing_offsets(past, goal) is None  # overshooting: never pushed further
     coasting = [(goal - 3 * TICK_RAD, 0.1), (goal - 2.9 * TICK_RAD, 0.1)]
     assert _landing_offsets(coasting, goal) is None  # not slowing: no prediction
+
+
+def test_the_loop_thread_asks_for_a_short_slice_on_the_real_clock() -> None:
+    import threading
+
+    from foveate.drivers import scheduling
+
+    probe: list[float | None] = []
+
+    def kernel_keeps_slices() -> None:
+        probe.append(scheduling.set_thread_slice_us(200).slice_us or None)
+
+    t = threading.Thread(target=kernel_keeps_slices)
+    t.start()
+    t.join()
+    if probe[0] is None:
+        pytest.skip("this kernel keeps no slice for normal threads (Linux < 6.12)")
+
+    def held_after_run(simulated: bool) -> tuple[float, float | None]:
+        rig = make_loop(settings=loop_settings(sched_slice_us=150.0))
+        rig.clock.simulated = simulated  # type: ignore[misc]
+        out: list[tuple[float, float | None]] = []
+
+        def run() -> None:
+            rig.loop.run(lambda: rig.loop.stats.ticks >= 3)
+            out.append((rig.loop.stats.sched_slice_us, scheduling.thread_slice_us()))
+
+        th = threading.Thread(target=run)
+        th.start()
+        th.join(10)
+        return out[0]
+
+    assert held_after_run(False) == (150.0, 150.0)
+    stats_slice, held = held_after_run(True)  # simulated time: the thread is left as it is
+    assert stats_slice == 0.0 and held != 150.0
