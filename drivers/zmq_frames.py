@@ -19,10 +19,16 @@ counted (:attr:`ZmqFrameSource.malformed`), never raised into the caller. With
 ``expect_size_px`` set, a valid frame of another size (a camera that came back in another
 mode) is refused before it is decoded and reported in :attr:`ZmqFrameSource.size_error`
 (:class:`~foveate.drivers.camera.FrameSizeCheck`).
+
+A source follows its connection with a ZeroMQ socket monitor: :attr:`ZmqFrameSource.is_open`
+is true while a publisher is connected. When the publisher goes away (its process ends, its
+endpoint is gone) the source is *reconnecting*: ZeroMQ retries the endpoint every 0.1 s,
+backing off to 0.5 s, and frames flow again as soon as a publisher is back.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -34,6 +40,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 import zmq
+from zmq.utils.monitor import recv_monitor_message
 
 from foveate.control.errors import FoveateError
 from foveate.drivers.camera import FrameSizeCheck, SizeCheckedSource
@@ -53,6 +60,10 @@ __all__ = [
 DEFAULT_TOPIC = b"frames"
 _MAX_DIMS = 3
 _MAX_DRAIN = 1000
+_RECONNECT_IVL_MS = 100  # ZeroMQ's first retry after a lost connection
+_RECONNECT_IVL_MAX_MS = 500  # backing off to this: a returning camera is seen within 0.5 s
+_UP_EVENTS = zmq.EVENT_CONNECTED | zmq.EVENT_ACCEPTED
+_DOWN_EVENTS = zmq.EVENT_DISCONNECTED
 _MAX_BYTES = 256 * 1024 * 1024
 _DTYPES = frozenset(
     {"uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64", "bool"}
@@ -355,6 +366,8 @@ class ZmqFrameSource(SizeCheckedSource):
         self._gaps = 0
         self._malformed = 0
         self._running = False
+        self._peers = 0  # publishers connected now (from the socket monitor)
+        self._disconnects = 0
 
     @property
     def endpoint(self) -> str:
@@ -380,6 +393,19 @@ class ZmqFrameSource(SizeCheckedSource):
         with self._cond:
             return self._superseded + self._gaps
 
+    @property
+    def is_open(self) -> bool:
+        """True while a publisher is connected; false before the first connection and
+        while the source is reconnecting to a publisher that went away."""
+        with self._cond:
+            return self._peers > 0
+
+    @property
+    def disconnects(self) -> int:
+        """How many times a connected publisher went away."""
+        with self._cond:
+            return self._disconnects
+
     def arrival_s(self, seq: int) -> float | None:
         """When frame ``seq`` was received (``time.monotonic()``), for recent frames."""
         with self._cond:
@@ -401,12 +427,18 @@ class ZmqFrameSource(SizeCheckedSource):
                 zmq.Context() if self._shared_context is None else self._shared_context
             )
             sock: Any = context.socket(zmq.SUB)
+            monitor: Any = None
             try:
                 sock.setsockopt(zmq.LINGER, 0)
                 sock.setsockopt(zmq.RCVHWM, self._rcvhwm)
                 sock.setsockopt(zmq.SUBSCRIBE, self._topic)
+                sock.setsockopt(zmq.RECONNECT_IVL, _RECONNECT_IVL_MS)
+                sock.setsockopt(zmq.RECONNECT_IVL_MAX, _RECONNECT_IVL_MAX_MS)
+                monitor = sock.get_monitor_socket(_UP_EVENTS | _DOWN_EVENTS)
                 self._endpoint = _attach(sock, self._requested_endpoint, self._bind)
             except BaseException:
+                if monitor is not None:
+                    monitor.close(linger=0)
                 sock.close(linger=0)
                 if owns:
                     context.term()
@@ -414,9 +446,10 @@ class ZmqFrameSource(SizeCheckedSource):
             self._stop.clear()
             with self._cond:
                 self._running = True
+                self._peers = 0
             self._thread = threading.Thread(
                 target=self._run,
-                args=(sock, context if owns else None),
+                args=(sock, monitor, context if owns else None),
                 name=f"zmq-frames[{self._endpoint}]",
                 daemon=True,
             )
@@ -451,12 +484,16 @@ class ZmqFrameSource(SizeCheckedSource):
 
     # --- receive thread ----------------------------------------------------------------
 
-    def _run(self, sock: Any, owned_context: zmq.Context[Any] | None) -> None:
+    def _run(self, sock: Any, monitor: Any, owned_context: zmq.Context[Any] | None) -> None:
         poller = zmq.Poller()
         poller.register(sock, zmq.POLLIN)
+        poller.register(monitor, zmq.POLLIN)
         try:
             while not self._stop.is_set():
-                if not poller.poll(self._poll_ms):
+                ready = dict(poller.poll(self._poll_ms))
+                if monitor in ready:
+                    self._on_monitor(monitor)
+                if sock not in ready:
                     continue
                 newest: tuple[dict[str, Any], bytes] | None = None
                 t_arrival_s = 0.0
@@ -479,12 +516,42 @@ class ZmqFrameSource(SizeCheckedSource):
         except Exception:
             logger.exception("frame source %s: receive thread failed", self._endpoint)
         finally:
+            with contextlib.suppress(zmq.ZMQError):
+                sock.disable_monitor()
+            monitor.close(linger=0)
             sock.close(linger=0)
             if owned_context is not None:
                 owned_context.term()
             with self._cond:
                 self._running = False
+                self._peers = 0
                 self._cond.notify_all()
+
+    def _on_monitor(self, monitor: Any) -> None:
+        """Count the publishers connected from the monitor's events."""
+        for _ in range(_MAX_DRAIN):
+            try:
+                event = recv_monitor_message(monitor, flags=zmq.NOBLOCK)
+            except zmq.Again:
+                return
+            kind = int(event["event"])
+            with self._cond:
+                before = self._peers
+                if kind & _UP_EVENTS:
+                    self._peers += 1
+                elif kind & _DOWN_EVENTS:
+                    self._peers = max(0, self._peers - 1)
+                    self._disconnects += 1
+                after = self._peers
+            if before == 0 and after > 0:
+                logger.info("frame source %s: publisher connected", self._endpoint)
+            elif before > 0 and after == 0:
+                logger.warning(
+                    "frame source %s: publisher gone; reconnecting (every %.1f-%.1f s)",
+                    self._endpoint,
+                    _RECONNECT_IVL_MS / 1000.0,
+                    _RECONNECT_IVL_MAX_MS / 1000.0,
+                )
 
     def _reject(self, why: str) -> None:
         with self._cond:

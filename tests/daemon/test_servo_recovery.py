@@ -66,7 +66,8 @@ def test_bus_unplug_case_short() -> None:
 def test_camera_unplug_case_short() -> None:
     result = hotplug.camera_unplug(away_s=1.0)
     assert result["statuses_while_away"] > 0 and result["pursuit_while_away"] == 0, result
-    assert set(result["camera_states"]) & {"stale", "reconnecting"}, result
+    # The frame endpoint goes away: the source says it is reconnecting, not just stale.
+    assert "reconnecting" in result["camera_states"], result
     assert result["pursuit_after_return_ms"] is not None, result
 
 

@@ -345,3 +345,52 @@ def test_bad_arguments_raise_value_error() -> None:
         ZmqFrameSource("tcp://127.0.0.1:5999", rcvhwm=0)
     with pytest.raises(ValueError, match="jpeg"):
         encode_frame(Frame(np.zeros((4, 4), np.float32), 0.0, 0), "jpeg")
+
+
+@pytest.mark.parametrize("transport", ["ipc", "tcp"])
+def test_a_publisher_that_goes_away_is_reconnected_to(
+    transport: str, ipc_endpoint: str, closing: list[ZmqFramePublisher | ZmqFrameSource]
+) -> None:
+    if transport == "ipc":
+        endpoint = ipc_endpoint
+    else:
+        probe = ZmqFramePublisher("tcp://127.0.0.1:*", bind=True)
+        endpoint = probe.endpoint  # a free port, bound again below
+        probe.close()
+    src = ZmqFrameSource(endpoint)
+    closing.append(src)
+    src.start()
+    assert not src.is_open  # nobody to connect to yet
+    pub = ZmqFramePublisher(endpoint, bind=True)
+    assert wait_until(lambda: src.is_open, TIMEOUT_S)
+    assert wait_until(lambda: pub.send(_frame(1)) and src.latest(0.05) is not None, TIMEOUT_S)
+    pub.close()  # the camera's process ends: its endpoint is gone
+    assert wait_until(lambda: not src.is_open, TIMEOUT_S)
+    assert src.disconnects == 1
+    assert src.latest(0.2) is None  # nothing old is delivered while it is away
+    pub2 = ZmqFramePublisher(endpoint, bind=True)
+    closing.append(pub2)
+    t_back = time.monotonic()
+    assert wait_until(lambda: src.is_open, TIMEOUT_S)
+    # ZeroMQ's retries back off to 0.5 s at most: back well within a second or two.
+    assert time.monotonic() - t_back < 3.0
+    got: list[Frame] = []
+
+    def frame_through() -> bool:
+        pub2.send(_frame(7))
+        frame = src.latest(0.05)
+        if frame is not None:
+            got.append(frame)
+        return bool(got)
+
+    assert wait_until(frame_through, TIMEOUT_S)
+    assert got[0].seq == 7
+
+
+def test_a_bound_source_counts_connecting_publishers(
+    ipc_endpoint: str, closing: list[ZmqFramePublisher | ZmqFrameSource]
+) -> None:
+    pub, src = _pair(ipc_endpoint, closing, pub_binds=False)
+    assert wait_until(lambda: src.is_open, TIMEOUT_S)
+    pub.close()
+    assert wait_until(lambda: not src.is_open, TIMEOUT_S)
