@@ -3,7 +3,7 @@
 Run: ``python benchmarks/report.py`` (all parts: an hour or more on 2 cores). Each part is one
 benchmark (:data:`PARTS`): ``control``, ``plant``, ``drivers``, ``bench`` (``foveate bench``:
 the scoreboard, ``--realtime`` and ``--faults``), ``calibration``, ``tick``,
-``plant_fidelity``, ``status``, ``record``, ``dashboard``; each script's last line is one
+``plant_fidelity``, ``status``, ``record``, ``dashboard``, ``slice``; each script's last line is one
 JSON object. ``--only NAME[,NAME]`` runs those parts alone; ``--from FILE`` starts from the
 JSON line an earlier run printed, so ``--from OLD --only tick`` re-measures one part and keeps
 the others (``--from FILE`` alone re-renders, no new measurement). A part never measured is
@@ -79,6 +79,7 @@ PARTS: dict[str, Callable[[], Doc]] = {
     "status": _runner("bench_status.py"),
     "record": _runner("bench_record.py"),
     "dashboard": _runner("bench_dashboard.py"),
+    "slice": _runner("bench_slice.py"),
 }
 
 
@@ -468,6 +469,42 @@ def _dashboard(d: Doc | None) -> list[str]:
             fmt(get(d, "change_to_pixels_ms_median"), "ms"),
             "≤ 100 ms median",
         ),
+        _row(
+            "browser CPU (three tabs) / dashboard server CPU",
+            f"{fmt(get(d, 'browser_cpu_pct'))} / {fmt(get(d, 'dashboard_cpu_pct'), '%')} of a core",
+            "",
+        ),
+        _row(
+            "loop thread runnable but waiting, alone / with dashboard",
+            f"{fmt(get(d, 'loop_runqueue_wait_pct_alone'))} / "
+            f"{fmt(get(d, 'loop_runqueue_wait_pct_with_dashboard'), '%')} of wall time",
+            "",
+        ),
+    ]
+
+
+def _slice(s: Doc | None) -> list[str]:
+    return [
+        "## The loop's scheduler slice (`bench_slice.py`)",
+        "",
+        "The real-time bench's row (200 Hz, 1 Mbps, wire model, detection at 60 fps) with",
+        "`loop.sched_slice_us` and `sim.bus_slice_us` at their default against the kernel's",
+        "own slice (0), in interleaved pairs.",
+        "",
+        "| figure | kernel's slice | short slice |",
+        "|---|---|---|",
+        _row(
+            "lateness p99 (median over pairs)",
+            fmt(get(s, "lateness_p99_us_kernel_slice"), "µs"),
+            f"{fmt(get(s, 'lateness_p99_us_short_slice'), 'µs')} (ratio "
+            f"{fmt(get(s, 'lateness_p99_ratio_median'))} over {fmt(get(s, 'pairs'))} pairs)",
+        ),
+        _row(
+            "frame arrival → command p99",
+            fmt(get(s, "latency_arrival_p99_ms_kernel_slice"), "ms"),
+            fmt(get(s, "latency_arrival_p99_ms_short_slice"), "ms"),
+        ),
+        _row("slice held (µs)", "kernel default", fmt(get(s, "sched_slice_us"))),
     ]
 
 
@@ -497,6 +534,7 @@ def render(parts: Doc, when: str | None = None, where: str | None = None) -> str
         _status(parts.get("status")),
         _record(parts.get("record")),
         _dashboard(parts.get("dashboard")),
+        _slice(parts.get("slice")),
     ]
     for s in sections:
         lines += [*s, ""]

@@ -51,7 +51,10 @@ def test_camera_back_at_another_size_is_refused_and_nothing_is_driven(
             t_end = time.monotonic()
             refused = [m for m in obs.statuses(t_refused, t_end)]
             assert refused and all(m["camera"]["state"] == "wrong_size" for m in refused)
-            assert all(m["state"] not in ("PURSUIT", "SACCADE") for m in refused)
+            chased = [m for m in refused if m["state"] in ("PURSUIT", "SACCADE")]
+            assert not chased, [  # what was tracked, and on which frame
+                (m["t_mono_ns"], m["seq"], m["state"], m["camera"]) for m in chased[:5]
+            ]
             assert refused[-1]["camera"]["frames"] == refused[0]["camera"]["frames"]
             assert max(plant.speeds()) < 0.01
             events = [m for t, m in obs.events() if t >= t0]
