@@ -139,7 +139,11 @@ def perception_detector(cfg: Config, cam: Camera, det: Detector, clock: Clock) -
     if clock.simulated or not cfg.detector.process:
         return det
     kind, params = detector_params(cfg)
-    return ProcessDetector(functools.partial(make_detector, kind, cam, **params), fallback=det)
+    return ProcessDetector(
+        functools.partial(make_detector, kind, cam, **params),
+        fallback=det,
+        slice_us=cfg.detector.sched_slice_us,
+    )
 
 
 @dataclass

@@ -130,6 +130,7 @@ def hardware_config(
     detector_kind: str = "blob",
     fps: float = 60.0,
     sched_slice_us: float | None = None,
+    detector_slice_us: float | None = None,
 ) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
@@ -150,7 +151,14 @@ def hardware_config(
             gil_switch_interval_us=switch_interval_us or base.loop.gil_switch_interval_us,
             sched_slice_us=(base.loop.sched_slice_us if sched_slice_us is None else sched_slice_us),
         ),
-        detector=dataclasses.replace(base.detector, kind=detector_kind, process=detector_process),
+        detector=dataclasses.replace(
+            base.detector,
+            kind=detector_kind,
+            process=detector_process,
+            sched_slice_us=(
+                base.detector.sched_slice_us if detector_slice_us is None else detector_slice_us
+            ),
+        ),
         status=dataclasses.replace(base.status, endpoint=f"ipc://{tmp}/status"),
         commands=dataclasses.replace(base.commands, endpoint=f"ipc://{tmp}/commands"),
         preview=dataclasses.replace(base.preview, endpoint=f"ipc://{tmp}/preview"),
@@ -168,13 +176,14 @@ def run_config(
     detector_kind: str = "blob",
     fps: float = 60.0,
     sched_slice_us: float | None = None,
+    detector_slice_us: float | None = None,
 ) -> dict[str, Any]:
     """One run of one configuration (a row of the table); ``detector_process``,
     ``switch_interval_us`` and ``detector_kind`` override the config's
     ``detector.process``, ``loop.gil_switch_interval_us`` and ``detector.kind`` (a
     ``"marker"`` detector gets a marker to see); ``fps`` is the camera's rate;
     ``sched_slice_us`` overrides both ``loop.sched_slice_us`` and the emulator's
-    ``sim.bus_slice_us``."""
+    ``sim.bus_slice_us``, ``detector_slice_us`` the config's ``detector.sched_slice_us``."""
     from foveate.daemon.app.service import Daemon
 
     target = "marker" if detector_kind == "marker" else "disc"
@@ -199,6 +208,7 @@ def run_config(
             detector_kind=detector_kind,
             fps=fps,
             sched_slice_us=sched_slice_us,
+            detector_slice_us=detector_slice_us,
         )
         daemon = Daemon(cfg)
         daemon.start()

@@ -249,6 +249,14 @@ class DetectorSection:
         "on the real clock, detect in a process of its own (frames in shared memory), so "
         "that detection never holds the interpreter the loop thread needs",
     )
+    sched_slice_us: float = key(
+        0.0,
+        "the detection process's scheduler slice (as loop.sched_slice_us): a short one has "
+        "a frame detected as soon as it is handed over, also on a busy host (0 = the "
+        "kernel's default)",
+        min=0,
+        max=100000,
+    )
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,7 @@ import numpy as np
 
 from foveate.control.errors import FoveateError
 from foveate.drivers.interfaces import Detector, Frame, Observation
+from foveate.drivers.scheduling import SLICE_MIN_US, set_thread_slice_us
 
 log = logging.getLogger(__name__)
 
@@ -81,9 +82,12 @@ def cv_threads() -> int:
     return max(1, (os.cpu_count() or 2) - 1)
 
 
-def _serve(conn: Connection, factory: Callable[[], Detector]) -> None:
+def _serve(conn: Connection, factory: Callable[[], Detector], slice_us: float = 0.0) -> None:
     """The child: build the detector, then detect the frames named on ``conn``."""
     cv2.setNumThreads(cv_threads())
+    if slice_us > 0:
+        res = set_thread_slice_us(max(SLICE_MIN_US, slice_us))
+        log.debug("detector process's scheduler slice: %s", res)
     try:
         detector = factory()
     except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it
@@ -164,8 +168,11 @@ class ProcessDetector:
         detect_timeout_s: float = DETECT_TIMEOUT_S,
         start_timeout_s: float = START_TIMEOUT_S,
         fallback: Detector | None = None,
+        slice_us: float = 0.0,
     ) -> None:
         self.factory = factory
+        #: The child's scheduler slice (:mod:`foveate.drivers.scheduling`; 0: the default).
+        self.slice_us = slice_us
         #: The same detector in the daemon's own process, for when no child can start.
         self.fallback = fallback
         self.detect_timeout_s = detect_timeout_s
@@ -201,7 +208,10 @@ class ProcessDetector:
         ctx = _context()
         parent, child = ctx.Pipe()
         proc = ctx.Process(
-            target=_serve, args=(child, self.factory), name="foveate-detector", daemon=True
+            target=_serve,
+            args=(child, self.factory, self.slice_us),
+            name="foveate-detector",
+            daemon=True,
         )
         self._next_start_s = time.monotonic() + RESTART_BACKOFF_S
         proc.start()

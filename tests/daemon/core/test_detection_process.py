@@ -234,3 +234,30 @@ def test_perception_runs_a_detector_process_with_hooks_and_frame_times() -> None
     assert p.detector.pid is None  # type: ignore[attr-defined]
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
+
+
+def _slice_ns(pid: int) -> int | None:
+    try:
+        text = open(f"/proc/{pid}/sched").read()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("se.slice"):
+            return int(line.split(":")[1])
+    return None
+
+
+def test_the_child_runs_with_the_slice_asked_for() -> None:
+    if _slice_ns(os.getpid()) is None:
+        pytest.skip("no se.slice in /proc/PID/sched (Linux < 6.12)")
+    dets = [ProcessDetector(blob_detector, slice_us=s) for s in (250.0, 0.0)]
+    try:
+        for det in dets:
+            det.start()
+            assert det.detect(disc_frame((100.0, 80.0), 1)) is not None
+        asked, default = (_slice_ns(d.pid) for d in dets if d.pid is not None)
+        assert asked == 250_000
+        assert default != 250_000 and default == _slice_ns(os.getpid())
+    finally:
+        for det in dets:
+            det.close()
