@@ -33,6 +33,7 @@ import logging
 import os
 import struct
 import time
+from collections.abc import Callable
 from importlib import resources
 from typing import Any
 
@@ -53,6 +54,8 @@ PAGE_QUEUE = 256
 STATUS_BATCH_S = 0.04
 #: A command not answered by the daemon within this time gets an error reply.
 COMMAND_TIMEOUT_S = 5.0
+#: A reply that comes after the timeout still reaches the page (marked late) this long.
+LATE_REPLY_S = 60.0
 #: Largest WebSocket message accepted from a page.
 MAX_WS_MESSAGE_BYTES = 16384
 #: Status fields whose change is sent to the pages at once, not with the next batch.
@@ -160,6 +163,8 @@ class Dashboard:
         self.forwarded = 0
         self._ids = itertools.count(1)
         self._pending: dict[str, asyncio.Future[dict[str, Any]]] = {}
+        #: Commands past their timeout: where a late reply goes, and until when.
+        self._late: dict[str, tuple[Callable[[dict[str, Any]], None], float]] = {}
         self._tasks: list[asyncio.Task[None]] = []
         self._dealer: zmq.asyncio.Socket | None = None
         self._runner: web.AppRunner | None = None
@@ -300,13 +305,27 @@ class Dashboard:
         if self.s.read_only:
             page.send_text(_reply(rid, False, error="this dashboard is read-only (--read-only)"))
             return
-        reply = await self.command(request)
+
+        def late(reply: dict[str, Any]) -> None:
+            page.send_text(
+                _reply(rid, reply.get("ok", False), reply.get("result"), reply.get("error"), True)
+            )
+
+        reply = await self.command(request, on_late=late)
         page.send_text(_reply(rid, reply.get("ok", False), reply.get("result"), reply.get("error")))
 
     # -- the daemon side -------------------------------------------------------------------
 
-    async def command(self, request: dict[str, Any]) -> dict[str, Any]:
-        """Send one command to the daemon's command channel and wait for its reply."""
+    async def command(
+        self,
+        request: dict[str, Any],
+        on_late: Callable[[dict[str, Any]], None] | None = None,
+    ) -> dict[str, Any]:
+        """Send one command to the daemon's command channel and wait for its reply.
+
+        After :data:`COMMAND_TIMEOUT_S` the reply is an error (no reply in time); if the
+        daemon's reply still comes within :data:`LATE_REPLY_S`, ``on_late`` gets it (the
+        command may have been carried out after all)."""
         if self._dealer is None:
             return {"ok": False, "error": "the dashboard is not running"}
         cid = f"dashboard-{next(self._ids)}"
@@ -329,6 +348,8 @@ class Dashboard:
             self.forwarded += 1
             return await asyncio.wait_for(fut, COMMAND_TIMEOUT_S)
         except TimeoutError:
+            if on_late is not None:
+                self._late[cid] = (on_late, time.monotonic() + LATE_REPLY_S)
             return {
                 "ok": False,
                 "error": f"no reply from the daemon at {self.s.commands_endpoint} within "
@@ -349,6 +370,14 @@ class Dashboard:
                 continue
             if fut is not None and not fut.done():
                 fut.set_result(reply)
+                continue
+            now = time.monotonic()
+            for cid in [c for c, (_, until) in self._late.items() if until < now]:
+                del self._late[cid]
+            late = self._late.pop(str(reply.get("id")), None)
+            if late is not None:
+                log.info("late reply from the daemon to %s", reply.get("id"))
+                late[0](reply)
 
     async def _status(self) -> None:
         sub = self.context.socket(zmq.SUB)
@@ -475,8 +504,10 @@ class Dashboard:
         return f"http://{host}:{self.port or self.s.port}/"
 
 
-def _reply(rid: Any, ok: bool, result: Any = None, error: Any = None) -> str:
+def _reply(rid: Any, ok: bool, result: Any = None, error: Any = None, late: bool = False) -> str:
     out: dict[str, Any] = {"type": "reply", "id": rid, "ok": bool(ok)}
+    if late:
+        out["late"] = True  # after the error reply of the timeout
     if ok:
         out["result"] = result
     else:

@@ -98,7 +98,8 @@
     } else if (m.type === "reply") {
       state.replies.push(m);
       if (state.replies.length > 50) state.replies.shift();
-      setText("reply", m.ok ? `ok: ${JSON.stringify(m.result).slice(0, 160)}` : `refused: ${m.error}`);
+      const said = m.ok ? `ok: ${JSON.stringify(m.result).slice(0, 160)}` : `refused: ${m.error}`;
+      setText("reply", m.late ? `late reply (after the timeout): ${said}` : said);
     }
   }
 

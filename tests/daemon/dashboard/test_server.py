@@ -13,6 +13,7 @@ import urllib.request
 import numpy as np
 import pytest
 import zmq
+import zmq.asyncio
 from aiohttp import ClientSession, CookieJar
 
 from foveate.daemon.dashboard.server import (
@@ -192,3 +193,66 @@ def test_preview_encodes_only_while_subscribed_and_drops_instead_of_queueing() -
     finally:
         pub.close()
         ctx.destroy(linger=0)  # closes a socket a failed assertion left open
+
+
+def test_a_reply_after_the_timeout_still_reaches_the_page_marked_late(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from foveate.daemon.dashboard import server
+
+    monkeypatch.setattr(server, "COMMAND_TIMEOUT_S", 0.3)
+
+    async def main() -> None:
+        e = _nowhere()
+        ctx = zmq.asyncio.Context()
+        slow = ctx.socket(zmq.ROUTER)  # a daemon that answers 0.8 s late
+        slow.setsockopt(zmq.LINGER, 0)
+        slow.bind(e["commands"])
+        dash = Dashboard(
+            DashboardSettings(
+                port=0,
+                status_endpoint=e["status"],
+                commands_endpoint=e["commands"],
+                preview_endpoint=e["preview"],
+            )
+        )
+        await dash.start()
+        try:
+
+            async def answer_late() -> None:
+                envelope_and_data = await asyncio.wait_for(slow.recv_multipart(), 10)
+                *envelope, data = envelope_and_data
+                request = json.loads(data)
+                await asyncio.sleep(0.8)
+                reply = {"id": request["id"], "ok": True, "result": {"paused": True}}
+                await slow.send_multipart([*envelope, json.dumps(reply).encode()])
+
+            async with ClientSession() as s:
+                ws = await s.ws_connect(dash.url() + "ws")
+                await ws.receive(timeout=5)  # info
+                await asyncio.sleep(0.5)  # the dealer connects to the daemon (IMMEDIATE)
+                task = asyncio.create_task(answer_late())
+                await ws.send_str('{"id": 7, "cmd": "pause"}')
+                replies = []
+                while len(replies) < 2:
+                    m = json.loads((await ws.receive(timeout=10)).data)
+                    if m["type"] == "reply":
+                        replies.append(m)
+                await task
+                first, second = replies
+                assert first["id"] == 7 and first["ok"] is False and "within" in first["error"]
+                assert "late" not in first
+                assert second == {
+                    "type": "reply",
+                    "id": 7,
+                    "ok": True,
+                    "result": {"paused": True},
+                    "late": True,
+                }
+                await ws.close()
+        finally:
+            await dash.close()
+            slow.close(linger=0)
+            ctx.term()
+
+    _run(main())
