@@ -1,5 +1,7 @@
 """What the short scheduler slice buys the loop: lateness with ``loop.sched_slice_us`` (and
-the emulator's ``sim.bus_slice_us``) at the default against the kernel's own slice (0).
+the emulator's ``sim.bus_slice_us``) at the default against the kernel's own slice (0);
+with ``--what detector``, the detection process's ``detector.sched_slice_us``
+(``--slice-us``) against 0, the loop's and the emulator's at their defaults.
 
 Each pair runs :func:`foveate.daemon.bench.realtime.run_config` twice — the real-time
 bench's row: ``foveate sim`` with the wire model in its own process, the daemon on the
@@ -9,7 +11,7 @@ alternating from pair to pair. Optionally ``--burners N`` processes spin for the
 p99(short slice) / p99(kernel's slice).
 
     python benchmarks/bench_slice.py [--pairs 5] [--rate 200] [--baud 1000000]
-        [--duration 8] [--burners 0]
+        [--duration 8] [--burners 0] [--what loop|detector] [--slice-us 100]
 
 Last line: one JSON object with ``lateness_p99_us_kernel_slice``,
 ``lateness_p99_us_short_slice`` (medians over the pairs), ``lateness_p99_ratio_median``,
@@ -46,6 +48,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=8.0)
     ap.add_argument("--burners", type=int, default=0)
     ap.add_argument("--slice-us", type=float, default=LoopSection().sched_slice_us)
+    ap.add_argument("--what", choices=("loop", "detector"), default="loop")
     args = ap.parse_args()
     settings = {"kernel": 0.0, "short": args.slice_us}
     rows: dict[str, list[dict[str, Any]]] = {"kernel": [], "short": []}
@@ -58,13 +61,11 @@ def main() -> None:
             order = ("kernel", "short") if k % 2 == 0 else ("short", "kernel")
             for name in order:
                 with tempfile.TemporaryDirectory() as tmp:
-                    row = run_config(
-                        args.rate,
-                        args.baud,
-                        args.duration,
-                        Path(tmp),
-                        sched_slice_us=settings[name],
-                    )
+                    if args.what == "loop":
+                        kw = {"sched_slice_us": settings[name]}
+                    else:
+                        kw = {"detector_slice_us": settings[name]}
+                    row = run_config(args.rate, args.baud, args.duration, Path(tmp), **kw)
                 rows[name].append(row)
                 print(
                     json.dumps(
@@ -98,6 +99,7 @@ def main() -> None:
         for s, c in zip(rows["short"], rows["kernel"], strict=True)
     ]
     out = {
+        "what": args.what,
         "rate_hz": args.rate,
         "baud": args.baud,
         "burners": args.burners,
