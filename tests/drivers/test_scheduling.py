@@ -12,7 +12,6 @@ import pytest
 from foveate.drivers import scheduling as S
 
 
-
 def in_thread(fn: Callable[[], Any]) -> Any:
     out: list[Any] = []
     t = threading.Thread(target=lambda: out.append(fn()))

@@ -10,6 +10,7 @@ import signal
 import threading
 import time
 from multiprocessing import shared_memory
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -238,7 +239,7 @@ def test_perception_runs_a_detector_process_with_hooks_and_frame_times() -> None
 
 def _slice_ns(pid: int) -> int | None:
     try:
-        text = open(f"/proc/{pid}/sched").read()
+        text = Path(f"/proc/{pid}/sched").read_text()
     except OSError:
         return None
     for line in text.splitlines():
