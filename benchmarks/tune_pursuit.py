@@ -25,8 +25,9 @@ angles by the truth (both: the oracle), with ``after2`` only once two frames wer
 (what any estimator could know: the acquisition's share of the error),
 ``lead:SECONDS`` predicts the estimate further ahead, ``ffsmooth:SECONDS`` low-passes the
 feedforward rate across ticks, ``posefilter:GAIN`` swaps in a sub-tick pose filter of
-that gain, ``ca:JERK_PSD`` and ``imm:ACCEL_PSD,JERK_PSD[,SWITCH_TIME_S]`` another motion
-model.
+that gain, ``stiction:MAX_RAD[,shortfall][,hold][,rest=R][,min=M]`` the stiction
+compensation of pursuit (``loop.stiction_max_deg``) at that bound or a variant of it,
+``ca:JERK_PSD`` and ``imm:ACCEL_PSD,JERK_PSD[,SWITCH_TIME_S]`` another motion model.
 """
 
 from __future__ import annotations
@@ -142,6 +143,52 @@ def parse_value(text: str) -> Any:
         return text
 
 
+def _stiction(spec: str, n_axes: int, lead_s: float) -> Any:
+    """``DIAG=stiction:MAX_RAD[,shortfall][,hold][,rest=R][,min=M]``: the loop's stiction
+    compensation at that offset, or one of the variants measured against it:
+    ``shortfall`` aims past by the shortfall seen (which holds the previous offset, so it
+    grows while the axis stays stuck), at most ``MAX_RAD``; ``hold`` keeps the offset while
+    the axis moves on in the command's direction (a Coulomb-friction feedforward)."""
+    from foveate.daemon.core.stiction import StictionCompensation, StictionSettings
+
+    items = spec.split(",")
+    opts: dict[str, float] = {"max_rad": float(items[0]), "lead_s": lead_s}
+    names = {"rest": "rest_rad_s", "min": "min_rad"}
+    for item in items[1:]:
+        k, _, val = item.partition("=")
+        if k in names:
+            opts[names[k]] = float(val)
+    by_shortfall, hold = "shortfall" in items, "hold" in items
+
+    class Variant(StictionCompensation):
+        def __init__(self) -> None:
+            super().__init__(n_axes, StictionSettings(**opts))
+            self.off = [0.0] * n_axes
+
+        def reset(self) -> None:
+            super().reset()
+            self.off = [0.0] * n_axes
+
+        def _offset_rad(self, axis: int, shortfall_rad: float) -> float:
+            off = min(self.s.max_rad, abs(shortfall_rad)) if by_shortfall else self.s.max_rad
+            self.off[axis] = math.copysign(off, shortfall_rad)
+            return off
+
+        def adjust(self, q: Any, q_dot: Any, v: Any) -> Any:
+            out = np.array(super().adjust(q, q_dot, v), dtype=float)
+            if hold:
+                for i, (w, vi) in enumerate(zip(q_dot.tolist(), v.tolist(), strict=True)):
+                    if abs(w) < self.s.rest_rad_s:
+                        continue
+                    if self.off[i] != 0.0 and w * vi > 0.0 and self.off[i] * vi > 0.0:
+                        out[i] = vi + self.off[i] / self.s.lead_s
+                    else:
+                        self.off[i] = 0.0
+            return out
+
+    return Variant()
+
+
 def _diagnose() -> None:
     import os
 
@@ -176,6 +223,8 @@ def _diagnose() -> None:
                 float(qa), float(qj), r.loop.kf.r, *(float(v) for v in sw)
             )
         for part in diag.split(";"):
+            if part.startswith("stiction:"):  # MAX_RAD[,shortfall][,hold][,rest=R][,min=M]
+                r.loop.stiction = _stiction(part[9:], r.loop.kin.n_axes, cfg.bus.pursuit_lead_s)
             if part.startswith("posefilter:"):  # encoder positions fused with velocities
                 from foveate.control.pose_filter import FilteredPoseHistory, QuantizedPoseFilter
 
@@ -238,12 +287,15 @@ def _diagnose() -> None:
     rig_mod._diag = True
 
 
-def one(job: tuple[str, bool, str, dict[str, dict[str, Any]], int]) -> float:
-    """rms (px) of one scenario × controller with the section overrides ``sets``."""
-    name, on_board, controller, sets, seed = job
+def one(job: tuple[str, bool, str, dict[str, dict[str, Any]], int, str]) -> float:
+    """rms (px) of one scenario × controller with the section overrides ``sets`` (metric
+    ``residual``: the largest saccade residual over the scenario's sub-runs, as the
+    scoreboard reports it)."""
+    name, on_board, controller, sets, seed, metric = job
     _diagnose()
     scen = SCENARIOS[name] if on_board else TUNING[name]
     errs: list[float] = []
+    residuals: list[float] = []
     for variant in scen.variants:
         cfg = _config(scen, variant, controller, seed)
         for section, values in sets.items():
@@ -269,6 +321,10 @@ def one(job: tuple[str, bool, str, dict[str, dict[str, Any]], int]) -> float:
         if res.lost_events and not on_board:
             return math.inf
         errs += res.errors_px
+        if res.saccade_residual_px is not None:
+            residuals.append(res.saccade_residual_px)
+    if metric == "residual":
+        return max(residuals) if residuals else math.inf
     return float(np.sqrt(np.mean(np.square(errs)))) if errs else math.inf
 
 
@@ -280,6 +336,12 @@ def main() -> None:
     ap.add_argument("--scenario", action="append", default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument(
+        "--metric",
+        choices=("rms", "residual"),
+        default="rms",
+        help="rms image error, or the largest saccade residual (saccade-grid)",
+    )
     args = ap.parse_args()
     controllers = args.controller or ["exact"]
     names = args.scenario or (list(PURSUIT_SCENARIOS) if args.scoreboard else list(TUNING))
@@ -296,7 +358,7 @@ def main() -> None:
             sets.setdefault(section, {})[k] = v
         for c in controllers:
             for n in names:
-                jobs.append((n, args.scoreboard, c, sets, args.seed))
+                jobs.append((n, args.scoreboard, c, sets, args.seed, args.metric))
     with ProcessPoolExecutor(args.jobs) as pool:
         futures = [pool.submit(one, j) for j in jobs]
         for job, fut in zip(jobs, futures, strict=True):

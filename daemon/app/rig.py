@@ -33,6 +33,7 @@ from foveate.daemon.core.controllers import Controller, Truth, make_controller
 from foveate.daemon.core.detection_process import ProcessDetector
 from foveate.daemon.core.loop import LoopSettings, TrackingLoop
 from foveate.daemon.core.perception import Perception
+from foveate.daemon.core.stiction import StictionSettings
 from foveate.drivers.detectors import make_detector
 from foveate.drivers.dynamixel_head import AxisConfig, BusConfig, DynamixelHead
 from foveate.drivers.interfaces import Clock, Detector, FrameSource
@@ -486,6 +487,9 @@ def loop_settings(cfg: Config, d: Derived) -> LoopSettings:
         sched_fifo_priority=cfg.loop.sched_fifo_priority,
         sched_slice_us=cfg.loop.sched_slice_us,
         rearm_after_late_s=d.rearm_after_late_s,
+        stiction=StictionSettings(
+            max_rad=math.radians(cfg.loop.stiction_max_deg), lead_s=cfg.bus.pursuit_lead_s
+        ),
     )
 
 

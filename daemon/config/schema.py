@@ -290,6 +290,15 @@ class LoopSection:
         min=0,
         max=0.2,
     )
+    stiction_max_deg: float = key(
+        0.0,
+        "pursuit on an axis held by static friction short of its last goal: the new goal is "
+        "aimed past the correction by the shortfall, at most this far (0 = off; the emulated "
+        "XM430-W350: 0.516, six ticks; see docs/controllers.md, 'Breaking the static "
+        "friction in pursuit')",
+        min=0,
+        max=2,
+    )
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from foveate.control.types import FloatArray
 from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
+from foveate.daemon.core.stiction import StictionCompensation, StictionSettings
 from foveate.drivers.interfaces import BusErrorKind, Clock, CommandReport, Head, HeadState
 from foveate.drivers.scheduling import (
     SLICE_MIN_US,
@@ -137,6 +138,9 @@ class LoopSettings:
     landing_max_rad: float = 0.006  # four 4096-tick encoder ticks
     landing_slow_rad_s: float = 0.15
     landing_min_rad: float = 0.0008  # about half a tick: nothing to correct below this
+    # A pursuit goal kicked past the correction on an axis friction holds short of its
+    # last goal (daemon/core/stiction.py; off unless loop.stiction_max_deg is set).
+    stiction: StictionSettings = field(default_factory=StictionSettings)
     fault_after_failures: int = 5
     search_rate_rad_s: float = 0.3
     search_amplitude_rad: float = 0.8
@@ -237,6 +241,7 @@ class TrackingLoop:
         self._px: FloatArray | None = None
         self._saccade_goal: FloatArray | None = None
         self._landing: _Landing | None = None
+        self.stiction = StictionCompensation(kinematics.n_axes, settings.stiction)
         self._search_t0: float | None = None
         self._last_command: dict[str, Any] = {"mode": CommandMode.NONE}
         self._failures = 0
@@ -387,6 +392,8 @@ class TrackingLoop:
 
     def _act(self, action: Action, inp: TickInput) -> None:
         try:
+            if action not in (Action.PURSUIT, Action.COAST, Action.NONE):
+                self.stiction.reset()  # another kind of command: forget the goals
             if action is Action.SACCADE:
                 goal = self.controller.saccade(inp)
                 if goal is None or not np.all(np.isfinite(goal)):
@@ -398,7 +405,8 @@ class TrackingLoop:
             elif action in (Action.PURSUIT, Action.COAST):
                 self._saccade_goal = None
                 v = self.controller.pursuit(inp)
-                self._velocity(v)
+                rep = self._velocity(self.stiction.adjust(inp.q, inp.q_dot, v))
+                self.stiction.sent(inp.q, rep.sent)
             elif action is Action.HOLD:
                 self._saccade_goal = None
                 self._velocity(np.zeros(self.kin.n_axes))
@@ -423,6 +431,7 @@ class TrackingLoop:
         except ConnectionError as exc:  # the bus failed while writing
             self._enter_fault(inp.t_s, f"bus write failed: {exc}", FaultCause.WRITE_FAILED)
         except ValueError as exc:  # a singular configuration: hold still
+            self.stiction.reset()
             self.stats.singular += 1
             log.debug("control law refused: %s", exc)
             self._velocity(np.zeros(self.kin.n_axes))
@@ -454,7 +463,7 @@ class TrackingLoop:
         except Exception as exc:  # noqa: BLE001 - the next tick's read reports the bus
             log.warning("could not re-arm the head after bus failures: %s", exc)
 
-    def _velocity(self, v: FloatArray) -> None:
+    def _velocity(self, v: FloatArray) -> CommandReport:
         # Never drive the head with a non-finite command (math on the few axes' floats
         # costs a fraction of numpy's reductions on so small an array).
         values = v.tolist() if type(v) is np.ndarray and v.ndim == 1 else np.ravel(v).tolist()
@@ -467,6 +476,7 @@ class TrackingLoop:
             "q_dot_rad_s": rep.sent.tolist(),
             "clamped": list(rep.clamped),
         }
+        return rep
 
     # -- the operator's saccade (look_at) ----------------------------------------------
 
@@ -479,6 +489,7 @@ class TrackingLoop:
         self.paused = True
         self._saccade_goal = rep.sent
         self._landing = _Landing(rep.sent)
+        self.stiction.reset()
         self._look_t0 = t
         self._last_command = _position_command(rep)
         self.behaviour.look(t, "look_at")
@@ -507,6 +518,7 @@ class TrackingLoop:
             except Exception as exc2:  # noqa: BLE001
                 log.error("torque off failed too: %s", exc2)
         self._saccade_goal = None
+        self.stiction.reset()
         self._last_command = {"mode": CommandMode.STOP}
         self.fault_reason = reason
         self.fault_kind = kind
