@@ -16,8 +16,8 @@ the field: :func:`set_thread_slice_us` reads it back and says so.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import enum
+import functools
 import os
 import platform
 from typing import NamedTuple
@@ -82,11 +82,14 @@ class _SchedAttr(ctypes.Structure):
     ]
 
 
+@functools.cache
 def _libc() -> ctypes.CDLL | None:
+    """The C library, from the process's own symbols (no ``find_library``: it runs
+    ``ldconfig`` in a subprocess), once."""
     if os.uname().sysname != "Linux":
         return None
     try:
-        return ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+        return ctypes.CDLL(None, use_errno=True)
     except OSError:
         return None
 
