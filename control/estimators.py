@@ -169,7 +169,8 @@ class ConstantVelocityKalman:
         white-noise-acceleration ``Q = q [[dt³/3, dt²/2], [dt²/2, dt]]``."""
         q = self.q
         qa, qb, qc = q * dt**3 / 3.0, q * dt * dt / 2.0, q * dt
-        pos = [p + dt * v for p, v in zip(self._pos, self._vel, strict=True)]
+        (p0, p1), (v0, v1) = self._pos, self._vel
+        pos = [p0 + dt * v0, p1 + dt * v1]
         cov = [
             (p00 + dt * (2.0 * p01 + dt * p11) + qa, p01 + dt * p11 + qb, p11 + qc)
             for p00, p01, p11 in self._p
@@ -181,7 +182,7 @@ class ConstantVelocityKalman:
         if self.t_s is None:
             raise RuntimeError("the filter has no measurement yet")
         pos, vel, cov = self._propagate(t_s - self.t_s)
-        return Estimate(float(t_s), np.array(pos), np.array(vel), blocks=cov)
+        return _estimate_from_blocks(float(t_s), np.array(pos), np.array(vel), cov)
 
     def update(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> bool:
         """Fuse a measurement taken at ``t_s``; False if it was rejected.
@@ -316,7 +317,32 @@ class SmoothedAccelerationKalman(ConstantVelocityKalman):
             (a0, a1) = self._acc
             pos = [pos[0] + a0 * shift, pos[1] + a1 * shift]
             vel = [vel[0] + a0 * tau, vel[1] + a1 * tau]
-        return Estimate(float(t_s), np.array(pos), np.array(vel), blocks=cov)
+        return _estimate_from_blocks(float(t_s), np.array(pos), np.array(vel), cov)
+
+
+#: The slots' own setters (``Estimate`` refuses attribute assignment): a filter's
+#: per-tick prediction is built through them, at about half the cost of ``__init__``.
+_NEW_OBJECT = object.__new__
+_SET_SLOTS = tuple(
+    getattr(Estimate, n).__set__ for n in ("t_s", "omega", "omega_dot", "_cov", "_blocks")
+)
+
+
+def _estimate_from_blocks(
+    t_s: float,
+    omega: FloatArray,
+    omega_dot: FloatArray,
+    blocks: list[tuple[float, float, float]],
+) -> Estimate:
+    """``Estimate(t_s, omega, omega_dot, blocks=blocks)``, without the call of ``__init__``."""
+    est: Estimate = _NEW_OBJECT(Estimate)
+    s_t, s_omega, s_omega_dot, s_cov, s_blocks = _SET_SLOTS
+    s_t(est, t_s)
+    s_omega(est, omega)
+    s_omega_dot(est, omega_dot)
+    s_cov(est, None)
+    s_blocks(est, blocks)
+    return est
 
 
 def _covariance(per_axis: list[tuple[float, float, float]]) -> FloatArray:

@@ -135,12 +135,14 @@ class FilteredPoseHistory(PoseHistory):
     ) -> None:
         """Record the filtered pose at ``t_s`` (see :meth:`PoseHistory.add`; without
         velocities the reading is kept as it is)."""
-        newest = self.newest_s
-        if velocities_rad_s is None or (newest is not None and t_s <= newest):
+        ts = self._t
+        if velocities_rad_s is None or (ts and t_s <= ts[-1]):
             super().add(t_s, positions_rad, velocities_rad_s)
             return
         q, v = _flat(positions_rad), _flat(velocities_rad_s)
-        super().add(t_s, self.pose_filter.update(t_s, q, v), v)
+        # The filtered positions and the velocities as read, each in an array of its own
+        # (what PoseHistory.add would make of the two lists).
+        self._append(t_s, np.array(self.pose_filter.update(t_s, q, v)), np.array(v))
 
     def restore(self, t_s: float, positions_rad: ArrayLike, velocities_rad_s: ArrayLike) -> None:
         """Put back a sample that :meth:`samples` handed out (already filtered): kept as

@@ -73,6 +73,11 @@ class PoseHistory:
             v = np.array(velocities_rad_s, dtype=float)
             if v.ndim != 1:
                 v = v.ravel()
+        self._append(t_s, q, v)
+
+    def _append(self, t_s: float, q: FloatArray, v: FloatArray) -> None:
+        """Keep ``(t_s, q, v)`` (the caller's own 1-D arrays) if newer than the newest
+        sample, and forget what fell out of the horizon."""
         with self._lock:
             ts = self._t
             if ts and t_s <= ts[-1]:

@@ -35,7 +35,6 @@ from dynamixel_sdk import (
     COMM_TX_FAIL,
     DXL_MAKEWORD,
     GroupSyncWrite,
-    PacketHandler,
 )
 from dynamixel_sdk.protocol2_packet_handler import (
     PKT_ID,
@@ -56,7 +55,12 @@ from foveate.drivers.control_tables import (
     P1_REFUSAL_BITS,
     OperatingMode,
 )
-from foveate.drivers.dynamixel_port import PortError, PortHandler, warn_if_slow_latency
+from foveate.drivers.dynamixel_port import (
+    PortError,
+    PortHandler,
+    packet_handler,
+    warn_if_slow_latency,
+)
 from foveate.drivers.dynamixel_registers import (
     HW_ERROR_BITS,
     P1_ERROR_BITS,
@@ -83,6 +87,7 @@ _FAST_SEGMENT = struct.Struct("<BBii")
 #: One axis's data of the sync write: Profile Velocity, Goal Position (unsigned 32-bit).
 _WRITE_DATA = struct.Struct("<II")
 _READ_LENGTH = 8  # Present Velocity (4) + Present Position (4), adjacent on Protocol 2.0
+_F64 = np.dtype(np.float64)
 
 
 class BusError(FoveateError, ConnectionError):
@@ -212,6 +217,11 @@ class DynamixelHead:
         self.bus = bus
         self.clock: Clock = clock or MonotonicClock()
         self.axes = [_Axis(a, self.family) for a in axes]
+        #: Per axis (zero offset, centre tick, rad per tick, k, rad/s per velocity unit):
+        #: the conversions of every read, without a method call per value.
+        self._read_units = [
+            (a._zero, a._center, a._rad_per_tick, a.k, a._rad_s_per_unit) for a in self.axes
+        ]
         self.ids = ids
         self.fast_sync_read = all(a.model in self.family.fast_sync_read_models for a in axes)
         self.port: PortHandler | None = None
@@ -244,6 +254,12 @@ class DynamixelHead:
         #: Where each axis's 8 data bytes sit in the sync write packet.
         self._write_offsets = [PKT_PARAMETER0 + 4 + 9 * i + 1 for i in range(len(ids))]
         self._rx_timeout_length = (11 + _READ_LENGTH) * len(ids)  # as the SDK's syncReadTx
+        #: Per axis (offset in the packet, |k|, rad/s per velocity unit, k, zero offset,
+        #: centre tick, rad per tick): the conversions of every write.
+        self._write_units = [
+            (off, abs(a.k), a._rad_s_per_unit, a.k, a._zero, a._center, a._rad_per_tick)
+            for off, a in zip(self._write_offsets, self.axes, strict=True)
+        ]
         self.errors = {
             BusErrorKind.TIMEOUT: 0,
             BusErrorKind.CORRUPT: 0,
@@ -288,7 +304,7 @@ class DynamixelHead:
         port = PortHandler(self.bus.port, latency_ms=self.bus.latency_ms)
         port.setBaudRate(self.bus.baudrate)  # opens the port (raises PortError)
         self.port = port
-        self.ph = PacketHandler(float(self.bus.protocol))
+        self.ph = packet_handler(self.bus.protocol)
         for ax in self.axes:
             number = self._ping(ax.cfg.id)
             expected = self.family.models[ax.cfg.model]
@@ -563,10 +579,12 @@ class DynamixelHead:
             pos, v = self._last
             return HeadState(pos.copy(), v.copy(), self._last_t, False, False, str(exc), kind)
         t1 = self.clock.now_s()
-        axes = self.axes
-        q = [ax.from_ticks(t) for ax, t in zip(axes, ticks, strict=True)]
+        # _Axis.from_ticks and from_velocity_units, inlined (the same operations)
+        q = [
+            z + (t - c) * r / k for (z, c, r, k, _), t in zip(self._read_units, ticks, strict=True)
+        ]
         pos = np.array(q)
-        v = np.array([ax.from_velocity_units(u) for ax, u in zip(axes, vel, strict=True)])
+        v = np.array([u * w / k for (_, _, _, k, w), u in zip(self._read_units, vel, strict=True)])
         self._last = pos, v
         self._last_q = q
         self._last_t = 0.5 * (t0 + t1)
@@ -728,8 +746,11 @@ class DynamixelHead:
 
     def command_velocity(self, velocities_rad_s: FloatArray) -> CommandReport:
         """Pursuit: move at the given joint velocities (clamped to limits)."""
+        v = velocities_rad_s
+        if type(v) is not np.ndarray or v.dtype is not _F64 or v.ndim != 1:
+            v = np.asarray(v, dtype=float)
         vc, goal, clamped, bad = clamp_velocity_axes(
-            np.asarray(velocities_rad_s, dtype=float).tolist(),
+            v.tolist(),
             self._last_q,
             self._vmax,
             self._lo,
@@ -753,12 +774,13 @@ class DynamixelHead:
         if packet is not None:
             # Protocol 2.0: (Profile Velocity, Goal Position) per axis into the prebuilt
             # packet, sent through the SDK's txRxPacket as its syncWriteTxOnly does.
-            pack = _WRITE_DATA.pack
-            for ax, off, g, sp in zip(
-                self.axes, self._write_offsets, goal_rad, speed_rad_s, strict=True
+            # _Axis.speed_units and to_ticks, inlined (the same operations).
+            pack, ceil = _WRITE_DATA.pack, math.ceil
+            for (off, abs_k, w, k, z, c, r), g, sp in zip(
+                self._write_units, goal_rad, speed_rad_s, strict=True
             ):
-                pv = max(1, ax.speed_units(sp))
-                packet[off : off + 8] = pack(pv, ax.to_ticks(g) & 0xFFFFFFFF)
+                pv = max(1, ceil(abs_k * sp / w))
+                packet[off : off + 8] = pack(pv, round(c + k * (g - z) / r) & 0xFFFFFFFF)
             port = self._port()
             if self._bus_clean:
                 port.input_known_clean()  # after a whole reply; the write gets none

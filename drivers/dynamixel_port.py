@@ -24,6 +24,14 @@ reconfigures the terminal (``tcgetattr`` + ``tcsetattr``) whenever the timeout c
 adds a ``select`` and an ``ioctl`` around every read; the bytes and the failures are the
 same either way (a vanished device is a :class:`PortError`). Other URLs (``socket://``,
 ``foveate-sim://``) go through pyserial.
+
+:func:`packet_handler` is the SDK's ``PacketHandler`` with, on Protocol 2.0, two of its
+pure helpers computed faster and returning the same values: ``updateCRC`` (the SDK
+rebuilds its 256-entry table on every call and indexes byte by byte; here the table, taken
+from the SDK's own function once, is a module constant) and ``addStuffing`` (the SDK copies
+every packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after its
+header, which needs no stuffing, is handed back as it is, and any other goes through the
+SDK's own). The SDK's framing, sending and receiving are untouched.
 """
 
 from __future__ import annotations
@@ -40,7 +48,15 @@ from pathlib import Path
 from typing import Any
 
 import serial
+from dynamixel_sdk import PacketHandler as _SdkPacketHandler
 from dynamixel_sdk import PortHandler as _SdkPortHandler
+from dynamixel_sdk.protocol2_packet_handler import (
+    PKT_INSTRUCTION,
+    PKT_LENGTH_H,
+    PKT_LENGTH_L,
+    TXPACKET_MAX_LEN,
+    Protocol2PacketHandler,
+)
 
 from foveate.control.errors import FoveateError
 
@@ -233,6 +249,69 @@ class PortHandler(_SdkPortHandler):
             return 0  # not written: the SDK reports COMM_TX_FAIL
         except (serial.SerialException, OSError) as exc:
             raise self._failed(exc) from exc
+
+
+#: The SDK's CRC-16 table (polynomial 0x8005), read out of its own ``updateCRC`` (with a
+#: zero accumulator, one byte ``b`` gives ``table[b]``), split into its high and low bytes:
+#: the CRC is then updated a byte at a time on two small integers.
+_CRC_TABLE: tuple[int, ...] = tuple(
+    Protocol2PacketHandler().updateCRC(0, [b], 1) for b in range(256)
+)
+_CRC_HI = bytes(c >> 8 for c in _CRC_TABLE)
+_CRC_LO = bytes(c & 0xFF for c in _CRC_TABLE)
+
+
+class FastProtocol2PacketHandler(Protocol2PacketHandler):
+    """The SDK's Protocol 2.0 packet handler with ``updateCRC`` and ``addStuffing``
+    computed faster, to the same results (module docstring)."""
+
+    def updateCRC(self, crc_accum: int, data_blk_ptr: Any, data_blk_size: int) -> int:
+        """The SDK's CRC-16 of the first ``data_blk_size`` bytes, continuing ``crc_accum``.
+
+        The SDK's step ``crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF`` on
+        the CRC's two bytes: ``i = hi ^ b``, then ``hi = lo ^ (table[i] >> 8)`` and
+        ``lo = table[i] & 0xFF``. Data that are not all bytes (0–255) take the SDK's own.
+        """
+        if data_blk_size <= 0:
+            return crc_accum
+        try:
+            if data_blk_size > len(data_blk_ptr):
+                raise IndexError(data_blk_size)
+            data = bytes(data_blk_ptr[:data_blk_size])
+        except (IndexError, TypeError, ValueError):
+            crc: int = super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
+            return crc
+        th, tl = _CRC_HI, _CRC_LO
+        hi, lo = (crc_accum >> 8) & 0xFF, crc_accum & 0xFF
+        for b in data:
+            i = hi ^ b
+            hi = lo ^ th[i]
+            lo = tl[i]
+        return (hi << 8) | lo
+
+    def addStuffing(self, packet: Any) -> Any:
+        """The SDK's byte stuffing; a packet that needs none (no 0xFD after its length
+        bytes, or none preceded by 0xFF 0xFF) is returned unchanged, as the SDK leaves it."""
+        length = packet[PKT_LENGTH_L] | (packet[PKT_LENGTH_H] << 8)
+        end = PKT_INSTRUCTION + length
+        if (
+            0 <= packet[PKT_LENGTH_L] <= 0xFF
+            and 0 <= packet[PKT_LENGTH_H] <= 0xFF
+            and len(packet) >= end
+            and end <= TXPACKET_MAX_LEN
+            and length >= 2
+            and 0xFD not in packet[PKT_INSTRUCTION : end - 2]
+        ):
+            return packet
+        return super().addStuffing(packet)
+
+
+def packet_handler(protocol: int) -> Any:
+    """The packet handler of ``protocol`` (1 or 2): the SDK's, with the faster CRC and
+    stuffing of :class:`FastProtocol2PacketHandler` on Protocol 2.0."""
+    if float(protocol) == 2.0:
+        return FastProtocol2PacketHandler()
+    return _SdkPacketHandler(float(protocol))
 
 
 _TTY_USB = re.compile(r"ttyUSB\d+$")

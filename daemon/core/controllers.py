@@ -19,6 +19,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable
+from operator import add, sub
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -78,7 +79,9 @@ class Controller:
     def _correction(self, goal: list[float], q: list[float]) -> list[float]:
         """:meth:`correction` on Python floats (the loop's per-tick path: numpy on two
         elements costs several times more)."""
-        err = [g - x for g, x in zip(goal, q, strict=True)]
+        if len(goal) != len(q):
+            raise ValueError(f"goal has {len(goal)} axes, the pose {len(q)}")
+        err = list(map(sub, goal, q))  # g - x per axis, without a Python frame per axis
         if max(map(abs, err)) < self.deadband_rad:
             return [0.0] * len(err)
         k = self.k
@@ -99,7 +102,10 @@ class Controller:
         goal = self.goal(inp)
         if goal is None:
             return None
-        return max([abs(g - q) for g, q in zip(goal.tolist(), inp.q.tolist(), strict=True)])
+        g, q = goal.tolist(), inp.q.tolist()
+        if len(g) != len(q):
+            raise ValueError(f"goal has {len(g)} axes, the pose {len(q)}")
+        return max(map(abs, map(sub, g, q)))  # max |g - q| over the axes
 
     def goal(self, inp: TickInput) -> FloatArray | None:
         """The pose that would put the target at the desired point.
@@ -140,7 +146,9 @@ class ExactController(Controller):
             return np.zeros_like(inp.q)
         ff = self.kin.pursuit(est.omega, est.omega_dot, goal).tolist()
         corr = self._correction(goal.tolist(), inp.q.tolist())
-        return np.array([f + c for f, c in zip(ff, corr, strict=True)])
+        if len(ff) != len(corr):
+            raise ValueError(f"feedforward has {len(ff)} axes, the correction {len(corr)}")
+        return np.array(list(map(add, ff, corr)))  # f + c per axis
 
 
 class OracleController(ExactController):

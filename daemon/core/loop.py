@@ -290,20 +290,20 @@ class TrackingLoop:
         res = self.perception.take()
         seen = self._ingest(res, t)
         estimate = self._estimate(t)
-        inp = TickInput(
-            t_s=t,
-            t_cmd_s=t + self.s.command_lead_s,
-            q=state.positions_rad,
-            q_dot=state.velocities_rad_s,
-            estimate=estimate,
-            x=self._x,
-            q_at_x=self._q_at_x,
-            x_dot=self._x_dot,
-            x_d=self.x_d,
-            dt_s=self.period_s,
-            new_measurement=seen,
-            q_dot_at_x=self._q_dot_at_x,
-            x_t_s=self._x_t,
+        inp = TickInput(  # positional: the fields in TickInput's order (t_s, t_cmd_s, ...)
+            t,
+            t + self.s.command_lead_s,
+            state.positions_rad,
+            state.velocities_rad_s,
+            estimate,
+            self._x,
+            self._q_at_x,
+            self._x_dot,
+            self.x_d,
+            self.period_s,
+            seen,
+            self._q_dot_at_x,
+            self._x_t,
         )
         try:
             error = self.controller.angular_error(inp)

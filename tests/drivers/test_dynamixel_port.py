@@ -12,11 +12,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from dynamixel_sdk import PacketHandler as SdkPacketHandler
+from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from foveate.drivers.dynamixel_port import (
+    FastProtocol2PacketHandler,
     PortError,
     PortHandler,
     ftdi_latency_ms,
+    packet_handler,
     warn_if_slow_latency,
 )
 
@@ -178,3 +184,73 @@ def test_a_timed_out_read_cancels_the_vouching(
     os.write(bus, b"OK")
     port.setPacketTimeout(2)
     assert port.readPort(2) == b"OK"
+
+
+# --- the packet handler: the SDK's CRC and stuffing, computed faster -----------------
+
+_SDK2 = Protocol2PacketHandler()
+_FAST2 = FastProtocol2PacketHandler()
+
+
+def _crc_or_error(ph: object, crc: int, data: list[int], size: int) -> object:
+    try:
+        return ph.updateCRC(crc, data, size)  # type: ignore[attr-defined]
+    except Exception as exc:  # noqa: BLE001 - the same failure is part of "the same result"
+        return type(exc)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    crc=st.integers(-(1 << 20), 1 << 20),
+    data=st.lists(st.integers(0, 255), max_size=64),
+    extra=st.integers(-3, 3),
+)
+def test_crc_is_the_sdks(crc: int, data: list[int], extra: int) -> None:
+    size = max(-2, len(data) + extra)  # past the end and non-positive sizes too
+    assert _crc_or_error(_FAST2, crc, data, size) == _crc_or_error(_SDK2, crc, data, size)
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.lists(st.integers(-300, 600), min_size=1, max_size=12))
+def test_crc_of_values_that_are_not_bytes_is_the_sdks(data: list[int]) -> None:
+    assert _crc_or_error(_FAST2, 0, data, len(data)) == _crc_or_error(_SDK2, 0, data, len(data))
+
+
+def test_crc_of_a_known_packet() -> None:
+    # The Protocol 2.0 manual's ping example: FF FF FD 00 01 03 00 01, CRC 0x4E19.
+    ping = [0xFF, 0xFF, 0xFD, 0x00, 0x01, 0x03, 0x00, 0x01]
+    assert _FAST2.updateCRC(0, ping, len(ping)) == 0x4E19
+
+
+def _packet(body: list[int]) -> list[int]:
+    """A Protocol 2.0 instruction packet around ``body`` (instruction + parameters), CRC
+    bytes left zero, as the SDK's txPacket hands it to addStuffing."""
+    n = len(body) + 2
+    return [0xFF, 0xFF, 0xFD, 0x00, 0xFE, n & 0xFF, n >> 8, *body, 0, 0]
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    body=st.lists(
+        st.one_of(st.integers(0, 255), st.sampled_from([0xFF, 0xFD])), min_size=1, max_size=40
+    )
+)
+def test_stuffing_is_the_sdks(body: list[int]) -> None:
+    a, b = _packet(body), _packet(body)
+    out_fast, out_sdk = _FAST2.addStuffing(a), _SDK2.addStuffing(b)
+    assert out_fast == out_sdk
+    assert a == b  # the packet the caller holds is left as the SDK leaves it
+    assert (out_fast is a) == (out_sdk is b)
+
+
+def test_stuffing_needed_goes_through_the_sdks() -> None:
+    body = [0x83, 0xFF, 0xFF, 0xFD, 0x01]  # FF FF FD inside the parameters: stuffed
+    a, b = _packet(body), _packet(body)
+    assert _FAST2.addStuffing(a) == _SDK2.addStuffing(b)
+    assert a == b
+
+
+def test_packet_handler_by_protocol() -> None:
+    assert isinstance(packet_handler(2), FastProtocol2PacketHandler)
+    p1 = packet_handler(1)
+    assert type(p1) is type(SdkPacketHandler(1.0))
