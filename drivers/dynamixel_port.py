@@ -28,7 +28,9 @@ same either way (a vanished device is a :class:`PortError`). Other URLs (``socke
 :func:`packet_handler` is the SDK's ``PacketHandler`` with, on Protocol 2.0, two of its
 pure helpers computed faster and returning the same values: ``updateCRC`` (the SDK
 rebuilds its 256-entry table on every call and indexes byte by byte; here the table, taken
-from the SDK's own function once, is a module constant) and ``addStuffing`` (the SDK copies
+from the SDK's own function once, is a module constant, the CRC is updated on its two bytes,
+and its state after a packet's first ten bytes, which repeat from cycle to cycle, is kept)
+and ``addStuffing`` (the SDK copies
 every packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after its
 header, which needs no stuffing, is handed back as it is, and any other goes through the
 SDK's own). The SDK's framing, sending and receiving are untouched.
@@ -261,9 +263,20 @@ _CRC_HI = bytes(c >> 8 for c in _CRC_TABLE)
 _CRC_LO = bytes(c & 0xFF for c in _CRC_TABLE)
 
 
+#: Bytes of a packet's start whose CRC state is kept (header, reserved byte, id, length,
+#: instruction and the next two: the same in every cycle's request and reply).
+_CRC_PREFIX = 10
+#: At most this many packet starts are kept (the head's few kinds of packet).
+_CRC_PREFIX_KEPT = 64
+
+
 class FastProtocol2PacketHandler(Protocol2PacketHandler):
     """The SDK's Protocol 2.0 packet handler with ``updateCRC`` and ``addStuffing``
     computed faster, to the same results (module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._crc_prefix: dict[bytes, tuple[int, int]] = {}
 
     def updateCRC(self, crc_accum: int, data_blk_ptr: Any, data_blk_size: int) -> int:
         """The SDK's CRC-16 of the first ``data_blk_size`` bytes, continuing ``crc_accum``.
@@ -283,6 +296,22 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
             return crc
         th, tl = _CRC_HI, _CRC_LO
         hi, lo = (crc_accum >> 8) & 0xFF, crc_accum & 0xFF
+        if hi == 0 and lo == 0 and data_blk_size > _CRC_PREFIX:
+            # A packet's first bytes (header, id, length, instruction, ...) repeat from
+            # packet to packet: the CRC's state after them is kept, keyed by those bytes.
+            head = data[:_CRC_PREFIX]
+            state = self._crc_prefix.get(head)
+            if state is None:
+                for b in head:
+                    i = hi ^ b
+                    hi = lo ^ th[i]
+                    lo = tl[i]
+                if len(self._crc_prefix) >= _CRC_PREFIX_KEPT:
+                    self._crc_prefix.clear()
+                self._crc_prefix[head] = (hi, lo)
+            else:
+                hi, lo = state
+            data = data[_CRC_PREFIX:]
         for b in data:
             i = hi ^ b
             hi = lo ^ th[i]

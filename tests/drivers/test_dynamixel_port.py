@@ -201,7 +201,7 @@ def _crc_or_error(ph: object, crc: int, data: list[int], size: int) -> object:
 
 @settings(max_examples=400, deadline=None)
 @given(
-    crc=st.integers(-(1 << 20), 1 << 20),
+    crc=st.one_of(st.just(0), st.integers(-(1 << 20), 1 << 20)),
     data=st.lists(st.integers(0, 255), max_size=64),
     extra=st.integers(-3, 3),
 )
@@ -214,6 +214,21 @@ def test_crc_is_the_sdks(crc: int, data: list[int], extra: int) -> None:
 @given(data=st.lists(st.integers(-300, 600), min_size=1, max_size=12))
 def test_crc_of_values_that_are_not_bytes_is_the_sdks(data: list[int]) -> None:
     assert _crc_or_error(_FAST2, 0, data, len(data)) == _crc_or_error(_SDK2, 0, data, len(data))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    start=st.lists(st.integers(0, 255), min_size=10, max_size=10),
+    tails=st.lists(st.lists(st.integers(0, 255), min_size=1, max_size=30), min_size=2, max_size=6),
+)
+def test_crc_of_packets_sharing_their_start_is_the_sdks(
+    start: list[int], tails: list[list[int]]
+) -> None:
+    # One handler for all of them: the state kept after the shared start is reused.
+    ph = FastProtocol2PacketHandler()
+    for tail in tails:
+        data = start + tail
+        assert ph.updateCRC(0, data, len(data)) == _SDK2.updateCRC(0, data, len(data))
 
 
 def test_crc_of_a_known_packet() -> None:
