@@ -26,6 +26,20 @@ inflates every figure of such a run).
 Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ] [--detail] [--profile]``;
 last line one JSON object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``, ``stage_cpu_median_us``,
 ``backend``, ``process_cpu_per_tick_us``.
+
+Thread CPU time on a shared virtual machine moves with the host's load; instruction counts
+do not. ``--callgrind N`` runs N ticks of the same loop on the simulated rig instead (the
+scoreboard's path: emulator on a pty in this process, simulated clock, deterministic),
+each tick inside :func:`sys.call_tracing` with the frame taken and the simulation stepped
+before it, so that ::
+
+    valgrind --tool=callgrind --collect-atstart=no --toggle-collect=sys_call_tracing \
+        --separate-threads=yes python benchmarks/bench_tick.py --callgrind 500
+
+counts the loop thread's instructions of those ticks only (the ``-01`` file's total / N:
+bus read and write through the SDK, estimate, control, the command; not the rendering
+nor the detection). ``--scenario``/``--controller`` pick the run (default figure-eight,
+exact).
 """
 
 from __future__ import annotations
@@ -165,6 +179,53 @@ def run(
     }
 
 
+def callgrind_ticks(n: int, scenario: str, controller: str) -> dict[str, Any]:
+    """``n`` ticks of the loop on the simulated rig, each inside ``sys.call_tracing``
+    (module docstring); what the ticks did, for checking that two builds ran the same."""
+    import gc
+
+    from foveate.daemon.app.rig import build
+    from foveate.daemon.bench import scoreboard as sb
+
+    scen = sb.SCENARIOS[scenario]
+    rig = build(sb._config(scen, scen.variants[0], controller, 1))
+    sb.settle_writes(rig)
+    loop = rig.loop
+    take, before = loop.perception.take, loop.before_tick
+    taken: list[Any] = [None]
+    loop.perception.take = lambda: taken[0]
+    loop.before_tick = None
+    actions: dict[str, int] = {}
+    warm_up, frames0 = 200, 0
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        t0, period = rig.clock.now_s(), loop.period_s
+        for k in range(n + warm_up):
+            rig.clock.sleep_until(t0 + k * period)
+            if before is not None:
+                before(rig.clock.now_s())
+            taken[0] = take()
+            if k < warm_up:
+                loop.tick()
+                frames0 = loop.stats.frames_used
+                continue
+            rec = sys.call_tracing(loop.tick, ())
+            actions[rec.action.value] = actions.get(rec.action.value, 0) + 1
+    finally:
+        gc.enable()
+        rig.close()
+    return {
+        "callgrind_ticks": n,
+        "scenario": scenario,
+        "controller": controller,
+        "frames_used": loop.stats.frames_used - frames0,
+        "actions": actions,
+        "bus_errors": {str(k): v for k, v in rig.head.errors.items()},
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="seconds measured")
@@ -173,7 +234,13 @@ def main() -> None:
     ap.add_argument("--detail", action="store_true", help="break the control stage down too")
     ap.add_argument("--profile-sort", default="tottime", help="pstats sort key of --profile")
     ap.add_argument("--profile-lines", type=int, default=30, help="functions --profile lists")
+    ap.add_argument("--callgrind", type=int, default=0, help="N ticks for callgrind (see above)")
+    ap.add_argument("--scenario", default="figure-eight", help="--callgrind's scenario")
+    ap.add_argument("--controller", default="exact", help="--callgrind's controller")
     args = ap.parse_args()
+    if args.callgrind > 0:
+        print(json.dumps(callgrind_ticks(args.callgrind, args.scenario, args.controller)))
+        return
     out = run(
         args.duration, args.rate, args.profile, args.detail, args.profile_sort, args.profile_lines
     )
