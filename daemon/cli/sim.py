@@ -62,9 +62,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"foveate: config error: {exc}", file=sys.stderr)
         return EX_CONFIG
-    # The emulated bus's thread answers while the camera renders on another thread: a
-    # short switch interval bounds how long it waits for the interpreter (CPython: 5 ms).
-    sys.setswitchinterval(cfg.loop.gil_switch_interval_us * 1e-6)
     stop = threading.Event()
     camera_off_until = [-math.inf]  # monotonic time the camera comes back
     camera_size: list[tuple[int, int] | None] = [None]  # the size it comes back with

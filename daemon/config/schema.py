@@ -277,7 +277,7 @@ class LoopSection:
         500.0,
         "while the daemon runs, the interpreter's switch interval (sys.setswitchinterval): "
         "the longest a thread running Python keeps the loop thread waiting at its deadline "
-        "(CPython's own default: 5000); foveate sim uses it too, for its bus thread",
+        "(CPython's own default: 5000)",
         min=50,
         max=100000,
     )
