@@ -320,13 +320,23 @@ def main() -> int:
         help="let Chromium keep CAP_SYS_NICE when run as root: it then raises its display "
         "threads to nice -8, above the loop (a user's browser cannot)",
     )
+    ap.add_argument(
+        "--slice-us",
+        type=float,
+        default=None,
+        metavar="US",
+        help="loop.sched_slice_us of the daemon (default: the config's)",
+    )
     args = ap.parse_args()
     why = browser_available()
     if why is not None:
         print(f"bench_dashboard: no browser ({why}); apt-get install chromium chromium-driver")
         return 1
     tmp = Path(tempfile.mkdtemp(prefix="foveate-bench-dash-"))
-    d = Daemon(tmp, f"[loop]\nsched_fifo_priority = {args.sched_fifo}\n")
+    extra = f"[loop]\nsched_fifo_priority = {args.sched_fifo}\n"
+    if args.slice_us is not None:
+        extra += f"sched_slice_us = {args.slice_us}\n"
+    d = Daemon(tmp, extra)
     ctx = zmq.Context()
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
@@ -382,6 +392,7 @@ def main() -> int:
         "daemon_cpu_pct_with_dashboard": round(statistics.median(w[1] for w in withd), 1),
         "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
         "sched_fifo_priority": args.sched_fifo,
+        "sched_slice_us": args.slice_us,
         "ratios": [round(r, 3) for r in ratios],
         "browser_sys_nice": args.browser_sys_nice,
         "browser_min_nice": min((w[2]["browser_min_nice"] for w in withd), default=None),
