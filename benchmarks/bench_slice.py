@@ -104,7 +104,10 @@ def main() -> None:
         "baud": args.baud,
         "burners": args.burners,
         "pairs": args.pairs,
-        "sched_slice_us": rows["short"][0]["sched_slice_us"],
+        # the loop thread's slice as the kernel held it; in detector mode, the one asked for
+        "sched_slice_us": (
+            rows["short"][0]["sched_slice_us"] if args.what == "loop" else args.slice_us
+        ),
         "lateness_p99_us_kernel_slice": med("kernel", "lateness_p99_us"),
         "lateness_p99_us_short_slice": med("short", "lateness_p99_us"),
         "lateness_p99_ratio_median": round(statistics.median(ratios), 3),

@@ -9,8 +9,10 @@ machine; it asks for no privilege, and it does not give the thread more CPU than
 value does (only sooner).
 
 The request is ``sched_setattr(2)`` with ``sched_runtime`` = the slice, for the calling
-thread; the kernel keeps it within 100 µs-100 ms. Older kernels accept the call and ignore
-the field: :func:`set_thread_slice_us` reads it back and says so.
+thread; the kernel keeps it within 100 µs-100 ms, and with ``SCHED_FLAG_RESET_ON_FORK`` the
+threads that thread starts get the default slice (a recorder started from the loop thread
+does not compete with it as its equal). Older kernels accept the call and ignore the field:
+:func:`set_thread_slice_us` reads it back and says so.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ __all__ = [
 
 SLICE_MIN_US = 100.0
 SLICE_MAX_US = 100_000.0
+_SCHED_FLAG_RESET_ON_FORK = 0x01
 
 # (sched_setattr, sched_getattr) by machine: x86_64, i386, the generic table (arm64,
 # riscv64, loongarch64) and 32-bit ARM.
@@ -62,6 +65,9 @@ class SliceOutcome(enum.Enum):
 
 
 class SliceResult(NamedTuple):
+    """What :func:`set_thread_slice_us` did: its outcome, the slice the kernel holds now and
+    why, when it was not applied."""
+
     outcome: SliceOutcome
     slice_us: float  # what the kernel holds now (0 when unknown or the default)
     detail: str
@@ -95,7 +101,10 @@ def _libc() -> ctypes.CDLL | None:
 
 
 def _numbers() -> tuple[int, int] | None:
-    return _SYSCALLS.get(platform.machine().lower())
+    machine = platform.machine().lower()
+    if ctypes.sizeof(ctypes.c_void_p) == 4:  # a 32-bit userland on a 64-bit kernel
+        machine = {"aarch64": "armv7l", "arm64": "armv7l", "x86_64": "i386"}.get(machine, machine)
+    return _SYSCALLS.get(machine)
 
 
 def _get(libc: ctypes.CDLL, nr_get: int) -> _SchedAttr | None:
@@ -116,14 +125,13 @@ def thread_slice_us() -> float | None:
 
 
 def set_thread_slice_us(slice_us: float) -> SliceResult:
-    """Ask for a slice of ``slice_us`` (100-100,000 µs) for the calling thread, keeping its
-    policy and nice value; 0 asks nothing. Never raises: the result says what happened."""
-    if slice_us <= 0:
+    """Ask for a slice of ``slice_us`` for the calling thread, keeping its policy and nice
+    value; 0 (or less) asks nothing, and other values are kept within the kernel's 100 µs to
+    100 ms. Threads and processes the thread starts later get the kernel's default slice
+    again (reset on fork). Never raises: the result says what happened."""
+    if not slice_us > 0:
         return SliceResult(SliceOutcome.DEFAULT, 0.0, "the kernel's default slice")
-    if not SLICE_MIN_US <= slice_us <= SLICE_MAX_US:
-        raise ValueError(
-            f"a slice of {slice_us:g} µs is outside {SLICE_MIN_US:g}-{SLICE_MAX_US:g} µs"
-        )
+    slice_us = min(max(float(slice_us), SLICE_MIN_US), SLICE_MAX_US)
     libc, nrs = _libc(), _numbers()
     if libc is None or nrs is None:
         return SliceResult(
@@ -138,7 +146,7 @@ def set_thread_slice_us(slice_us: float) -> SliceResult:
         # SCHED_FIFO/RR threads preempt normal ones anyway; leave them as they are.
         return SliceResult(SliceOutcome.IGNORED, 0.0, "the thread is not SCHED_OTHER")
     attr.size = ctypes.sizeof(_SchedAttr)
-    attr.sched_flags = 0
+    attr.sched_flags = _SCHED_FLAG_RESET_ON_FORK  # the thread's own, not its children's
     attr.sched_runtime = int(round(slice_us * 1000.0))
     if libc.syscall(nr_set, 0, ctypes.byref(attr), 0) != 0:
         err = ctypes.get_errno()

@@ -293,7 +293,7 @@ class LoopSection:
     stiction_max_deg: float = key(
         0.0,
         "pursuit on an axis held by static friction short of its last goal: the new goal is "
-        "aimed past the correction by the shortfall, at most this far (0 = off; the emulated "
+        "aimed this far past the correction's (0 = off; the emulated "
         "XM430-W350: 0.516, six ticks; see docs/controllers.md, 'Breaking the static "
         "friction in pursuit')",
         min=0,

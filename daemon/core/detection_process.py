@@ -48,7 +48,7 @@ import numpy as np
 
 from foveate.control.errors import FoveateError
 from foveate.drivers.interfaces import Detector, Frame, Observation
-from foveate.drivers.scheduling import SLICE_MIN_US, set_thread_slice_us
+from foveate.drivers.scheduling import set_thread_slice_us
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +86,7 @@ def _serve(conn: Connection, factory: Callable[[], Detector], slice_us: float = 
     """The child: build the detector, then detect the frames named on ``conn``."""
     cv2.setNumThreads(cv_threads())
     if slice_us > 0:
-        res = set_thread_slice_us(max(SLICE_MIN_US, slice_us))
+        res = set_thread_slice_us(slice_us)
         log.debug("detector process's scheduler slice: %s", res)
     try:
         detector = factory()

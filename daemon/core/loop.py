@@ -39,7 +39,6 @@ from foveate.daemon.core.perception import FrameResult, Perception
 from foveate.daemon.core.stiction import StictionCompensation, StictionSettings
 from foveate.drivers.interfaces import BusErrorKind, Clock, CommandReport, Head, HeadState
 from foveate.drivers.scheduling import (
-    SLICE_MIN_US,
     SliceOutcome,
     set_thread_slice_us,
     set_thread_timer_slack_ns,
@@ -392,8 +391,8 @@ class TrackingLoop:
 
     def _act(self, action: Action, inp: TickInput) -> None:
         try:
-            if action not in (Action.PURSUIT, Action.COAST, Action.NONE):
-                self.stiction.reset()  # another kind of command: forget the goals
+            if action is not Action.PURSUIT:
+                self.stiction.reset()  # anything but pursuit on a fresh frame: forget the goals
             if action is Action.SACCADE:
                 goal = self.controller.saccade(inp)
                 if goal is None or not np.all(np.isfinite(goal)):
@@ -405,8 +404,14 @@ class TrackingLoop:
             elif action in (Action.PURSUIT, Action.COAST):
                 self._saccade_goal = None
                 v = self.controller.pursuit(inp)
-                rep = self._velocity(self.stiction.adjust(inp.q, inp.q_dot, v))
-                self.stiction.sent(inp.q, rep.sent)
+                if action is Action.COAST:  # the prediction alone: no kick on top of it
+                    self._velocity(v)
+                else:
+                    rep = self._velocity(self.stiction.adjust(inp.q, inp.q_dot, v))
+                    if rep.ok:
+                        self.stiction.sent(inp.q, rep.sent)
+                    else:
+                        self.stiction.reset()  # nothing reached the servos
             elif action is Action.HOLD:
                 self._saccade_goal = None
                 self._velocity(np.zeros(self.kin.n_axes))
@@ -535,6 +540,7 @@ class TrackingLoop:
 
     def stop(self, torque_off: bool = False) -> None:
         """Stop the head and enter STOPPED."""
+        self.stiction.reset()
         try:
             if torque_off:
                 self.head.torque(False)
@@ -608,7 +614,9 @@ class TrackingLoop:
         if prio <= 0:
             return
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            os.sched_setscheduler(  # threads it starts (a recorder) run as normal ones
+                0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(prio)
+            )
             log.info("loop running with SCHED_FIFO priority %d", prio)
         except (PermissionError, OSError, AttributeError) as exc:
             log.warning(
@@ -626,10 +634,12 @@ class TrackingLoop:
         set_thread_timer_slack_ns(1000)  # wake at the deadline, not up to 50 µs after it
         if self.s.sched_slice_us <= 0:
             return
-        res = set_thread_slice_us(max(SLICE_MIN_US, self.s.sched_slice_us))
+        res = set_thread_slice_us(self.s.sched_slice_us)
         self.stats.sched_slice_us = res.slice_us
         if res.outcome is SliceOutcome.APPLIED:
             log.info("loop thread's scheduler slice: %.0f µs", res.slice_us)
+        elif res.outcome is SliceOutcome.IGNORED:
+            log.info("loop.sched_slice_us = %g not used: %s", self.s.sched_slice_us, res.detail)
         else:
             log.warning(
                 "loop.sched_slice_us = %g not applied (%s): the loop waits up to the "

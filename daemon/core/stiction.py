@@ -15,8 +15,9 @@ correction's, beyond what breaks the shaft free (on the emulated XM430-W350 abou
 ticks of error). It is a short kick: the firmware's setpoint runs toward that goal at the
 command's speed (the Profile Velocity) only until the next command, a tick period later,
 which is aimed at the correction again once the axis moves. An axis that moves, reached
-its goal or is asked to turn back gets the controller's command unchanged; any other
-command (a saccade, a hold, a stop) forgets the goals (:meth:`reset`). The command still
+its goal or is asked to turn back gets the controller's command unchanged; anything but
+pursuit on a fresh frame (a saccade, a hold, coasting, a pause, a stop) or a failed write
+forgets the goals (:meth:`reset`). The command still
 goes through the head's clamps (joint limits, velocity limit).
 """
 

@@ -349,7 +349,10 @@ class Dashboard:
             return await asyncio.wait_for(fut, COMMAND_TIMEOUT_S)
         except TimeoutError:
             if on_late is not None:
-                self._late[cid] = (on_late, time.monotonic() + LATE_REPLY_S)
+                now = time.monotonic()
+                for old in [c for c, (_, until) in self._late.items() if until < now]:
+                    del self._late[old]  # their replies never came
+                self._late[cid] = (on_late, now + LATE_REPLY_S)
             return {
                 "ok": False,
                 "error": f"no reply from the daemon at {self.s.commands_endpoint} within "

@@ -29,10 +29,26 @@ def test_nothing_asked_is_the_default() -> None:
     assert res.outcome is S.SliceOutcome.DEFAULT and res.slice_us == 0
 
 
-@pytest.mark.parametrize("bad", [50.0, 99.9, 100_001.0])
-def test_a_slice_outside_the_kernels_range_is_refused(bad: float) -> None:
-    with pytest.raises(ValueError, match="outside 100-100000"):
-        S.set_thread_slice_us(bad)
+@pytest.mark.parametrize(("asked", "held"), [(50.0, 100.0), (99.9, 100.0), (2e5, 100_000.0)])
+def test_a_slice_outside_the_kernels_range_is_kept_within_it(asked: float, held: float) -> None:
+    if not _kernel_keeps_slices():
+        pytest.skip("this kernel keeps no slice for normal threads (Linux < 6.12)")
+    res = in_thread(lambda: S.set_thread_slice_us(asked))
+    assert res.outcome is S.SliceOutcome.APPLIED and res.slice_us == pytest.approx(held)
+
+
+def test_a_thread_started_by_a_sliced_thread_gets_the_default() -> None:
+    if not _kernel_keeps_slices():
+        pytest.skip("this kernel keeps no slice for normal threads (Linux < 6.12)")
+    default = in_thread(S.thread_slice_us)
+
+    def sliced_then_child() -> tuple[float | None, float | None]:
+        S.set_thread_slice_us(150)
+        return S.thread_slice_us(), in_thread(S.thread_slice_us)
+
+    own, child = in_thread(sliced_then_child)
+    assert own == pytest.approx(150)
+    assert child == default and child != pytest.approx(150)
 
 
 def test_the_slice_is_read_back_and_kept_to_its_thread() -> None:

@@ -626,3 +626,19 @@ def test_the_loop_thread_asks_for_a_short_slice_on_the_real_clock() -> None:
     assert held_after_run(False) == (150.0, 150.0)
     stats_slice, held = held_after_run(True)  # simulated time: the thread is left as it is
     assert stats_slice == 0.0 and held != 150.0
+
+
+def test_stiction_goals_are_forgotten_on_pause_and_stop() -> None:
+    from foveate.daemon.core.stiction import StictionSettings
+
+    rig = pursuing(settings=loop_settings(stiction=StictionSettings(max_rad=0.009)))
+    rig.step(NEAR, age_s=0.01)
+    assert rig.loop.stiction._goal is not None  # pursuit remembered what it sent
+    rig.loop.paused = True
+    rig.step(NEAR, age_s=0.01)  # paused: nothing sent, nothing kept
+    assert rig.loop.stiction._goal is None
+    rig.loop.paused = False
+    rig.step(NEAR, age_s=0.01)
+    assert rig.loop.stiction._goal is not None
+    rig.loop.stop()
+    assert rig.loop.stiction._goal is None
