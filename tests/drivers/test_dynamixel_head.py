@@ -407,3 +407,28 @@ def test_protocol2_servos_without_fast_sync_read_use_sync_read() -> None:
         state = run(head, clock, 2.0)
         assert state.fresh
         assert np.allclose(state.positions_rad, [0.4, -0.3], atol=2e-3)
+
+
+def test_a_reading_is_the_axis_map_of_the_servos_registers() -> None:
+    # Reversed, geared and offset axes: what read_state gives is _Axis.from_ticks and
+    # from_velocity_units of what the emulated servos hold, while they move.
+    pan = AxisConfig(
+        "pan", 1, "XM430-W350", -0.8, 1.4, 4.0, zero_offset_rad=0.31, direction=-1, gear_ratio=2.5
+    )
+    tilt = AxisConfig("tilt", 2, "XM430-W350", -1.2, 1.2, 4.0, zero_offset_rad=-0.07)
+    with rig((pan, tilt)) as (head, bus, clock):
+        head.connect()
+        state = run(head, clock, 0.3, vel=[0.6, -0.4])
+        assert np.all(np.abs(state.velocities_rad_s) > 0.1)  # read while moving
+        want_q, want_v = [], []
+        for ax in head.axes:
+            servo = bus.servo(ax.id)
+            ticks = servo.read_field("present_position")
+            units = servo.read_field("present_velocity")
+            ticks = ticks - (1 << 32) if ticks >= 1 << 31 else ticks
+            units = units - (1 << 32) if units >= 1 << 31 else units
+            want_q.append(ax.from_ticks(ticks))
+            want_v.append(ax.from_velocity_units(units))
+        state = head.read_state()  # no time passed: the same registers
+        np.testing.assert_allclose(state.positions_rad, want_q, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(state.velocities_rad_s, want_v, rtol=0, atol=1e-12)

@@ -127,10 +127,15 @@ def test_property_changes_only_stuck_axes_in_the_commands_direction_by_the_offse
         out = comp.adjust(qa, wa, va)
     for i in range(2):
         d = float(out[i] - va[i])
-        if d == 0.0:
-            continue
         shortfall = (q[i] + goal_off[i] / LEAD_S * LEAD_S) - q[i]  # as the goal was kept
-        assert abs(w[i]) < S.rest_rad_s  # at rest
-        assert abs(shortfall) >= S.min_rad and abs(v[i]) * LEAD_S >= S.min_rad
-        assert d * v[i] > 0.0 and d * shortfall > 0.0  # onwards, the way it fell short
+        stuck = (
+            abs(w[i]) < S.rest_rad_s  # at rest
+            and abs(shortfall) >= S.min_rad  # short of the goal by half a tick or more
+            and abs(v[i]) * LEAD_S >= S.min_rad  # asked for half a tick or more
+            and shortfall * v[i] > 0.0  # onwards, the way it fell short
+        )
+        assert (d != 0.0) == stuck  # every stuck axis is kicked, no other one
+        if not stuck:
+            continue
+        assert d * v[i] > 0.0 and d * shortfall > 0.0
         assert math.isclose(abs(d) * LEAD_S, S.max_rad, rel_tol=1e-9)  # the offset
