@@ -270,6 +270,18 @@ _CRC_PREFIX = 10
 _CRC_PREFIX_KEPT = 64
 
 
+def _crc_run(hi: int, lo: int, data: bytes) -> tuple[int, int]:
+    """The CRC's two bytes after ``data``, from ``hi``, ``lo``: the SDK's step
+    ``crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF`` on the two bytes,
+    ``i = hi ^ b``, then ``hi = lo ^ (table[i] >> 8)`` and ``lo = table[i] & 0xFF``."""
+    th, tl = _CRC_HI, _CRC_LO
+    for b in data:
+        i = hi ^ b
+        hi = lo ^ th[i]
+        lo = tl[i]
+    return hi, lo
+
+
 class FastProtocol2PacketHandler(Protocol2PacketHandler):
     """The SDK's Protocol 2.0 packet handler with ``updateCRC`` and ``addStuffing``
     computed faster, to the same results (module docstring)."""
@@ -279,12 +291,8 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
         self._crc_prefix: dict[bytes, tuple[int, int]] = {}
 
     def updateCRC(self, crc_accum: int, data_blk_ptr: Any, data_blk_size: int) -> int:
-        """The SDK's CRC-16 of the first ``data_blk_size`` bytes, continuing ``crc_accum``.
-
-        The SDK's step ``crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF`` on
-        the CRC's two bytes: ``i = hi ^ b``, then ``hi = lo ^ (table[i] >> 8)`` and
-        ``lo = table[i] & 0xFF``. Data that are not all bytes (0–255) take the SDK's own.
-        """
+        """The SDK's CRC-16 of the first ``data_blk_size`` bytes, continuing ``crc_accum``
+        (:func:`_crc_run`). Data that are not all bytes (0–255) take the SDK's own."""
         if data_blk_size <= 0:
             return crc_accum
         try:
@@ -294,7 +302,6 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
         except (IndexError, TypeError, ValueError):
             crc: int = super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
             return crc
-        th, tl = _CRC_HI, _CRC_LO
         hi, lo = (crc_accum >> 8) & 0xFF, crc_accum & 0xFF
         if hi == 0 and lo == 0 and data_blk_size > _CRC_PREFIX:
             # A packet's first bytes (header, id, length, instruction, ...) repeat from
@@ -302,20 +309,13 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
             head = data[:_CRC_PREFIX]
             state = self._crc_prefix.get(head)
             if state is None:
-                for b in head:
-                    i = hi ^ b
-                    hi = lo ^ th[i]
-                    lo = tl[i]
+                state = _crc_run(0, 0, head)
                 if len(self._crc_prefix) >= _CRC_PREFIX_KEPT:
                     self._crc_prefix.clear()
-                self._crc_prefix[head] = (hi, lo)
-            else:
-                hi, lo = state
+                self._crc_prefix[head] = state
+            hi, lo = state
             data = data[_CRC_PREFIX:]
-        for b in data:
-            i = hi ^ b
-            hi = lo ^ th[i]
-            lo = tl[i]
+        hi, lo = _crc_run(hi, lo, data)
         return (hi << 8) | lo
 
     def addStuffing(self, packet: Any) -> Any:

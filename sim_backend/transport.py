@@ -260,10 +260,9 @@ class PtyBus:
         seq = 0
         # A reply scheduled by the wire-time model leaves at its deadline, not 50 µs late.
         set_thread_timer_slack_ns(1000)
-        if self._slice_us > 0:
-            # Answer as a servo does, as soon as the request is in, also on a busy host.
-            res = set_thread_slice_us(self._slice_us)
-            logger.debug("emulated bus thread's scheduler slice: %s", res)
+        # Answer as a servo does, as soon as the request is in, also on a busy host.
+        res = set_thread_slice_us(self._slice_us)
+        logger.debug("emulated bus thread's scheduler slice: %s", res)
         with contextlib.suppress(AttributeError, OSError):  # not on every platform
             self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         stopping = self._stop.is_set

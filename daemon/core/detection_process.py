@@ -85,9 +85,7 @@ def cv_threads() -> int:
 def _serve(conn: Connection, factory: Callable[[], Detector], slice_us: float = 0.0) -> None:
     """The child: build the detector, then detect the frames named on ``conn``."""
     cv2.setNumThreads(cv_threads())
-    if slice_us > 0:
-        res = set_thread_slice_us(slice_us)
-        log.debug("detector process's scheduler slice: %s", res)
+    log.debug("detector process's scheduler slice: %s", set_thread_slice_us(slice_us))
     try:
         detector = factory()
     except Exception as exc:  # noqa: BLE001 - reported to the parent, which raises it

@@ -349,10 +349,8 @@ class Dashboard:
             return await asyncio.wait_for(fut, COMMAND_TIMEOUT_S)
         except TimeoutError:
             if on_late is not None:
-                now = time.monotonic()
-                for old in [c for c, (_, until) in self._late.items() if until < now]:
-                    del self._late[old]  # their replies never came
-                self._late[cid] = (on_late, now + LATE_REPLY_S)
+                self._drop_expired_late()
+                self._late[cid] = (on_late, time.monotonic() + LATE_REPLY_S)
             return {
                 "ok": False,
                 "error": f"no reply from the daemon at {self.s.commands_endpoint} within "
@@ -360,6 +358,12 @@ class Dashboard:
             }
         finally:
             self._pending.pop(cid, None)
+
+    def _drop_expired_late(self) -> None:
+        """Forget the commands whose late reply never came within :data:`LATE_REPLY_S`."""
+        now = time.monotonic()
+        for cid in [c for c, (_, until) in self._late.items() if until < now]:
+            del self._late[cid]
 
     async def _replies(self) -> None:
         assert self._dealer is not None
@@ -374,9 +378,7 @@ class Dashboard:
             if fut is not None and not fut.done():
                 fut.set_result(reply)
                 continue
-            now = time.monotonic()
-            for cid in [c for c, (_, until) in self._late.items() if until < now]:
-                del self._late[cid]
+            self._drop_expired_late()
             late = self._late.pop(str(reply.get("id")), None)
             if late is not None:
                 log.info("late reply from the daemon to %s", reply.get("id"))

@@ -41,6 +41,17 @@ def _nowhere() -> dict[str, str]:
     return {k: f"tcp://127.0.0.1:{free_port()}" for k in ("status", "commands", "preview")}
 
 
+def _settings(e: dict[str, str], **kw: object) -> DashboardSettings:
+    """A dashboard on a free port, on the daemon endpoints ``e``."""
+    return DashboardSettings(
+        port=0,
+        status_endpoint=e["status"],
+        commands_endpoint=e["commands"],
+        preview_endpoint=e["preview"],
+        **kw,  # type: ignore[arg-type]
+    )
+
+
 def _run(coro):  # type: ignore[no-untyped-def]
     return asyncio.run(coro)
 
@@ -48,15 +59,7 @@ def _run(coro):  # type: ignore[no-untyped-def]
 def test_token_is_checked_on_http_and_websocket_and_set_as_httponly_cookie() -> None:
     async def main() -> None:
         e = _nowhere()
-        dash = Dashboard(
-            DashboardSettings(
-                port=0,
-                status_endpoint=e["status"],
-                commands_endpoint=e["commands"],
-                preview_endpoint=e["preview"],
-                token="s3cret-token-0123456789",
-            )  # fmt: skip
-        )
+        dash = Dashboard(_settings(e, token="s3cret-token-0123456789"))
         await dash.start()
         try:
             base = dash.url()
@@ -88,14 +91,7 @@ def test_token_is_checked_on_http_and_websocket_and_set_as_httponly_cookie() -> 
 def test_read_only_refuses_commands_and_bad_messages_are_answered() -> None:
     async def main() -> None:
         e = _nowhere()
-        settings = DashboardSettings(
-            port=0,
-            status_endpoint=e["status"],
-            commands_endpoint=e["commands"],
-            preview_endpoint=e["preview"],
-            read_only=True,
-        )
-        ro = Dashboard(settings)
+        ro = Dashboard(_settings(e, read_only=True))
         await ro.start()
         try:
             async with ClientSession() as s:
@@ -208,14 +204,7 @@ def test_a_reply_after_the_timeout_still_reaches_the_page_marked_late(
         slow = ctx.socket(zmq.ROUTER)  # a daemon that answers 0.8 s late
         slow.setsockopt(zmq.LINGER, 0)
         slow.bind(e["commands"])
-        dash = Dashboard(
-            DashboardSettings(
-                port=0,
-                status_endpoint=e["status"],
-                commands_endpoint=e["commands"],
-                preview_endpoint=e["preview"],
-            )
-        )
+        dash = Dashboard(_settings(e))
         await dash.start()
         try:
 
