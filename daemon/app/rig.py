@@ -487,6 +487,7 @@ def loop_settings(cfg: Config, d: Derived) -> LoopSettings:
         sched_fifo_priority=cfg.loop.sched_fifo_priority,
         sched_slice_us=cfg.loop.sched_slice_us,
         rearm_after_late_s=d.rearm_after_late_s,
+        wake_on_detection=cfg.loop.wake_on_detection,
         stiction=StictionSettings(
             max_rad=math.radians(cfg.loop.stiction_max_deg), lead_s=cfg.bus.pursuit_lead_s
         ),

@@ -10,7 +10,8 @@ a change in the machine's load falls on all of them alike).
 Latency is measured to the command on the bus (the head's write returned): from the
 frame's exposure (``latency_*``) and from its arrival in the daemon
 (``latency_arrival_*``: the part the daemon owns). ``detections_per_s`` is the rate of
-frames run through the detector.
+frames run through the detector; ``brought_forward_per_s`` the rate of ticks a detection
+brought forward (``loop.wake_on_detection``, :mod:`foveate.daemon.core.tick_wait`).
 """
 
 from __future__ import annotations
@@ -131,6 +132,7 @@ def hardware_config(
     fps: float = 60.0,
     sched_slice_us: float | None = None,
     detector_slice_us: float | None = None,
+    wake_on_detection: bool | None = None,
 ) -> Config:
     """The default config as on hardware, on ``foveate sim``'s link and frames, its
     sockets on ipc endpoints under ``tmp``."""
@@ -150,6 +152,9 @@ def hardware_config(
             rate_hz=rate_hz,
             gil_switch_interval_us=switch_interval_us or base.loop.gil_switch_interval_us,
             sched_slice_us=(base.loop.sched_slice_us if sched_slice_us is None else sched_slice_us),
+            wake_on_detection=(
+                base.loop.wake_on_detection if wake_on_detection is None else wake_on_detection
+            ),
         ),
         detector=dataclasses.replace(
             base.detector,
@@ -177,13 +182,15 @@ def run_config(
     fps: float = 60.0,
     sched_slice_us: float | None = None,
     detector_slice_us: float | None = None,
+    wake_on_detection: bool | None = None,
 ) -> dict[str, Any]:
     """One run of one configuration (a row of the table); ``detector_process``,
     ``switch_interval_us`` and ``detector_kind`` override the config's
     ``detector.process``, ``loop.gil_switch_interval_us`` and ``detector.kind`` (a
     ``"marker"`` detector gets a marker to see); ``fps`` is the camera's rate;
     ``sched_slice_us`` overrides both ``loop.sched_slice_us`` and the emulator's
-    ``sim.bus_slice_us``, ``detector_slice_us`` the config's ``detector.sched_slice_us``."""
+    ``sim.bus_slice_us``, ``detector_slice_us`` the config's ``detector.sched_slice_us``,
+    ``wake_on_detection`` the config's ``loop.wake_on_detection``."""
     from foveate.daemon.app.service import Daemon
 
     target = "marker" if detector_kind == "marker" else "disc"
@@ -209,6 +216,7 @@ def run_config(
             fps=fps,
             sched_slice_us=sched_slice_us,
             detector_slice_us=detector_slice_us,
+            wake_on_detection=wake_on_detection,
         )
         daemon = Daemon(cfg)
         daemon.start()
@@ -263,6 +271,8 @@ def run_config(
         lateness = list(stats.lateness_s)
         compute = list(stats.compute_s)
         slice_us = stats.sched_slice_us
+        brought_forward = stats.brought_forward
+        wake = cfg.loop.wake_on_detection
         daemon.shutdown()
     finally:
         stop_process(sim)
@@ -282,6 +292,8 @@ def run_config(
         "latency_arrival_p50_ms": round(_pct(arrival_s, 50) * 1e3, 2),
         "latency_arrival_p99_ms": round(_pct(arrival_s, 99) * 1e3, 2),
         "detections_per_s": round(detections / wall, 1),
+        "wake_on_detection": wake,
+        "brought_forward_per_s": round(brought_forward / wall, 1),
         "sched_slice_us": slice_us,  # the loop thread's, as the kernel holds it (0: default)
         "detect_p99_ms": round(_pct(detect_s, 99) * 1e3, 2),  # hand-over to a process included
         "detector_process": detector_process,

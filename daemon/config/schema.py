@@ -281,6 +281,12 @@ class LoopSection:
         min=50,
         max=100000,
     )
+    wake_on_detection: bool = key(
+        True,
+        "a detection that lands between two ticks brings the next tick forward, so that its "
+        "command goes out at once instead of at the next deadline (the rate stays the same; "
+        "real clock only)",
+    )
     stale_frame_periods: float = key(
         3.0, "a detection older than this many frame periods never drives motion", min=1, max=30
     )

@@ -37,6 +37,7 @@ from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
 from foveate.daemon.core.stiction import StictionCompensation, StictionSettings
+from foveate.daemon.core.tick_wait import TickWait
 from foveate.drivers.interfaces import BusErrorKind, Clock, CommandReport, Head, HeadState
 from foveate.drivers.scheduling import (
     SliceOutcome,
@@ -146,6 +147,7 @@ class LoopSettings:
     sched_fifo_priority: int = 0
     sched_slice_us: float = 0.0  # 0: the kernel's default
     rearm_after_late_s: float = 0.04  # below half the servos' bus watchdog time
+    wake_on_detection: bool = False  # a fresh detection brings the next tick forward
 
 
 @dataclass
@@ -163,6 +165,7 @@ class LoopStats:
     compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=2000))
     t_start_s: float = 0.0
     sched_slice_us: float = 0.0  # the loop thread's slice as the kernel holds it (0: default)
+    brought_forward: int = 0  # ticks a detection brought forward (loop.wake_on_detection)
 
     def percentile_us(self, which: str, p: float) -> float:
         data = self.lateness_s if which == "lateness" else self.compute_s
@@ -568,17 +571,22 @@ class TrackingLoop:
         gc.freeze()
         gc.disable()
         k = 0
+        waiter = TickWait(
+            self.clock, self.perception, period_s=period, early=self.s.wake_on_detection
+        )
         try:
             self._rearm()  # after the slow start-up, right before the first tick
             t0 = self.clock.now_s()
             self.stats.t_start_s = t0
             while not should_stop():
                 deadline = t0 + k * period
-                self.clock.sleep_until(deadline)
+                due = waiter.wait(deadline)
                 now = self.clock.now_s()
                 if end is not None and now >= end:
                     break
-                late = now - deadline
+                late = now - due
+                if due < deadline:
+                    self.stats.brought_forward += 1
                 self._lateness_s = max(0.0, late)
                 self.stats.lateness_s.append(self._lateness_s)
                 if late > period:

@@ -12,6 +12,11 @@ moves frames, and the detection runs in a process of its own, so that it never h
 interpreter lock the loop thread needs at its deadlines. :meth:`Perception.start` and
 :meth:`Perception.close` start and stop that process with the camera.
 
+On the real clock the loop may also wait for a result instead of only for its deadline:
+:meth:`Perception.wake_fd` is a file descriptor that becomes readable when a result not
+yet taken is posted (:meth:`take` clears it), and :attr:`Perception.posted_s` is when it
+was posted (see :mod:`foveate.daemon.core.tick_wait`).
+
 Each result carries the frame's arrival time in the daemon (``t_arrival_s``,
 ``time.monotonic()``): the frame source's own stamp where it has one (``arrival_s(seq)``,
 as :class:`~foveate.drivers.zmq_frames.ZmqFrameSource` has), else the time the source
@@ -20,8 +25,10 @@ handed the frame over.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -71,6 +78,29 @@ class Perception:
         #: stream and the recorder only hand the frame to their own threads).
         self.frame_hooks: list[Callable[[Frame, Observation | None], None]] = []
         self._arrival: Callable[[int], float | None] | None = getattr(source, "arrival_s", None)
+        #: When the newest result was posted (``time.monotonic()``; threaded only).
+        self.posted_s = -math.inf
+        self._wake: tuple[int, int] | None = None  # (read, write) ends of a pipe
+        self._signalled = False  # a byte is in the pipe for a result not taken yet
+
+    def wake_fd(self) -> int:
+        """A descriptor that is readable while a posted result waits to be taken (made on
+        the first call; for ``select``, never to be read by the caller)."""
+        with self._lock:
+            if self._wake is None:
+                r, w = os.pipe()
+                for fd in (r, w):
+                    os.set_blocking(fd, False)
+                self._wake = (r, w)
+                if self._newest is not None:
+                    self._signal()
+            return self._wake[0]
+
+    def _signal(self) -> None:
+        """Make the wake descriptor readable (the lock held)."""
+        if self._wake is not None and not self._signalled:
+            self._signalled = True
+            os.write(self._wake[1], b"\0")
 
     def capture_time(self, seq: int) -> float | None:
         """The capture time of recent frame ``seq`` (None if it is not remembered)."""
@@ -121,6 +151,11 @@ class Perception:
                 self._thread = None
         finally:
             self.source.close()
+            with self._lock:
+                wake, self._wake = self._wake, None
+                self._signalled = False
+            for fd in wake or ():
+                os.close(fd)
 
     def _close_detector(self) -> None:
         if isinstance(self.detector, ProcessDetector):
@@ -153,26 +188,27 @@ class Perception:
             log.warning("detector failed on frame %d: %s", frame.seq, exc)
             obs = None
         detect_s = time.perf_counter() - t0
+        res = FrameResult(frame.t_capture_s, frame.seq, obs, detect_s, t_arrival_s)
         with self._lock:
             self._recent.append((frame.seq, frame.t_capture_s))
+            if self.threaded:  # posted before the hooks run: the loop may be waiting for it
+                self._newest = res
+                self.posted_s = time.monotonic()
+                self._signal()
         for hook in self.frame_hooks:
             try:
                 hook(frame, obs)
             except Exception as exc:  # noqa: BLE001 - a hook must not stop tracking
                 log.warning("frame hook failed on frame %d: %s", frame.seq, exc)
-        return FrameResult(frame.t_capture_s, frame.seq, obs, detect_s, t_arrival_s)
+        return res
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                res = self._process(0.1)
+                self._process(0.1)  # posts its result
             except Exception as exc:  # noqa: BLE001 - keep the camera thread alive
                 log.warning("camera: %s", exc)
                 self._stop.wait(0.1)
-                continue
-            if res is not None:
-                with self._lock:
-                    self._newest = res
 
     def take(self) -> FrameResult | None:
         """The newest frame result not taken before, or None."""
@@ -180,4 +216,9 @@ class Perception:
             return self._process(0.0)
         with self._lock:
             res, self._newest = self._newest, None
+            if self._signalled:
+                self._signalled = False
+                assert self._wake is not None
+                with contextlib.suppress(BlockingIOError):
+                    os.read(self._wake[0], 64)
         return res

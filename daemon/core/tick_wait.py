@@ -1,0 +1,57 @@
+"""Waiting for the next tick: its deadline, or a fresh detection if that comes first.
+
+The loop ticks on a fixed schedule (``t0 + k · period``). A detection that lands between
+two deadlines would wait up to a whole period for the next one (2.5 ms on average at
+200 Hz) before its command goes out. With :class:`TickWait` built ``early=True`` (on the
+real clock with threaded perception: ``loop.wake_on_detection``), the loop's sleep also
+ends when :class:`~foveate.daemon.core.perception.Perception` posts a result: the tick the
+loop was waiting for runs at once, and the schedule goes on from the deadline after it.
+The tick is *brought forward*, never added, and never by more than one period (the wait for
+deadline ``t_k`` ends early only after ``t_(k-1)``): however fast detections come, there
+is at most one tick per period, so the loop's rate, its bus traffic and its CPU stay what
+they are, and two ticks are never more than two periods apart.
+
+:meth:`TickWait.wait` returns the time the tick was due: the deadline, or for a tick
+brought forward the time the result was posted (or the wait began, when it was posted
+during the previous tick), so that the loop's lateness is measured against what woke it.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+
+from foveate.daemon.core.perception import Perception
+from foveate.drivers.interfaces import Clock
+
+
+class TickWait:
+    """Sleeps until a deadline, or (``early``) until a detection is posted."""
+
+    def __init__(
+        self, clock: Clock, perception: Perception, *, period_s: float, early: bool
+    ) -> None:
+        self.clock = clock
+        self.period_s = period_s
+        self.perception = perception
+        self.early = early and perception.threaded and not clock.simulated
+        self._fd = perception.wake_fd() if self.early else -1
+
+    def wait(self, deadline_s: float) -> float:
+        """Return at ``deadline_s``, or earlier when a result is posted (``early``); the
+        time the tick was due (see the module docstring)."""
+        if not self.early:
+            self.clock.sleep_until(deadline_s)
+            return deadline_s
+        earliest_s = deadline_s - self.period_s
+        t_s = time.monotonic()
+        if t_s < earliest_s:  # a tick of this period already ran: none more before it ends
+            self.clock.sleep_until(earliest_s)
+            t_s = max(earliest_s, time.monotonic())
+        remaining_s = deadline_s - t_s
+        if remaining_s <= 0.0:
+            return deadline_s
+        ready, _, _ = select.select((self._fd,), (), (), remaining_s)
+        if not ready:
+            return deadline_s
+        return max(t_s, self.perception.posted_s)

@@ -1,0 +1,210 @@
+"""A fresh detection brings the loop's next tick forward (``loop.wake_on_detection``):
+the perception's wake descriptor, :class:`TickWait`, and the loop on the real clock.
+
+Real time is involved; every bound is generous (seconds against milliseconds).
+"""
+
+from __future__ import annotations
+
+import select
+import threading
+import time
+
+import numpy as np
+
+from foveate.control.estimators import ConstantVelocityKalman
+from foveate.control.kinematics import PanTiltKinematics
+from foveate.daemon.core.behaviour import Behaviour
+from foveate.daemon.core.controllers import ExactController
+from foveate.daemon.core.loop import TrackingLoop
+from foveate.daemon.core.perception import Perception
+from foveate.daemon.core.tick_wait import TickWait
+from foveate.drivers.interfaces import MonotonicClock
+
+from .conftest import (
+    FakeClock,
+    FakeDetector,
+    FakeFrameSource,
+    FakeHead,
+    behaviour_config,
+    frame_of,
+    loop_settings,
+)
+
+X = np.array([0.02, -0.01])
+
+
+def _readable(fd: int, timeout_s: float = 0.0) -> bool:
+    return bool(select.select((fd,), (), (), timeout_s)[0])
+
+
+def _threaded() -> tuple[Perception, FakeFrameSource]:
+    source = FakeFrameSource()
+    p = Perception(source, FakeDetector(), threaded=True)
+    p.start()
+    return p, source
+
+
+def test_a_posted_result_makes_the_wake_fd_readable_until_it_is_taken() -> None:
+    p, source = _threaded()
+    try:
+        fd = p.wake_fd()
+        assert p.wake_fd() == fd  # made once
+        assert not _readable(fd)
+        t_push = time.monotonic()
+        source.push(frame_of(X, 1.0, 1))
+        assert _readable(fd, 5.0)
+        assert t_push <= p.posted_s <= time.monotonic()
+        assert _readable(fd)  # still: nothing took it
+        source.push(frame_of(X, 1.1, 2))  # a second result before the loop looks
+        assert source.wait_consumed(2)
+        res = p.take()
+        assert res is not None and res.seq == 2
+        assert not _readable(fd)  # one take clears it, however many were posted
+        assert p.take() is None
+    finally:
+        p.close()
+
+
+def test_a_wake_fd_made_after_a_result_was_posted_is_readable() -> None:
+    p, source = _threaded()
+    try:
+        source.push(frame_of(X, 1.0, 1))
+        assert source.wait_consumed(1)
+        assert _readable(p.wake_fd())
+        assert p.take() is not None
+        assert not _readable(p.wake_fd())
+    finally:
+        p.close()
+
+
+def test_tick_wait_sleeps_to_the_deadline_when_no_detection_comes() -> None:
+    p, _ = _threaded()
+    try:
+        wait = TickWait(MonotonicClock(), p, period_s=100.0, early=True)
+        assert wait.early
+        deadline = time.monotonic() + 0.05
+        assert wait.wait(deadline) == deadline
+        assert time.monotonic() >= deadline
+        past = time.monotonic() - 1.0
+        assert wait.wait(past) == past  # a deadline already gone: no sleep
+    finally:
+        p.close()
+
+
+def test_tick_wait_ends_when_a_detection_is_posted() -> None:
+    p, source = _threaded()
+    try:
+        wait = TickWait(MonotonicClock(), p, period_s=100.0, early=True)
+        timer = threading.Timer(0.05, lambda: source.push(frame_of(X, 1.0, 1)))
+        t0 = time.monotonic()
+        deadline = t0 + 10.0
+        timer.start()
+        due = wait.wait(deadline)
+        woke = time.monotonic()
+        assert woke - t0 < 5.0  # not the deadline's 10 s
+        assert t0 < due == p.posted_s <= woke  # due when the result was posted
+        res = p.take()
+        assert res is not None and res.seq == 1
+        # Posted while nobody waited (during a tick): the next wait returns at once,
+        # due when that wait began.
+        source.push(frame_of(X, 1.1, 2))
+        assert source.wait_consumed(2)
+        t1 = time.monotonic()
+        due = wait.wait(time.monotonic() + 10.0)
+        assert time.monotonic() - t1 < 5.0 and due >= t1
+    finally:
+        timer.cancel()
+        p.close()
+
+
+def test_tick_wait_brings_a_tick_forward_by_at_most_one_period() -> None:
+    p, source = _threaded()
+    try:
+        wait = TickWait(MonotonicClock(), p, period_s=0.2, early=True)
+        source.push(frame_of(X, 1.0, 1))
+        assert source.wait_consumed(1)
+        t0 = time.monotonic()
+        deadline = t0 + 0.3  # the period before it ends at t0 + 0.1
+        due = wait.wait(deadline)
+        woke = time.monotonic()
+        assert t0 + 0.1 <= due <= woke < deadline  # not at once: at the period's start
+    finally:
+        p.close()
+
+
+def test_tick_wait_keeps_to_the_deadline_off_the_real_clock_or_when_off() -> None:
+    clock = FakeClock(100.0)
+    synchronous = Perception(FakeFrameSource(), FakeDetector(), threaded=False)
+    threaded, source = _threaded()
+    try:
+        for wait in (
+            TickWait(clock, threaded, period_s=1.0, early=True),  # simulated time: nothing may wait
+            TickWait(clock, synchronous, period_s=1.0, early=True),
+            TickWait(MonotonicClock(), threaded, period_s=1.0, early=False),
+        ):
+            assert not wait.early
+        sim = TickWait(clock, threaded, period_s=1.0, early=True)
+        source.push(frame_of(X, 1.0, 1))
+        assert source.wait_consumed(1)
+        assert sim.wait(101.0) == 101.0 and clock.sleeps == [101.0]
+    finally:
+        threaded.close()
+
+
+def _real_clock_loop(wake: bool, rate_hz: float) -> tuple[TrackingLoop, FakeFrameSource]:
+    clock = MonotonicClock()
+    head = FakeHead(clock)  # type: ignore[arg-type] - integrates on any clock
+    source = FakeFrameSource()
+    perception = Perception(source, FakeDetector(), threaded=True)
+    perception.start()
+    kin = PanTiltKinematics()
+    loop = TrackingLoop(
+        head=head,
+        perception=perception,
+        kinematics=kin,
+        controller=ExactController(kin, position_gain=20.0),
+        behaviour=Behaviour(behaviour_config()),
+        estimator=ConstantVelocityKalman(accel_psd=20.0, meas_sigma_rad=1.25e-3),
+        clock=clock,
+        settings=loop_settings(rate_hz=rate_hz, wake_on_detection=wake, stale_s=0.5),
+    )
+    return loop, source
+
+
+def _run_with_frames(loop: TrackingLoop, source: FakeFrameSource, duration_s: float) -> None:
+    stop = threading.Event()
+
+    def camera() -> None:
+        seq = 0
+        while not stop.wait(0.013):  # a camera not in step with the loop
+            seq += 1
+            source.push(frame_of(X, time.monotonic(), seq))
+
+    cam = threading.Thread(target=camera, daemon=True)
+    cam.start()
+    try:
+        loop.run(lambda: False, duration_s=duration_s)
+    finally:
+        stop.set()
+        cam.join(2.0)
+        loop.perception.close()
+
+
+def test_the_loop_brings_ticks_forward_and_keeps_its_rate() -> None:
+    rate_hz, duration_s = 50.0, 1.0
+    loop, source = _real_clock_loop(True, rate_hz)
+    _run_with_frames(loop, source, duration_s)
+    stats = loop.stats
+    assert stats.frames_used > 10
+    assert stats.brought_forward > 5  # detections land between deadlines
+    # Brought forward, never added: no more ticks than the schedule has deadlines.
+    assert stats.ticks <= rate_hz * duration_s + 1
+    assert stats.ticks >= 0.5 * rate_hz * duration_s
+
+
+def test_the_loop_keeps_to_its_deadlines_when_waking_is_off() -> None:
+    loop, source = _real_clock_loop(False, 50.0)
+    _run_with_frames(loop, source, 0.5)
+    assert loop.stats.frames_used > 5
+    assert loop.stats.brought_forward == 0
