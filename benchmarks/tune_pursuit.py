@@ -309,15 +309,21 @@ def one(job: tuple[str, bool, str, dict[str, dict[str, Any]], int, str]) -> floa
         # range: it allows for a USB adapter, here for a starved emulator thread); a run that lost a
         # reply anyway is run again (the simulated runs are deterministic otherwise)
         cfg = dataclasses.replace(cfg, bus=dataclasses.replace(cfg.bus, latency_ms=500.0))
+        res = None
+        failure: Exception | None = None
         for _ in range(4):
             try:
                 res = run_once(cfg, scen.duration_s)
-            except Exception:  # noqa: BLE001 - a lost reply at set-up: again
+            except Exception as exc:  # noqa: BLE001 - a lost reply at set-up: again
+                failure = exc
                 continue
             if not res.bus_errors:
                 break
         else:
             print(f"warning: {name} × {controller}: bus errors in every attempt", file=sys.stderr)
+        if res is None:
+            print(f"warning: {name} × {controller}: no attempt ran: {failure}", file=sys.stderr)
+            return math.inf
         if res.lost_events and not on_board:
             return math.inf
         errs += res.errors_px
