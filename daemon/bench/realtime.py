@@ -51,6 +51,7 @@ TABLE_COLUMNS = (
     "latency_p99_ms",
     "latency_arrival_p99_ms",
     "detections_per_s",
+    "brought_forward_per_s",
     "cpu_pct",
     "bus_cycle_us",
     "wire_limit_us",
