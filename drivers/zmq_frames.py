@@ -148,16 +148,16 @@ def _parse_header(raw: bytes) -> dict[str, Any]:
     return header
 
 
-def _check_payload(header: dict[str, Any], payload: bytes) -> None:
+def _check_payload(header: dict[str, Any], payload: bytes | memoryview) -> None:
     if header["encoding"] == "raw":
         expected = math.prod(header["shape"]) * np.dtype(header["dtype"]).itemsize
         if len(payload) != expected:
             raise _MalformedError(f"payload has {len(payload)} bytes, shape needs {expected}")
-    elif not payload.startswith(b"\xff\xd8"):
+    elif bytes(payload[:2]) != b"\xff\xd8":
         raise _MalformedError("jpeg payload does not start with a JPEG marker")
 
 
-def _decode_image(header: dict[str, Any], payload: bytes) -> np.ndarray:
+def _decode_image(header: dict[str, Any], payload: bytes | memoryview) -> np.ndarray:
     shape = tuple(header["shape"])
     if header["encoding"] == "raw":
         return np.frombuffer(payload, dtype=np.dtype(header["dtype"])).reshape(shape).copy()
@@ -173,7 +173,7 @@ def _decode_image(header: dict[str, Any], payload: bytes) -> np.ndarray:
     return np.asarray(image)
 
 
-def decode_frame(header_json: bytes, payload: bytes) -> Frame:
+def decode_frame(header_json: bytes, payload: bytes | memoryview) -> Frame:
     """The frame in ``(header_json, payload)``; ``ValueError`` when it is malformed."""
     header = _parse_header(header_json)
     _check_payload(header, payload)
@@ -495,11 +495,13 @@ class ZmqFrameSource(SizeCheckedSource):
                     self._on_monitor(monitor)
                 if sock not in ready:
                     continue
-                newest: tuple[dict[str, Any], bytes] | None = None
+                newest: tuple[dict[str, Any], memoryview] | None = None
                 t_arrival_s = 0.0
                 for _ in range(_MAX_DRAIN):
                     try:
-                        parts = sock.recv_multipart(flags=zmq.NOBLOCK)
+                        # Not copied into bytes: a frame's payload is read where
+                        # ZeroMQ received it (one copy fewer, ~0.3 ms a VGA frame).
+                        parts = sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
                     except zmq.Again:
                         break
                     t_received_s = time.monotonic()
@@ -560,11 +562,12 @@ class ZmqFrameSource(SizeCheckedSource):
         log = logger.warning if count == 1 or count % 100 == 0 else logger.debug
         log("frame source %s: dropped malformed message #%d: %s", self._endpoint, count, why)
 
-    def _check(self, parts: list[bytes]) -> tuple[dict[str, Any], bytes] | None:
+    def _check(self, parts: list[zmq.Frame]) -> tuple[dict[str, Any], memoryview] | None:
         if len(parts) != 3:
             self._reject(f"{len(parts)} message parts, expected 3")
             return None
-        topic, raw_header, payload = parts
+        topic, raw_header = parts[0].bytes, parts[1].bytes
+        payload = parts[2].buffer
         if topic != self._topic:
             logger.debug("frame source %s: ignored topic %r", self._endpoint, topic[:32])
             return None
@@ -579,7 +582,7 @@ class ZmqFrameSource(SizeCheckedSource):
             return None
         return header, payload
 
-    def _deliver(self, header: dict[str, Any], payload: bytes, t_arrival_s: float) -> None:
+    def _deliver(self, header: dict[str, Any], payload: memoryview, t_arrival_s: float) -> None:
         try:
             image = _decode_image(header, payload)
         except _MalformedError as exc:

@@ -98,6 +98,8 @@ def _lockstep(pub: ZmqFramePublisher, src: ZmqFrameSource, seqs: range, **kw: ob
         assert got.t_capture_s == sent.t_capture_s
         assert got.image.dtype == sent.image.dtype
         np.testing.assert_array_equal(got.image, sent.image)
+        # The image is the frame's own (writable, not a view of ZeroMQ's received message).
+        assert got.image.flags.writeable and got.image.flags.owndata
 
 
 def test_source_is_a_frame_source() -> None:
