@@ -18,11 +18,14 @@ during the previous tick), so that the loop's lateness is measured against what 
 
 from __future__ import annotations
 
+import logging
 import select
 import time
 
 from foveate.daemon.core.perception import Perception
 from foveate.drivers.interfaces import Clock
+
+log = logging.getLogger(__name__)
 
 
 class TickWait:
@@ -51,7 +54,13 @@ class TickWait:
         remaining_s = deadline_s - t_s
         if remaining_s <= 0.0:
             return deadline_s
-        ready, _, _ = select.select((self._fd,), (), (), remaining_s)
+        try:
+            ready, _, _ = select.select((self._fd,), (), (), remaining_s)
+        except (OSError, ValueError) as exc:  # the perception closed under the loop
+            log.warning("waking on detections stopped (%s): ticking on deadlines only", exc)
+            self.early = False
+            self.clock.sleep_until(deadline_s)
+            return deadline_s
         if not ready:
             return deadline_s
         return max(t_s, self.perception.posted_s)

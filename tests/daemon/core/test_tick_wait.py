@@ -133,6 +133,15 @@ def test_tick_wait_brings_a_tick_forward_by_at_most_one_period() -> None:
         p.close()
 
 
+def test_tick_wait_falls_back_to_the_deadline_when_the_perception_closes() -> None:
+    p, _ = _threaded()
+    wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
+    p.close()  # its wake descriptor is gone
+    deadline = time.monotonic() + 0.05
+    assert wait.wait(deadline) == deadline
+    assert time.monotonic() >= deadline and not wait.early
+
+
 def test_tick_wait_keeps_to_the_deadline_off_the_real_clock_or_when_off() -> None:
     clock = FakeClock(100.0)
     synchronous = Perception(FakeFrameSource(), FakeDetector(), threaded=False)
