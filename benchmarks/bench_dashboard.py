@@ -28,6 +28,9 @@ runnable but not running, from ``schedstat``: CPU contention) with
 ``loop_runqueue_wait_us_per_slice_*`` (that wait per time slice), and
 ``loop_involuntary_switches_per_s_*`` (the loop thread preempted).
 
+``--preview-fps`` and ``--preview-max-width-px`` set the daemon's ``preview.fps`` and
+``preview.max_width_px``, to measure what a slower or smaller preview saves the browser.
+
 Last line: one JSON object with the keys ``lateness_p99_us_alone``,
 ``lateness_p99_us_with_dashboard``, ``lateness_ratio_median``, ``pairs``, ``preview_fps``,
 ``daemon_cpu_pct_alone``, ``daemon_cpu_pct_with_dashboard``, ``change_to_pixels_ms_median``,
@@ -321,6 +324,21 @@ def main() -> int:
         "threads to nice -8, above the loop (a user's browser cannot)",
     )
     ap.add_argument(
+        "--preview-fps",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="preview.fps of the daemon (default: the config's)",
+    )
+    ap.add_argument(
+        "--preview-max-width-px",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="preview.max_width_px of the daemon (default: the config's): what a smaller "
+        "preview saves the browser",
+    )
+    ap.add_argument(
         "--slice-us",
         type=float,
         default=None,
@@ -333,7 +351,12 @@ def main() -> int:
         print(f"bench_dashboard: no browser ({why}); apt-get install chromium chromium-driver")
         return 1
     tmp = Path(tempfile.mkdtemp(prefix="foveate-bench-dash-"))
-    extra = f"[loop]\nsched_fifo_priority = {args.sched_fifo}\n"
+    extra = ""  # after the [preview] endpoint of the test daemon's config
+    if args.preview_fps is not None:
+        extra += f"fps = {args.preview_fps}\n"
+    if args.preview_max_width_px is not None:
+        extra += f"max_width_px = {args.preview_max_width_px}\n"
+    extra += f"[loop]\nsched_fifo_priority = {args.sched_fifo}\n"
     if args.slice_us is not None:
         extra += f"sched_slice_us = {args.slice_us}\n"
     d = Daemon(tmp, extra)
@@ -393,6 +416,8 @@ def main() -> int:
         "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
         "sched_fifo_priority": args.sched_fifo,
         "sched_slice_us": args.slice_us,
+        "preview_max_width_px": args.preview_max_width_px,
+        "preview_fps_config": args.preview_fps,
         "ratios": [round(r, 3) for r in ratios],
         "browser_sys_nice": args.browser_sys_nice,
         "browser_min_nice": min((w[2]["browser_min_nice"] for w in withd), default=None),

@@ -8,7 +8,11 @@ JSON, the JPEG). Status samples are sent to a page at most every :data:`STATUS_B
 those that came in between as one ``{"type": "batch", "msgs": [...]}`` (every sample
 reaches the page, in order); any other message goes at once (with the samples before it).
 A slow page never holds anything up: each page has a small queue for text and a one-frame
-slot for the preview; what does not fit is dropped.
+slot for the preview; what does not fit is dropped. Preview frames are flow-controlled:
+after a frame the next goes to that page only when it answers ``{"ack": seq}`` (it drew
+the frame) or :data:`FRAME_ACK_TIMEOUT_S` passed; meanwhile the newest frame waits in the
+slot, older ones are dropped — a page that cannot keep up (or a hidden tab, which draws
+nothing) is sent fewer frames instead of frames it would throw away.
 
 The page sends ``{"cmd": …, <args>, "id"?: …}``; the server forwards it to the daemon's
 command channel (a DEALER; the daemon validates it like any other client's) and answers
@@ -50,8 +54,14 @@ COOKIE = "foveate_dashboard_token"
 NO_DAEMON_AFTER_S = 2.5
 #: Text messages queued per page before newer ones are dropped.
 PAGE_QUEUE = 256
-#: Status samples go to a page at most this often (those in between batched).
-STATUS_BATCH_S = 0.04
+#: Status samples go to a page at most this often (those in between batched): the page
+#: draws its numbers at 10 Hz and its plots at 5 Hz, so a shorter interval would only cost
+#: more messages (a change of state, an event, a reply is not held back by it).
+STATUS_BATCH_S = 0.1
+#: After a preview frame, the next goes to the page when it acknowledges the last one, or
+#: after this long without an acknowledgement (a page that does not answer still gets a
+#: frame this often).
+FRAME_ACK_TIMEOUT_S = 1.0
 #: A command not answered by the daemon within this time gets an error reply.
 COMMAND_TIMEOUT_S = 5.0
 #: A reply that comes after the timeout still reaches the page (marked late) this long.
@@ -119,8 +129,12 @@ class _Page:
         self.last_text_s = -float("inf")
         self.timer: asyncio.TimerHandle | None = None
         self.frame: bytes | None = None
+        #: When the last frame was sent and not yet acknowledged (None: the page may get one).
+        self.unacked_since_s: float | None = None
+        self.frame_timer: asyncio.TimerHandle | None = None
         self.wake = asyncio.Event()
         self.dropped = 0
+        self.sent_frames = 0
         self.sent_text = 0  # WebSocket text messages sent (a batch counts once)
 
     def send_text(self, data: str, *, batch: bool = False) -> None:
@@ -143,10 +157,46 @@ class _Page:
         return texts[0] if len(texts) == 1 else '{"type":"batch","msgs":[' + ",".join(texts) + "]}"
 
     def send_frame(self, data: bytes) -> None:
+        """Keep the newest frame for the page (one not yet sent is dropped)."""
         if self.frame is not None:
             self.dropped += 1
         self.frame = data
         self.wake.set()
+
+    def ack(self) -> None:
+        """The page drew the last frame it got: it may have the next."""
+        self.unacked_since_s = None
+        if self.frame_timer is not None:
+            self.frame_timer.cancel()
+            self.frame_timer = None
+        self.wake.set()
+
+    def frame_due(self) -> None:
+        self.frame_timer = None
+        self.wake.set()
+
+    def take_frame(self, now_s: float, loop: asyncio.AbstractEventLoop) -> bytes | None:
+        """The frame to send now, if any and the page may have it; else, with a frame
+        waiting for an acknowledgement, a wake-up when that waiting times out."""
+        if self.frame is None:
+            return None
+        since = self.unacked_since_s
+        if since is not None and now_s - since < FRAME_ACK_TIMEOUT_S:
+            if self.frame_timer is None:
+                self.frame_timer = loop.call_later(
+                    since + FRAME_ACK_TIMEOUT_S - now_s, self.frame_due
+                )
+            return None
+        frame, self.frame = self.frame, None
+        self.unacked_since_s = now_s
+        self.sent_frames += 1
+        return frame
+
+    def cancel_timers(self) -> None:
+        for timer in (self.timer, self.frame_timer):
+            if timer is not None:
+                timer.cancel()
+        self.timer = self.frame_timer = None
 
 
 class Dashboard:
@@ -244,6 +294,9 @@ class Dashboard:
         try:
             async for msg in ws:
                 if msg.type is WSMsgType.TEXT:
+                    if msg.data.startswith('{"ack":'):
+                        page.ack()  # the page drew a frame (not a command: no reply)
+                        continue
                     asyncio.create_task(self._from_page(page, msg.data))
                 elif msg.type is WSMsgType.BINARY:
                     page.send_text(_reply(None, False, error="binary messages are not accepted"))
@@ -251,8 +304,7 @@ class Dashboard:
                     log.info("page connection error: %s", ws.exception())
         finally:
             self.pages.discard(page)
-            if page.timer is not None:
-                page.timer.cancel()
+            page.cancel_timers()
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await sender
@@ -266,7 +318,7 @@ class Dashboard:
             while not ws.closed:
                 await page.wake.wait()
                 page.wake.clear()
-                frame, page.frame = page.frame, None
+                frame = page.take_frame(clock(), loop)
                 if frame is not None:
                     await ws.send_bytes(frame)
                 if not page.text:

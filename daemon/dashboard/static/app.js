@@ -8,13 +8,16 @@
 // most TEXT_HZ times a second and the plots redrawn at most PLOT_HZ, in the render of the
 // next preview frame (without frames, a timer asks for that render when they are due: no
 // render is requested for a sample alone); a preview frame is
-// decoded off the main thread (createImageBitmap) only when the previous decode is done
-// (the newest waiting frame wins) and drawn at the next animation frame. A hidden tab
-// decodes and draws nothing (the plots still receive every sample) and catches up when
-// shown. All DOM writes skip values that did not change.
+// decoded off the main thread (ImageDecoder on the message's bytes: no Blob, which costs
+// a round trip through the browser process) only when the previous decode is done (the
+// newest waiting frame wins) and drawn at the next animation frame (opaque canvas); once
+// drawn, the page acknowledges it ({"ack": seq}) and only then does the server send the
+// next (flow control: frames the page could not draw are not sent at all). A hidden tab
+// decodes and draws nothing, so it acknowledges nothing (the plots still receive every
+// sample) and catches up when shown. All DOM writes skip values that did not change.
 (() => {
   const $ = (id) => document.getElementById(id);
-  const view = $("view"), g = view.getContext("2d");
+  const view = $("view"), g = view.getContext("2d", { alpha: false });
   const DEG = 180 / Math.PI;
   const TEXT_HZ = 10, PLOT_HZ = 5, STALE_MS = 1000;
   const state = window.foveate = {
@@ -31,7 +34,10 @@
   let ws = null, nextId = 1, lastFrameAtMs = 0, bitmap = null, lastStatus = null;
   let pendingFrame = null, decoding = false, viewDirty = false, statusDirty = false;
   let textDirty = false, lastTextMs = -Infinity, lastPlotMs = -Infinity, lastStale = null;
-  let rafId = null, timerId = null, timerDue = Infinity, lastKey = null;
+  let rafId = null, timerId = null, timerDue = Infinity, lastKey = null, ackSeq = null;
+  // WebCodecs decodes the message's bytes; createImageBitmap needs a Blob (a round trip
+  // through the browser process per frame), used only where there is no ImageDecoder.
+  const USE_DECODER = typeof ImageDecoder === "function";
   // The times of the last status samples (topic status) received, for tests: none is lost.
   const sampleTimes = new Float64Array(1024);
   let sampleCount = 0;
@@ -176,11 +182,10 @@
       const dv = new DataView(buf);
       const n = dv.getUint32(0);
       const meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
-      if (state.meta && meta.seq <= state.meta.seq) return;
-      const blob = new Blob([new Uint8Array(buf, 4 + n)], { type: "image/jpeg" });
+      if (state.meta && meta.seq <= state.meta.seq) { ack(meta.seq); return; }
       let bmp;
-      try { bmp = await createImageBitmap(blob); } catch (err) { return; }
-      if (state.meta && meta.seq <= state.meta.seq) { bmp.close(); return; }
+      try { bmp = await decodeJpeg(new Uint8Array(buf, 4 + n)); } catch (err) { ack(meta.seq); return; }
+      if (state.meta && meta.seq <= state.meta.seq) { bmp.close(); ack(meta.seq); return; }
       if (bitmap) bitmap.close();
       bitmap = bmp;
       state.meta = meta;
@@ -188,11 +193,25 @@
       state.frames += 1;
       lastFrameAtMs = performance.now();
       viewDirty = true;
+      ackSeq = meta.seq; // acknowledged once drawn
       schedule();
     } finally {
       decoding = false;
       if (pendingFrame && !document.hidden) decodeNext();
     }
+  }
+
+  async function decodeJpeg(bytes) {
+    if (USE_DECODER) {
+      const dec = new ImageDecoder({ data: bytes, type: "image/jpeg" });
+      try { return (await dec.decode()).image; } finally { dec.close(); }
+    }
+    return createImageBitmap(new Blob([bytes], { type: "image/jpeg" }));
+  }
+
+  // The server sends this page its next preview frame when it has drawn the last one.
+  function ack(seq) {
+    if (ws && ws.readyState === WebSocket.OPEN) ws.send(`{"ack":${seq}}`);
   }
 
   // One animation frame draws what is due; work not yet due is scheduled by a timer, so
@@ -217,6 +236,7 @@
     state.renders += 1;
     if (statusDirty && lastStatus) { statusDirty = false; showStatus(lastStatus); }
     if (viewDirty) { viewDirty = false; drawView(); }
+    if (ackSeq !== null) { ack(ackSeq); ackSeq = null; }
     let wait = Infinity;
     if (textDirty) {
       if (now - lastTextMs >= 1000 / TEXT_HZ) {
@@ -256,10 +276,11 @@
   function drawView() {
     const meta = state.meta;
     if (!bitmap || !meta) return;
+    // The canvas works in captured (full-resolution) pixels whatever the JPEG size (a
+    // smaller canvas, scaled by the page, moves the scaling to the compositor: no cheaper).
     if (view.width !== meta.full_width_px || view.height !== meta.full_height_px) {
       view.width = meta.full_width_px; view.height = meta.full_height_px;
     }
-    // The canvas works in captured (full-resolution) pixels whatever the JPEG size.
     g.drawImage(bitmap, 0, 0, view.width, view.height);
     const d = meta.detection;
     if (d) {

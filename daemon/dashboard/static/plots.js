@@ -5,6 +5,10 @@
 class TimePlot {
   constructor(canvas, names, colors, windowS = 30, capacity = 2000) {
     this.canvas = canvas;
+    // Opaque: the compositor copies it without blending (the figure is white anyway).
+    this.g = canvas.getContext("2d", { alpha: false });
+    this.g.fillStyle = "#fff";
+    this.g.fillRect(0, 0, canvas.width, canvas.height);
     this.names = names;
     this.colors = colors;
     this.windowS = windowS;
@@ -34,9 +38,10 @@ class TimePlot {
   draw() {
     if (!this.dirty) return;
     this.dirty = false;
-    const c = this.canvas, g = c.getContext("2d");
+    const c = this.canvas, g = this.g;
     const w = c.width, h = c.height;
-    g.clearRect(0, 0, w, h);
+    g.fillStyle = "#fff";
+    g.fillRect(0, 0, w, h);
     if (this.count === 0) return;
     const cap = this.capacity, s = this.start, n = this.count;
     const tEnd = this.t[(s + n - 1) % cap], t0 = tEnd - this.windowS;

@@ -39,6 +39,17 @@ def test_page_loads_streams_frames_and_plots(rig, dashboard, browser) -> None:
     assert severe == [], severe
 
 
+def test_frames_keep_coming_at_the_preview_rate(rig, dashboard, browser) -> None:
+    # The server sends the next frame when the page acknowledges the last drawn one: a
+    # page that did not would get one a second (FRAME_ACK_TIMEOUT_S), not 15.
+    browser.get(dashboard)
+    wait_js(browser, "window.foveate.frameSeq")
+    n0, t0 = browser.execute_script("return window.foveate.frames"), time.monotonic()
+    time.sleep(3.0)
+    n1, t1 = browser.execute_script("return window.foveate.frames"), time.monotonic()
+    assert (n1 - n0) / (t1 - t0) > 5.0  # preview.fps 15
+
+
 def test_each_button_reaches_the_daemon(rig, dashboard, browser) -> None:
     browser.get(dashboard)
     wait_js(browser, "window.foveate.connected && window.foveate.lastState")
