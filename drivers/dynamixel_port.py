@@ -44,20 +44,39 @@ import os
 import re
 import select
 import socket
+import sys
 import termios
 import time
+from array import array
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import serial
 from dynamixel_sdk import PacketHandler as _SdkPacketHandler
 from dynamixel_sdk import PortHandler as _SdkPortHandler
 from dynamixel_sdk.protocol2_packet_handler import (
+    PKT_HEADER0,
+    PKT_HEADER1,
+    PKT_HEADER2,
+    PKT_ID,
     PKT_INSTRUCTION,
     PKT_LENGTH_H,
     PKT_LENGTH_L,
+    PKT_RESERVED,
+    RXPACKET_MAX_LEN,
     TXPACKET_MAX_LEN,
     Protocol2PacketHandler,
+)
+from dynamixel_sdk.robotis_def import (
+    BROADCAST_ID,
+    COMM_PORT_BUSY,
+    COMM_RX_CORRUPT,
+    COMM_RX_TIMEOUT,
+    COMM_SUCCESS,
+    COMM_TX_ERROR,
+    COMM_TX_FAIL,
+    MAX_ID,
 )
 
 from foveate.control.errors import FoveateError
@@ -254,45 +273,74 @@ class PortHandler(_SdkPortHandler):
 
 
 #: The SDK's CRC-16 table (polynomial 0x8005), read out of its own ``updateCRC`` (with a
-#: zero accumulator, one byte ``b`` gives ``table[b]``), split into its high and low bytes:
-#: the CRC is then updated a byte at a time on two small integers.
+#: zero accumulator, one byte ``b`` gives ``table[b]``).
 _CRC_TABLE: tuple[int, ...] = tuple(
     Protocol2PacketHandler().updateCRC(0, [b], 1) for b in range(256)
 )
-_CRC_HI = bytes(c >> 8 for c in _CRC_TABLE)
-_CRC_LO = bytes(c & 0xFF for c in _CRC_TABLE)
+
+
+def _crc_word_table(little_endian: bool) -> list[int]:
+    """The CRC's step over two bytes at once, indexed by the state and the two bytes as
+    ``array("H")`` reads them.
+
+    For a 16-bit CRC the register after two bytes ``b1, b2`` from state ``s`` is
+    ``t2[s ^ (b1 << 8 | b2)]``, ``t2[x]`` being the register after the bytes of ``x`` from
+    zero (the SDK's byte step twice). A little-endian word is ``b1 | b2 << 8``: the state is
+    then kept byte-swapped, and the table is ``t2`` with index and value byte-swapped."""
+    t = np.array(_CRC_TABLE, dtype=np.int64)
+    x = np.arange(1 << 16, dtype=np.int64)
+    c1 = t[x >> 8]  # after b1 from zero
+    t2 = ((c1 << 8) & 0xFFFF) ^ t[(c1 >> 8) ^ (x & 0xFF)]  # then b2
+    if not little_endian:
+        out: list[int] = t2.tolist()
+        return out
+    swapped = ((x & 0xFF) << 8) | (x >> 8)
+    out = (((t2[swapped] & 0xFF) << 8) | (t2[swapped] >> 8)).tolist()
+    return out
 
 
 #: Bytes of a packet's start whose CRC state is kept (header, reserved byte, id, length,
-#: instruction and the next two: the same in every cycle's request and reply).
+#: instruction and the next two: the same in every cycle's request and reply; even, so
+#: that the rest is read in the same two-byte steps).
 _CRC_PREFIX = 10
 #: At most this many packet starts are kept (the head's few kinds of packet).
 _CRC_PREFIX_KEPT = 64
 
+_LITTLE = sys.byteorder == "little"
+_CRC_WORDS = _crc_word_table(_LITTLE)
 
-def _crc_run(hi: int, lo: int, data: bytes) -> tuple[int, int]:
-    """The CRC's two bytes after ``data``, from ``hi``, ``lo``: the SDK's step
-    ``crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF`` on the two bytes,
-    ``i = hi ^ b``, then ``hi = lo ^ (table[i] >> 8)`` and ``lo = table[i] & 0xFF``."""
-    th, tl = _CRC_HI, _CRC_LO
-    for b in data:
-        i = hi ^ b
-        hi = lo ^ th[i]
-        lo = tl[i]
-    return hi, lo
+
+def _crc16(crc: int, data: bytes | bytearray) -> int:
+    """The SDK's CRC-16 over ``data`` continuing the 16-bit ``crc``, two bytes per step
+    (:func:`_crc_word_table`), the last byte of an odd length by the SDK's byte step."""
+    n = len(data)
+    if n >= 2:
+        words = array("H", data if not n & 1 else data[:-1])
+        table = _CRC_WORDS
+        if _LITTLE:
+            s = ((crc & 0xFF) << 8) | (crc >> 8)
+            for w in words:
+                s = table[s ^ w]
+            crc = ((s & 0xFF) << 8) | (s >> 8)
+        else:
+            for w in words:
+                crc = table[crc ^ w]
+    if n & 1:
+        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[(crc >> 8) ^ data[-1]]
+    return crc
 
 
 class FastProtocol2PacketHandler(Protocol2PacketHandler):
-    """The SDK's Protocol 2.0 packet handler with ``updateCRC`` and ``addStuffing``
-    computed faster, to the same results (module docstring)."""
+    """The SDK's Protocol 2.0 packet handler with ``updateCRC``, ``addStuffing``,
+    ``txPacket`` and ``rxPacket`` computed faster, to the same results (module docstring)."""
 
     def __init__(self) -> None:
         super().__init__()
-        self._crc_prefix: dict[bytes, tuple[int, int]] = {}
+        self._crc_prefix: dict[bytes, int] = {}
 
     def updateCRC(self, crc_accum: int, data_blk_ptr: Any, data_blk_size: int) -> int:
         """The SDK's CRC-16 of the first ``data_blk_size`` bytes, continuing ``crc_accum``
-        (:func:`_crc_run`). Data that are not all bytes (0–255) take the SDK's own."""
+        (:func:`_crc16`). Data that are not all bytes (0–255) take the SDK's own."""
         if data_blk_size <= 0:
             return crc_accum
         try:
@@ -302,21 +350,20 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
         except (IndexError, TypeError, ValueError):
             crc: int = super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
             return crc
-        hi, lo = (crc_accum >> 8) & 0xFF, crc_accum & 0xFF
-        if hi == 0 and lo == 0 and data_blk_size > _CRC_PREFIX:
+        # Only the accumulator's low 16 bits reach the result (the SDK's first step).
+        crc = crc_accum & 0xFFFF
+        if crc == 0 and data_blk_size > _CRC_PREFIX:
             # A packet's first bytes (header, id, length, instruction, ...) repeat from
             # packet to packet: the CRC's state after them is kept, keyed by those bytes.
             head = data[:_CRC_PREFIX]
             state = self._crc_prefix.get(head)
             if state is None:
-                state = _crc_run(0, 0, head)
+                state = _crc16(0, head)
                 if len(self._crc_prefix) >= _CRC_PREFIX_KEPT:
                     self._crc_prefix.clear()
                 self._crc_prefix[head] = state
-            hi, lo = state
-            data = data[_CRC_PREFIX:]
-        hi, lo = _crc_run(hi, lo, data)
-        return (hi << 8) | lo
+            return _crc16(state, data[_CRC_PREFIX:])
+        return _crc16(crc, data)
 
     def addStuffing(self, packet: Any) -> Any:
         """The SDK's byte stuffing; a packet that needs none (no 0xFD after its length
@@ -333,6 +380,92 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
         ):
             return packet
         return super().addStuffing(packet)
+
+    def txPacket(self, port: Any, txpacket: Any) -> int:
+        """The SDK's ``txPacket``, step for step (stuffing, header, CRC, clear, write), with
+        its word and byte helpers computed in place."""
+        if port.is_using:
+            return COMM_PORT_BUSY
+        port.is_using = True
+        self.addStuffing(txpacket)  # as the SDK: the packet is stuffed in place, if at all
+        total = ((txpacket[PKT_LENGTH_L] & 0xFF) | ((txpacket[PKT_LENGTH_H] & 0xFF) << 8)) + 7
+        if total > TXPACKET_MAX_LEN:
+            port.is_using = False
+            return COMM_TX_ERROR
+        txpacket[PKT_HEADER0] = 0xFF
+        txpacket[PKT_HEADER1] = 0xFF
+        txpacket[PKT_HEADER2] = 0xFD
+        txpacket[PKT_RESERVED] = 0x00
+        crc = self.updateCRC(0, txpacket, total - 2)
+        txpacket[total - 2] = crc & 0xFF
+        txpacket[total - 1] = (crc >> 8) & 0xFF
+        port.clearPort()
+        if total != port.writePort(txpacket):
+            port.is_using = False
+            return COMM_TX_FAIL
+        return COMM_SUCCESS
+
+    def rxPacket(self, port: Any, fast_option: bool) -> tuple[list[int], int]:
+        """The SDK's ``rxPacket``: the same reads of the port (same lengths asked, the same
+        timeout checks at the same points), the same checks and the same packet (a list)
+        and result, on a ``bytearray`` (the port's reads are bytes, as pyserial's and
+        :class:`PortHandler`'s are), the header found with ``find``."""
+        rx = bytearray()
+        packet_id = BROADCAST_ID if fast_option else MAX_ID
+        result = COMM_TX_FAIL
+        rx_length = 0
+        wait_length = 11  # the shortest status packet
+        read, timed_out = port.readPort, port.isPacketTimeout
+        while True:
+            rx.extend(read(wait_length - rx_length))
+            rx_length = len(rx)
+            if rx_length >= wait_length:
+                # The first FF FF FD not followed by FD, at most at rx_length - 4 (where the
+                # SDK's search ends when it finds none).
+                idx = rx.find(_HEADER, 0, rx_length - 1)
+                while idx >= 0 and rx[idx + 3] == 0xFD:
+                    idx = rx.find(_HEADER, idx + 1, rx_length - 1)
+                if idx < 0:
+                    idx = rx_length - 4
+                if idx == 0:
+                    length = rx[PKT_LENGTH_L] | (rx[PKT_LENGTH_H] << 8)
+                    if (
+                        rx[PKT_RESERVED] != 0x00
+                        or rx[PKT_ID] > packet_id
+                        or length > RXPACKET_MAX_LEN
+                        or rx[PKT_INSTRUCTION] != 0x55
+                    ):
+                        del rx[0]  # not a status packet's start: drop its first byte
+                        rx_length -= 1
+                        continue
+                    if wait_length != length + PKT_LENGTH_H + 1:
+                        wait_length = length + PKT_LENGTH_H + 1
+                        continue
+                    if rx_length < wait_length:
+                        if timed_out():
+                            result = COMM_RX_TIMEOUT if rx_length == 0 else COMM_RX_CORRUPT
+                            break
+                        continue
+                    crc = rx[wait_length - 2] | (rx[wait_length - 1] << 8)
+                    if self.updateCRC(0, rx, wait_length - 2) == crc:
+                        result = COMM_SUCCESS
+                    else:
+                        result = COMM_RX_CORRUPT
+                    break
+                del rx[0:idx]  # bytes before a header
+                rx_length -= idx
+            elif timed_out():
+                result = COMM_RX_TIMEOUT if rx_length == 0 else COMM_RX_CORRUPT
+                break
+        port.is_using = False
+        packet = list(rx)
+        if result == COMM_SUCCESS and not fast_option:
+            packet = self.removeStuffing(packet)
+        return packet, result
+
+
+#: A Protocol 2.0 packet's header (the SDK looks for it not followed by 0xFD).
+_HEADER = b"\xff\xff\xfd"
 
 
 def packet_handler(protocol: int) -> Any:

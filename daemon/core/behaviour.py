@@ -51,6 +51,30 @@ class Action(enum.Enum):
     SEARCH = "search"  # slow search motion
 
 
+# The members :meth:`Behaviour.step` and the loop compare with on every tick, as module
+# globals: on Python 3.11 a member looked up on its class goes through the slow attribute
+# hook of ``EnumType.__getattr__`` (about a microsecond), a global is a cached load.
+FAULT, STOPPED, IDLE, SACCADE, PURSUIT, LOST = (
+    State.FAULT,
+    State.STOPPED,
+    State.IDLE,
+    State.SACCADE,
+    State.PURSUIT,
+    State.LOST,
+)
+A_NONE, A_SACCADE, A_PURSUIT, A_COAST, A_HOLD, A_HOME, A_SEARCH = (
+    Action.NONE,
+    Action.SACCADE,
+    Action.PURSUIT,
+    Action.COAST,
+    Action.HOLD,
+    Action.HOME,
+    Action.SEARCH,
+)
+_HALTED = (FAULT, STOPPED)
+_LOST_HOLD, _LOST_HOME = LostAction.HOLD, LostAction.HOME
+
+
 @dataclass(frozen=True)
 class BehaviourConfig:
     saccade_threshold_rad: float
@@ -133,8 +157,8 @@ class Behaviour:
         current angular error (None without an estimate); ``at_goal``: the head has reached
         its saccade goal."""
         c = self.cfg
-        if self.state in (State.FAULT, State.STOPPED):
-            return Action.NONE
+        if self.state in _HALTED:
+            return A_NONE
         if seen:
             self.last_seen_s = t_s
         since_seen = None if self.last_seen_s is None else t_s - self.last_seen_s
@@ -146,47 +170,47 @@ class Behaviour:
             and t_s - self.last_saccade_s >= c.inhibit_s
         )
 
-        if self.state is State.IDLE:
+        if self.state is IDLE:
             if have_target and error_rad is not None:
                 if big:
                     return self._saccade(t_s, "target acquired")
-                self._go(State.PURSUIT, t_s, "target acquired near the desired point")
-                return Action.PURSUIT
-            return Action.NONE
+                self._go(PURSUIT, t_s, "target acquired near the desired point")
+                return A_PURSUIT
+            return A_NONE
 
-        if self.state is State.SACCADE:
+        if self.state is SACCADE:
             if at_goal or t_s - self.since_s >= c.settle_s:
-                self._go(State.PURSUIT, t_s, "saccade done")
-                return Action.PURSUIT if have_target else Action.COAST
-            return Action.NONE
+                self._go(PURSUIT, t_s, "saccade done")
+                return A_PURSUIT if have_target else A_COAST
+            return A_NONE
 
-        if self.state is State.PURSUIT:
+        if self.state is PURSUIT:
             if not have_target:
-                self._go(State.LOST, t_s, "no detection")
-                return Action.COAST
+                self._go(LOST, t_s, "no detection")
+                return A_COAST
             if (
                 big
                 and error_rad is not None
                 and error_rad > c.saccade_threshold_rad + c.hysteresis_rad
             ):
                 return self._saccade(t_s, "error above the saccade threshold")
-            return Action.PURSUIT
+            return A_PURSUIT
 
         # LOST
         if have_target and error_rad is not None:
             if big:
                 return self._saccade(t_s, "target found again")
-            self._go(State.PURSUIT, t_s, "target found again")
-            return Action.PURSUIT
+            self._go(PURSUIT, t_s, "target found again")
+            return A_PURSUIT
         lost_for = t_s - self.since_s
         if lost_for < c.coast_s:
-            return Action.COAST
-        if lost_for < c.coast_s + c.lost_timeout_s or c.lost_action is LostAction.HOLD:
-            return Action.HOLD
-        if c.lost_action is LostAction.HOME:
-            self._go(State.IDLE, t_s, "lost: going home")
-            return Action.HOME
-        return Action.SEARCH
+            return A_COAST
+        if lost_for < c.coast_s + c.lost_timeout_s or c.lost_action is _LOST_HOLD:
+            return A_HOLD
+        if c.lost_action is _LOST_HOME:
+            self._go(IDLE, t_s, "lost: going home")
+            return A_HOME
+        return A_SEARCH
 
     def _saccade(self, t_s: float, reason: str) -> Action:
         self.last_saccade_s = t_s

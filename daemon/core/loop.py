@@ -33,7 +33,21 @@ from foveate.control.kinematics import Kinematics
 from foveate.control.mount import RangeSource, SizeRange
 from foveate.control.pose_history import PoseHistory
 from foveate.control.types import FloatArray
-from foveate.daemon.core.behaviour import Action, Behaviour, Event, State
+from foveate.daemon.core.behaviour import (
+    A_COAST,
+    A_HOLD,
+    A_HOME,
+    A_NONE,
+    A_PURSUIT,
+    A_SACCADE,
+    A_SEARCH,
+    FAULT,
+    SACCADE,
+    Action,
+    Behaviour,
+    Event,
+    State,
+)
 from foveate.daemon.core.controllers import Controller, TickInput
 from foveate.daemon.core.perception import FrameResult, Perception
 from foveate.daemon.core.stiction import StictionCompensation, StictionSettings
@@ -55,6 +69,10 @@ class CommandMode(enum.StrEnum):
     VELOCITY = "velocity"  # pursuit, coast, hold or search
     STOP = "stop"  # stopped by a fault
 
+
+#: Members the tick compares with, as globals (see the note in daemon/core/behaviour.py).
+_VELOCITY = CommandMode.VELOCITY
+_HOLD_OR_HOME = (A_HOLD, A_HOME)
 
 #: A bus silence at least this long may hide a servo's power cycle: the daemon then
 #: reads the servos' Torque Enable and Bus Watchdog back (seconds; a lost reply or two
@@ -274,7 +292,7 @@ class TrackingLoop:
             self._failures += 1
             self.stats.bus_read_failures += 1
         port_gone = not state.fresh and state.error_kind is BusErrorKind.PORT_GONE
-        if self.behaviour.state is not State.FAULT and (
+        if self.behaviour.state is not FAULT and (
             state.alert or port_gone or self._failures >= self.s.fault_after_failures
         ):
             if state.alert:
@@ -312,10 +330,10 @@ class TrackingLoop:
         at_goal = self._at_goal(state)
         if self._look_t0 is not None:
             self._end_look(t, at_goal)
-        action = Action.NONE if self.paused else self.behaviour.step(t, seen, error, at_goal)
-        if state.fresh or action in (Action.HOLD, Action.HOME):
+        action = A_NONE if self.paused else self.behaviour.step(t, seen, error, at_goal)
+        if state.fresh or action in _HOLD_OR_HOME:
             self._act(action, inp)
-        if action is Action.NONE and state.fresh:
+        if action is A_NONE and state.fresh:
             self._land(t, state)
         rec = TickRecord(
             t,
@@ -391,9 +409,9 @@ class TrackingLoop:
 
     def _act(self, action: Action, inp: TickInput) -> None:
         try:
-            if action is not Action.PURSUIT:
+            if action is not A_PURSUIT:
                 self.stiction.reset()  # anything but pursuit on a fresh frame: forget the goals
-            if action is Action.SACCADE:
+            if action is A_SACCADE:
                 goal = self.controller.saccade(inp)
                 if goal is None or not np.all(np.isfinite(goal)):
                     return
@@ -401,10 +419,10 @@ class TrackingLoop:
                 self._saccade_goal = rep.sent
                 self._landing = _Landing(rep.sent)
                 self._last_command = _position_command(rep)
-            elif action in (Action.PURSUIT, Action.COAST):
+            elif action is A_PURSUIT or action is A_COAST:
                 self._saccade_goal = None
                 v = self.controller.pursuit(inp)
-                if action is Action.COAST:  # the prediction alone: no kick on top of it
+                if action is A_COAST:  # the prediction alone: no kick on top of it
                     self._velocity(v)
                 else:
                     rep = self._velocity(self.stiction.adjust(inp.q, inp.q_dot, v))
@@ -412,16 +430,16 @@ class TrackingLoop:
                         self.stiction.sent(inp.q, rep.sent)
                     else:
                         self.stiction.reset()  # nothing reached the servos
-            elif action is Action.HOLD:
+            elif action is A_HOLD:
                 self._saccade_goal = None
                 self._velocity(np.zeros(self.kin.n_axes))
-            elif action is Action.HOME:
+            elif action is A_HOME:
                 rep = self.head.command_position(self.s.home_rad)
                 self._saccade_goal = None
                 self.kf.t_s = None  # forget the target
                 self._x = self._q_at_x = self._x_dot = self._q_dot_at_x = None
                 self._last_command = _position_command(rep)
-            elif action is Action.SEARCH:
+            elif action is A_SEARCH:
                 if self._search_t0 is None:
                     self._search_t0 = inp.t_s
                 # Triangle sweep of ±amplitude around the pan where the search started:
@@ -431,7 +449,7 @@ class TrackingLoop:
                 v = np.zeros(self.kin.n_axes)
                 v[0] = rate * (1.0 if math.cos(phase) >= 0 else -1.0)
                 self._velocity(v)
-            if action is not Action.SEARCH:
+            if action is not A_SEARCH:
                 self._search_t0 = None
         except ConnectionError as exc:  # the bus failed while writing
             self._enter_fault(inp.t_s, f"bus write failed: {exc}", FaultCause.WRITE_FAILED)
@@ -449,7 +467,7 @@ class TrackingLoop:
             lnd is None
             or self.s.landing_max_rad <= 0.0  # the correction switched off
             or self._saccade_goal is None
-            or self.behaviour.state is not State.SACCADE
+            or self.behaviour.state is not SACCADE
             or lnd.goal_rad is not self._saccade_goal
         ):
             return
@@ -477,7 +495,7 @@ class TrackingLoop:
             v = np.zeros(self.kin.n_axes)
         rep = self.head.command_velocity(v)
         self._last_command = {
-            "mode": CommandMode.VELOCITY,
+            "mode": _VELOCITY,
             "q_dot_rad_s": rep.sent.tolist(),
             "clamped": list(rep.clamped),
         }

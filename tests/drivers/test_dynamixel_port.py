@@ -269,3 +269,156 @@ def test_packet_handler_by_protocol() -> None:
     assert isinstance(packet_handler(2), FastProtocol2PacketHandler)
     p1 = packet_handler(1)
     assert type(p1) is type(SdkPacketHandler(1.0))
+
+
+def test_the_two_byte_crc_tables_of_both_byte_orders() -> None:
+    # The table this machine does not use, checked through a byte-swapped read of the data.
+    import array
+    import sys
+
+    from foveate.drivers import dynamixel_port as dp
+
+    data = bytes(range(7, 7 + 2 * 40))
+    for little in (False, True):
+        table = dp._crc_word_table(little)
+        words = array.array("H", data)
+        if little != (sys.byteorder == "little"):
+            words.byteswap()  # the words as a machine of the other order reads them
+        s = 0
+        for w in words:
+            s = table[s ^ w]
+        crc = ((s & 0xFF) << 8) | (s >> 8) if little else s
+        assert crc == _SDK2.updateCRC(0, list(data), len(data))
+
+
+# --- the packet handler's transmit and receive, step for step the SDK's --------------
+
+
+class _ScriptedPort:
+    """A port that hands out ``stream`` in the chunk sizes given (at most what is asked)
+    and times out at the ``timeout_at``-th check or once the stream is used up; it logs
+    every call the packet handler makes."""
+
+    def __init__(
+        self, stream: bytes, chunks: list[int], timeout_at: int, written: int | None = None
+    ) -> None:
+        self.stream, self.chunks, self.timeout_at = stream, list(chunks), timeout_at
+        self.pos, self.checks, self.written = 0, 0, written
+        self.is_using = False
+        self.log: list[tuple[object, ...]] = []
+
+    def readPort(self, length: int) -> bytes:
+        self.log.append(("read", length))
+        assert len(self.log) < 5000, "the handler does not stop reading"
+        size = self.chunks.pop(0) if self.chunks else 64
+        data = self.stream[self.pos : self.pos + max(0, min(size, length))]
+        self.pos += len(data)
+        return data
+
+    def isPacketTimeout(self) -> bool:
+        self.checks += 1
+        self.log.append(("timeout?", self.checks))
+        return self.checks >= self.timeout_at or self.pos >= len(self.stream)
+
+    def clearPort(self) -> None:
+        self.log.append(("clear",))
+
+    def writePort(self, packet: list[int]) -> int:
+        self.log.append(("write", list(packet)))
+        return len(packet) if self.written is None else self.written
+
+
+def _status(sid: int, err: int, params: list[int], crc_ok: bool) -> bytes:
+    """A Protocol 2.0 status packet, its CRC right or off by one."""
+    n = len(params) + 4
+    body = [0xFF, 0xFF, 0xFD, 0x00, sid, n & 0xFF, n >> 8, 0x55, err, *params]
+    crc = _SDK2.updateCRC(0, body, len(body)) ^ (0 if crc_ok else 1)
+    return bytes([*body, crc & 0xFF, crc >> 8])
+
+
+_wire_bytes = st.lists(
+    st.one_of(st.integers(0, 255), st.sampled_from([0xFF, 0xFD, 0x55, 0x00])), max_size=24
+)
+
+
+@st.composite
+def _streams(draw: st.DrawFn) -> bytes:
+    parts: list[bytes] = []
+    for _ in range(draw(st.integers(0, 3))):
+        kind = draw(st.sampled_from(["packet", "garbage", "cut"]))
+        if kind == "garbage":
+            parts.append(bytes(draw(_wire_bytes)))
+            continue
+        pkt = _status(
+            draw(st.sampled_from([1, 2, 0xFE, 0xFD, 0xFF])),
+            draw(st.integers(0, 255)),
+            draw(_wire_bytes),
+            draw(st.booleans()),
+        )
+        if kind == "cut":
+            pkt = pkt[: draw(st.integers(0, len(pkt)))]
+        parts.append(pkt)
+    return b"".join(parts)
+
+
+def _rx(ph: Protocol2PacketHandler, port: _ScriptedPort, fast: bool) -> object:
+    try:
+        out = ph.rxPacket(port, fast)
+    except Exception as exc:  # noqa: BLE001 - the same failure is part of "the same result"
+        out = type(exc)
+    return out, port.log, port.is_using, port.checks
+
+
+@settings(max_examples=600, deadline=None)
+@given(
+    stream=_streams(),
+    chunks=st.lists(st.integers(0, 40), max_size=12),
+    timeout_at=st.integers(1, 8),
+    fast=st.booleans(),
+)
+def test_rx_packet_is_the_sdks(
+    stream: bytes, chunks: list[int], timeout_at: int, fast: bool
+) -> None:
+    def port() -> _ScriptedPort:
+        p = _ScriptedPort(stream, chunks, timeout_at)
+        p.is_using = True
+        return p
+
+    assert _rx(_FAST2, port(), fast) == _rx(_SDK2, port(), fast)
+
+
+def test_rx_packet_of_the_heads_reply_in_two_reads() -> None:
+    reply = _status(0xFE, 0, [0, 1, 8, 0, 0, 0, 0, 9, 0, 0, 7, 7], True)
+    for ph in (_FAST2, _SDK2):
+        port = _ScriptedPort(b"\x00\xff" + reply, [11, 64], 9)
+        packet, result = ph.rxPacket(port, True)
+        assert result == 0 and bytes(packet) == reply
+        assert [c for c, *_ in port.log] == ["read", "read", "read"]
+
+
+def _tx(ph: Protocol2PacketHandler, packet: list[int], using: bool, written: int | None) -> object:
+    port = _ScriptedPort(b"", [], 1, written)
+    port.is_using = using
+    try:
+        out: object = ph.txPacket(port, packet)
+    except Exception as exc:  # noqa: BLE001 - the same failure is part of "the same result"
+        out = type(exc)
+    return out, packet, port.log, port.is_using
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    body=st.lists(
+        st.one_of(st.integers(0, 255), st.sampled_from([0xFF, 0xFD])), min_size=0, max_size=40
+    ),
+    length_off=st.sampled_from([0, 0, 0, -1, 1, 3, 2000]),
+    using=st.booleans(),
+    short_write=st.booleans(),
+)
+def test_tx_packet_is_the_sdks(
+    body: list[int], length_off: int, using: bool, short_write: bool
+) -> None:
+    n = max(0, len(body) + 2 + length_off)  # instruction, parameters and CRC: + 2
+    packet = [0, 0, 0, 0, 0xFE, n & 0xFF, (n >> 8) & 0xFF, *body, 0, 0]
+    written = len(packet) - 1 if short_write else None
+    assert _tx(_FAST2, list(packet), using, written) == _tx(_SDK2, list(packet), using, written)
