@@ -88,6 +88,8 @@ _FAST_SEGMENT = struct.Struct("<BBii")
 _WRITE_DATA = struct.Struct("<II")
 _READ_LENGTH = 8  # Present Velocity (4) + Present Position (4), adjacent on Protocol 2.0
 _F64 = np.dtype(np.float64)
+#: A named tuple made from all its fields at once (``tuple.__new__(cls, values)``).
+_new_tuple = tuple.__new__
 
 
 class BusError(FoveateError, ConnectionError):
@@ -588,7 +590,8 @@ class DynamixelHead:
         self._last = pos, v
         self._last_q = q
         self._last_t = 0.5 * (t0 + t1)
-        return HeadState(pos, v, self._last_t, True, alert)
+        # Every field, in HeadState's order (the named tuple's __new__ is a Python call).
+        return _new_tuple(HeadState, (pos, v, self._last_t, True, alert, None, None))
 
     def _read_fast(self) -> tuple[list[int], list[int], bool]:
         """Fast sync read of Present Velocity + Present Position (Protocol 2.0): the
@@ -758,7 +761,7 @@ class DynamixelHead:
             self.bus.pursuit_lead_s,
         )
         sent = self._send(goal, [abs(x) for x in vc], clamped, ok=not bad)
-        return CommandReport(np.array(vc), tuple(clamped), sent)
+        return _new_tuple(CommandReport, (np.array(vc), tuple(clamped), sent))
 
     def _send(
         self, goal_rad: Sequence[float], speed_rad_s: Sequence[float], clamped: list[bool], ok: bool

@@ -73,6 +73,8 @@ class CommandMode(enum.StrEnum):
 #: Members the tick compares with, as globals (see the note in daemon/core/behaviour.py).
 _VELOCITY = CommandMode.VELOCITY
 _HOLD_OR_HOME = (A_HOLD, A_HOME)
+#: A named tuple made from all its fields at once (``tuple.__new__(cls, values)``).
+_new_tuple = tuple.__new__
 
 #: A bus silence at least this long may hide a servo's power cycle: the daemon then
 #: reads the servos' Torque Enable and Bus Watchdog back (seconds; a lost reply or two
@@ -307,20 +309,25 @@ class TrackingLoop:
         res = self.perception.take()
         seen = self._ingest(res, t)
         estimate = self._estimate(t)
-        inp = TickInput(  # positional: the fields in TickInput's order (t_s, t_cmd_s, ...)
-            t,
-            t + self.s.command_lead_s,
-            state.positions_rad,
-            state.velocities_rad_s,
-            estimate,
-            self._x,
-            self._q_at_x,
-            self._x_dot,
-            self.x_d,
-            self.period_s,
-            seen,
-            self._q_dot_at_x,
-            self._x_t,
+        # Every field in TickInput's order (t_s, t_cmd_s, ...), built as the tuple it is
+        # (the named tuple's own __new__ is a Python call of 13 arguments).
+        inp = _new_tuple(
+            TickInput,
+            (
+                t,
+                t + self.s.command_lead_s,
+                state.positions_rad,
+                state.velocities_rad_s,
+                estimate,
+                self._x,
+                self._q_at_x,
+                self._x_dot,
+                self.x_d,
+                self.period_s,
+                seen,
+                self._q_dot_at_x,
+                self._x_t,
+            ),
         )
         try:
             error = self.controller.angular_error(inp)
@@ -335,21 +342,24 @@ class TrackingLoop:
             self._act(action, inp)
         if action is A_NONE and state.fresh:
             self._land(t, state)
-        rec = TickRecord(
-            t,
-            self.behaviour.state,
-            action,
-            state.positions_rad,
-            state.velocities_rad_s,
-            self._last_command,
-            self._px,
-            self._x,
-            res.t_capture_s if res is not None else None,
-            estimate,
-            state,
-            res,
-            self.paused,
-            self._lateness_s,
+        rec = _new_tuple(  # every field, in TickRecord's order
+            TickRecord,
+            (
+                t,
+                self.behaviour.state,
+                action,
+                state.positions_rad,
+                state.velocities_rad_s,
+                self._last_command,
+                self._px,
+                self._x,
+                res.t_capture_s if res is not None else None,
+                estimate,
+                state,
+                res,
+                self.paused,
+                self._lateness_s,
+            ),
         )
         self.stats.ticks += 1
         self.stats.compute_s.append(time.perf_counter() - t_wall0)

@@ -23,7 +23,7 @@ from foveate.drivers.dynamixel_head import (
     DynamixelHead,
     HeadConfigError,
 )
-from foveate.drivers.interfaces import Fault
+from foveate.drivers.interfaces import CommandReport, Fault, HeadState
 from foveate.sim_backend.bus import Bus
 from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.plant import Dynamics
@@ -84,6 +84,12 @@ def test_connect_configures_and_reads_back() -> None:
         state = head.read_state()
         assert state.fresh and not state.alert
         assert np.allclose(state.positions_rad, 0.0, atol=2e-3)
+        # Every field is there (the head builds the named tuple from all of them at once).
+        assert len(state) == len(HeadState._fields)
+        assert state.error is None and state.error_kind is None
+        rep = head.command_velocity(np.array([0.1, -0.1]))
+        assert len(rep) == len(CommandReport._fields) and rep.ok
+        assert rep.sent.tolist() == [0.1, -0.1] and rep.clamped == (False, False)
 
 
 def test_model_mismatch_names_the_servo_id() -> None:

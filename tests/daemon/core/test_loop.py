@@ -642,3 +642,23 @@ def test_stiction_goals_are_forgotten_on_pause_and_stop() -> None:
     assert rig.loop.stiction._goal is not None
     rig.loop.stop()
     assert rig.loop.stiction._goal is None
+
+
+def test_a_ticks_record_and_input_have_every_field() -> None:
+    # The tick builds both named tuples from all their fields at once: none may be missing
+    # (a field added with a default would be left out of the tuple).
+    rig = pursuing()
+    seen: list[TickInput] = []
+    pursuit = rig.loop.controller.pursuit
+
+    def spy(inp: TickInput) -> Any:
+        seen.append(inp)
+        return pursuit(inp)
+
+    rig.loop.controller.pursuit = spy  # type: ignore[method-assign]
+    rec = rig.step(NEAR)
+    assert isinstance(rec, TickRecord) and len(rec) == len(TickRecord._fields)
+    assert rec.t_s == rig.loop.clock.now_s() and rec.head is rig.loop._last_state
+    assert seen and len(seen[-1]) == len(TickInput._fields)
+    assert seen[-1].t_cmd_s == seen[-1].t_s + rig.loop.s.command_lead_s
+    assert seen[-1].x_t_s == rig.loop._x_t
