@@ -596,7 +596,9 @@ class DynamixelHead:
     def _read_fast(self) -> tuple[list[int], list[int], bool]:
         """Fast sync read of Present Velocity + Present Position (Protocol 2.0): the
         prebuilt request through the SDK's txPacket, the reply through its rxPacket,
-        exactly as its syncReadTx + fastSyncReadRx send and receive them."""
+        exactly as its syncReadTx + fastSyncReadRx send and receive them (on Protocol 2.0
+        the packet handler's txPacket and rxPacket are the SDK's, computed faster: see
+        dynamixel_port)."""
         ph = self._ph()
         port = self._port()
         packet = self._fast_read_packet

@@ -25,15 +25,18 @@ adds a ``select`` and an ``ioctl`` around every read; the bytes and the failures
 same either way (a vanished device is a :class:`PortError`). Other URLs (``socket://``,
 ``foveate-sim://``) go through pyserial.
 
-:func:`packet_handler` is the SDK's ``PacketHandler`` with, on Protocol 2.0, two of its
-pure helpers computed faster and returning the same values: ``updateCRC`` (the SDK
-rebuilds its 256-entry table on every call and indexes byte by byte; here the table, taken
-from the SDK's own function once, is a module constant, the CRC is updated on its two bytes,
-and its state after a packet's first ten bytes, which repeat from cycle to cycle, is kept)
-and ``addStuffing`` (the SDK copies
-every packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after its
-header, which needs no stuffing, is handed back as it is, and any other goes through the
-SDK's own). The SDK's framing, sending and receiving are untouched.
+:func:`packet_handler` is the SDK's ``PacketHandler`` with, on Protocol 2.0, four of its
+methods computed faster and returning the same values: ``updateCRC`` (the SDK rebuilds
+its 256-entry table on every call and steps byte by byte; here a table derived once from
+the SDK's own steps the CRC two bytes at a time, and its state after a packet's first ten
+bytes, which repeat from cycle to cycle, is kept); ``addStuffing`` (the SDK copies every
+packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after its header,
+which needs no stuffing, is handed back as it is, and any other goes through the SDK's
+own); and ``txPacket`` and ``rxPacket``, the SDK's own steps in the same order (the same
+port calls with the same arguments, the same checks and results) without its per-byte
+helper calls, the reply gathered in a ``bytearray`` and its header found with ``find``.
+The SDK's packet format and its classes are kept; the tests compare every result and
+every port call with the SDK's methods.
 """
 
 from __future__ import annotations
