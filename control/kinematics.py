@@ -51,6 +51,16 @@ class Kinematics(Protocol):
         """The classical joint rate of an image velocity (Eq. 56)."""
 
 
+_PAIR = (2,)
+_F64 = np.dtype(np.float64)
+
+
+def is_pair(a: object) -> bool:
+    """Whether ``a`` is one point: a float64 array of shape (2,) (what the laws' own
+    dispatch turns into its two Python floats, ``a.tolist()``)."""
+    return type(a) is np.ndarray and a.shape == _PAIR and a.dtype is _F64
+
+
 def _is_centre(x_d: FloatArray) -> bool:
     """Whether the desired image point is the image centre (a pair's two floats compared
     directly: a numpy reduction on two elements costs many times more)."""
@@ -94,11 +104,26 @@ class PanTiltKinematics:
 
     def pose_for(self, omega: FloatArray, q: FloatArray, x_d: FloatArray) -> FloatArray:
         if self.mount is None and _is_centre(x_d):
+            if is_pair(omega) and is_pair(q):  # the loop's case: on the floats
+                phi, psi = omega.tolist()
+                return np.array(pan_tilt.pose_for_target_of_floats(phi, psi, q.tolist()[0]))
             return pan_tilt.pose_for_target(omega, q)
         return pan_tilt.pose_for_target(omega, q, self._to_link(x_d))
 
     def pursuit(self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray) -> FloatArray:
+        if is_pair(omega) and is_pair(omega_dot) and is_pair(q):  # the loop's case
+            return np.array(self.pursuit_floats(omega, omega_dot, q))
         return pan_tilt.target_pursuit_velocity(omega, omega_dot, q)
+
+    def pursuit_floats(
+        self, omega: FloatArray, omega_dot: FloatArray, q: FloatArray
+    ) -> list[float]:
+        """:meth:`pursuit` of one point (float64 arrays of shape (2,)) as its two Python
+        floats, ``pursuit(...).tolist()`` without the array in between."""
+        phi, psi = omega.tolist()
+        op, ot = omega_dot.tolist()
+        ap, at = q.tolist()
+        return list(pan_tilt.target_pursuit_velocity_of_floats(phi, psi, ap, at, op, ot))
 
     def decoupled_error(self, x: FloatArray, x_d: FloatArray, q: FloatArray) -> FloatArray:
         x, x_d = self._to_link(x), self._to_link(x_d)

@@ -310,6 +310,26 @@ def target_pursuit_velocity(
     return pack(ns, np.where(seen, u0, 0.0), np.where(seen, u1, 0.0))
 
 
+def target_pursuit_velocity_of_floats(
+    phi: float, psi: float, ap: float, at: float, op: float, ot: float, eps: float = DEFAULT_EPS
+) -> tuple[float, float]:
+    """:func:`target_pursuit_velocity` of one point given as Python floats (target angles,
+    pose, target rates): the same operations as its single-point path, without the
+    dispatch on the arguments' shapes (the tracking loop's case)."""
+    xi, yi = _image(M, phi, psi, ap, at)
+    if not (math.isfinite(xi) and math.isfinite(yi)):
+        return 0.0, 0.0
+    u0, u1 = _pursuit(M, xi, yi, at, op, ot, eps)
+    return u0, u1
+
+
+def pose_for_target_of_floats(phi: float, psi: float, ap: float) -> tuple[float, float]:
+    """:func:`pose_for_target` for the image centre (``x_d = None``) of one point given as
+    Python floats (target angles, current pan): the same operations as its single-point
+    path."""
+    return ap + wrap_angle(phi - ap), psi
+
+
 def decoupled_velocity_command(
     x_dot: ArrayLike, theta: ArrayLike, theta_dot: ArrayLike
 ) -> FloatArray:

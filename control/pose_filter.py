@@ -37,6 +37,8 @@ from numpy.typing import ArrayLike
 
 from foveate.control.pose_history import PoseHistory
 
+_F64 = np.dtype(np.float64)
+
 #: One tick of a 4096-tick encoder, rad.
 TICK_RAD = 2.0 * math.pi / 4096.0
 
@@ -141,8 +143,15 @@ class FilteredPoseHistory(PoseHistory):
             return
         q, v = _flat(positions_rad), _flat(velocities_rad_s)
         # The filtered positions and the velocities as read, each in an array of its own
-        # (what PoseHistory.add would make of the two lists).
-        self._append(t_s, np.array(self.pose_filter.update(t_s, q, v)), np.array(v))
+        # (what PoseHistory.add would make of the two lists; a float64 row of velocities is
+        # copied as it is, the same values at a third of the cost).
+        w = velocities_rad_s
+        rates = w.copy() if type(w) is np.ndarray and w.ndim == 1 and w.dtype is _F64 else None
+        self._append(
+            t_s,
+            np.array(self.pose_filter.update(t_s, q, v)),
+            np.array(v) if rates is None else rates,
+        )
 
     def restore(self, t_s: float, positions_rad: ArrayLike, velocities_rad_s: ArrayLike) -> None:
         """Put back a sample that :meth:`samples` handed out (already filtered): kept as

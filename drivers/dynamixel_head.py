@@ -241,7 +241,7 @@ class DynamixelHead:
         self._fast_read_packet: list[int] | None = None
         self._fast_read_framed: bytes | None = None  # the request as the SDK framed it
         self._bus_clean = False  # the last cycle's transaction ended cleanly
-        self._write_packet: list[int] | None = None
+        self._write_packet: bytearray | None = None
         if self.family.protocol == 2:
             read_start = self.family.reg("present_velocity").address
             assert self.family.reg("present_position").address == read_start + 4
@@ -252,7 +252,11 @@ class DynamixelHead:
                     INST_FAST_SYNC_READ, read_start, _READ_LENGTH, list(ids)
                 )
             params = [b for i in ids for b in (i, *[0] * 8)]
-            self._write_packet = self._sync_packet(INST_SYNC_WRITE, write_start, 8, params)
+            # A bytearray: the CRC and the write take it as it is (a list would be turned
+            # into bytes twice per cycle); the SDK indexes and slices it as its own list.
+            self._write_packet = bytearray(
+                self._sync_packet(INST_SYNC_WRITE, write_start, 8, params)
+            )
         #: Where each axis's 8 data bytes sit in the sync write packet.
         self._write_offsets = [PKT_PARAMETER0 + 4 + 9 * i + 1 for i in range(len(ids))]
         self._rx_timeout_length = (11 + _READ_LENGTH) * len(ids)  # as the SDK's syncReadTx
@@ -626,7 +630,9 @@ class DynamixelHead:
                         last = COMM_TX_FAIL
                         continue
                 port.setPacketTimeout(self._rx_timeout_length)
-                rx, result = ph.rxPacket(port, True)
+                # The reply as the handler gathered it (a bytearray), where it can say so.
+                rx_raw = getattr(ph, "rx_packet_raw", None)
+                rx, result = (rx_raw or ph.rxPacket)(port, True)
                 if result != COMM_SUCCESS:
                     last = result
                     clean = False
@@ -638,7 +644,7 @@ class DynamixelHead:
             raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
         raise self._comm_error(last, "sync read")
 
-    def _parse_fast(self, rx: list[int]) -> tuple[list[int], list[int], bool]:
+    def _parse_fast(self, rx: Sequence[int]) -> tuple[list[int], list[int], bool]:
         """The servos' parts of a fast sync read status packet: per servo error, id,
         Present Velocity, Present Position and a CRC (checked by the SDK for the whole
         packet)."""

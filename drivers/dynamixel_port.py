@@ -411,8 +411,19 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
     def rxPacket(self, port: Any, fast_option: bool) -> tuple[list[int], int]:
         """The SDK's ``rxPacket``: the same reads of the port (same lengths asked, the same
         timeout checks at the same points), the same checks and the same packet (a list)
-        and result, on a ``bytearray`` (the port's reads are bytes, as pyserial's and
-        :class:`PortHandler`'s are), the header found with ``find``."""
+        and result (:meth:`rx_packet_raw`)."""
+        rx, result = self.rx_packet_raw(port, fast_option)
+        packet = list(rx)
+        if result == COMM_SUCCESS and not fast_option:
+            packet = self.removeStuffing(packet)
+        return packet, result
+
+    def rx_packet_raw(self, port: Any, fast_option: bool) -> tuple[bytearray, int]:
+        """:meth:`rxPacket` up to its last step: the bytes received, before a normal
+        read's unstuffing (a fast read's reply, which the SDK leaves stuffed, is then
+        the packet ``rxPacket`` hands out). Worked on a ``bytearray`` (the port's reads
+        are bytes, as pyserial's and :class:`PortHandler`'s are), the header found with
+        ``find``."""
         rx = bytearray()
         packet_id = BROADCAST_ID if fast_option else MAX_ID
         result = COMM_TX_FAIL
@@ -461,10 +472,7 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
                 result = COMM_RX_TIMEOUT if rx_length == 0 else COMM_RX_CORRUPT
                 break
         port.is_using = False
-        packet = list(rx)
-        if result == COMM_SUCCESS and not fast_option:
-            packet = self.removeStuffing(packet)
-        return packet, result
+        return rx, result
 
 
 #: A Protocol 2.0 packet's header (the SDK looks for it not followed by 0xFD).

@@ -26,7 +26,7 @@ import numpy as np
 
 from foveate.control.errors import FoveateError
 from foveate.control.estimators import Estimate
-from foveate.control.kinematics import Kinematics
+from foveate.control.kinematics import Kinematics, is_pair
 from foveate.control.types import FloatArray
 
 
@@ -144,7 +144,11 @@ class ExactController(Controller):
         goal = self.goal(inp)
         if est is None or goal is None:
             return np.zeros_like(inp.q)
-        ff = self.kin.pursuit(est.omega, est.omega_dot, goal).tolist()
+        floats = getattr(self.kin, "pursuit_floats", None)
+        if floats is not None and is_pair(est.omega) and is_pair(est.omega_dot) and is_pair(goal):
+            ff = floats(est.omega, est.omega_dot, goal)  # one point: no array in between
+        else:
+            ff = self.kin.pursuit(est.omega, est.omega_dot, goal).tolist()
         corr = self._correction(goal.tolist(), inp.q.tolist())
         if len(ff) != len(corr):
             raise ValueError(f"feedforward has {len(ff)} axes, the correction {len(corr)}")

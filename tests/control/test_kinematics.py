@@ -291,3 +291,48 @@ def test_omni_pursuit_holds_x_i_still_off_the_goal_pose() -> None:
             - omni_image(cam, P - H * P_dot, alpha - H * v)
         ) / (2 * H)
         assert x_rate[0] == pytest.approx(0.0, abs=1e-6)
+
+
+# --- the single-point path of the pan-tilt adapter: the laws' own values -------------
+
+_angle = st.one_of(
+    st.floats(-4.0, 4.0, allow_nan=False),
+    st.sampled_from([0.0, -0.0, math.pi / 2, -math.pi / 2, math.pi, math.nan, math.inf]),
+)
+
+
+def _outcome(fn: object, *args: object) -> object:
+    try:
+        out = fn(*args)  # type: ignore[operator]
+    except Exception as exc:  # noqa: BLE001 - the same failure is part of "the same result"
+        return type(exc)
+    arr = np.asarray(out)
+    return arr.dtype, arr.shape, arr.tobytes()  # bit for bit (NaN and -0.0 included)
+
+
+@settings(max_examples=500, deadline=None)
+@given(w=st.lists(_angle, min_size=6, max_size=6))
+def test_pan_tilt_single_point_is_the_laws(w: list[float]) -> None:
+    from foveate.control import pan_tilt
+
+    kin = PanTiltKinematics()
+    omega, omega_dot, q = np.array(w[0:2]), np.array(w[2:4]), np.array(w[4:6])
+    assert _outcome(kin.pursuit, omega, omega_dot, q) == _outcome(
+        pan_tilt.target_pursuit_velocity, omega, omega_dot, q
+    )
+    assert _outcome(kin.pose_for, omega, q, np.zeros(2)) == _outcome(
+        pan_tilt.pose_for_target, omega, q
+    )
+
+
+def test_pan_tilt_other_inputs_take_the_laws_own_dispatch() -> None:
+    kin = PanTiltKinematics()
+    omega, omega_dot, q = [0.3, 0.1], np.array([0.5, -0.2], dtype=np.float32), (0.28, 0.12)
+    from foveate.control import pan_tilt
+
+    assert np.array_equal(
+        kin.pursuit(omega, omega_dot, q),  # type: ignore[arg-type]
+        pan_tilt.target_pursuit_velocity(omega, omega_dot, q),
+    )
+    many = np.array([[0.3, 0.1], [0.2, -0.4]])
+    assert kin.pose_for(many, many, np.zeros(2)).shape == (2, 2)

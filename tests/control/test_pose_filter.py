@@ -136,3 +136,24 @@ def test_history_keeps_the_fused_pose_and_restores_exactly() -> None:
         hist.add(ti, [zi], [vi])
         copy.add(ti, [zi], [vi])
     assert [s[1][0] for s in copy.samples()] == [s[1][0] for s in hist.samples()]
+
+
+def test_the_velocities_kept_are_the_readings_of_any_type() -> None:
+    # A float64 row is copied, anything else converted: the same float64 values either way,
+    # and never the caller's own array.
+    from foveate.control.pose_filter import FilteredPoseHistory, QuantizedPoseFilter
+
+    kinds = [
+        np.array([0.25, -0.125]),
+        np.array([0.25, -0.125], dtype=np.float32),
+        [0.25, -0.125],
+        np.array([[0.25, -0.125]]),
+    ]
+    for i, v in enumerate(kinds):
+        hist = FilteredPoseHistory(QuantizedPoseFilter(0.5))
+        hist.add(1.0, np.array([0.1, 0.2]), v)
+        ((_, _, kept),) = hist.samples()
+        assert kept.dtype == np.float64 and kept.shape == (2,), i
+        assert kept.tolist() == [0.25, -0.125]
+        if isinstance(v, np.ndarray):
+            assert not np.shares_memory(kept, v)

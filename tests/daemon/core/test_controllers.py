@@ -478,3 +478,41 @@ def test_exact_saccade_property(
     assert goal is not None
     np.testing.assert_allclose(project(omega, goal), x_d, atol=1e-9)
     assert abs(goal[0] - q[0]) <= math.pi + 1e-9  # the nearest pan branch
+
+
+class _ArraysOnly:
+    """The pan-tilt kinematics without its single-point float forms (as another rig's
+    adapter would be): the controller then goes through the array laws."""
+
+    n_axes = 2
+    range_m = None
+
+    def __init__(self) -> None:
+        self._kin = PanTiltKinematics()
+
+    def pose_for(self, omega: Arr, q: Arr, x_d: Arr) -> Arr:
+        return self._kin.pose_for(omega, q, x_d)
+
+    def pursuit(self, omega: Arr, omega_dot: Arr, q: Arr) -> Arr:
+        from foveate.control import pan_tilt
+
+        return pan_tilt.target_pursuit_velocity(omega, omega_dot, q)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    w=st.lists(st.floats(-1.4, 1.4, allow_nan=False), min_size=6, max_size=6),
+    gain=st.floats(0.0, 20.0),
+)
+def test_exact_pursuit_on_floats_is_the_array_laws(w: list[float], gain: float) -> None:
+    fast = ExactController(PanTiltKinematics(), gain)
+    slow = ExactController(_ArraysOnly(), gain)  # type: ignore[arg-type]
+    inp = tick(w[4:6], est=estimate(w[0:2], w[2:4]))
+    outs = []
+    for ctrl in (fast, slow):
+        try:
+            v = ctrl.pursuit(inp)
+            outs.append((v.dtype, v.shape, v.tobytes()))
+        except ValueError as exc:
+            outs.append(type(exc))
+    assert outs[0] == outs[1]
