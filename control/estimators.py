@@ -286,7 +286,10 @@ class SmoothedAccelerationKalman(ConstantVelocityKalman):
         rate, the initial rate variance, no angle-rate correlation). Read from the state,
         so that a restored filter knows it too."""
         prior = self.p_rate**2
-        return all(p01 == 0.0 and p11 == prior for _, p01, p11 in self._p)
+        for _, p01, p11 in self._p:  # noqa: SIM110 - a loop: all() of a generator costs more
+            if not (p01 == 0.0 and p11 == prior):
+                return False
+        return True
 
     def update(self, omega: ArrayLike, t_s: float, sigma_rad: float | None = None) -> bool:
         """Fuse a measurement (see :meth:`ConstantVelocityKalman.update`) and smooth the

@@ -100,14 +100,15 @@ class QuantizedPoseFilter:
             if t_prev is not None:
                 self.resets += 1
             return self._restart(t_s, z, v)
-        g = self.gain
+        g, reset_rad = self.gain, self.reset_rad
+        h = 1.0 - g
         x = []
         for xi, vp, vi, zi in zip(self._x, self._v, v, z, strict=True):
             pred = xi + 0.5 * (vp + vi) * dt
-            if abs(zi - pred) > self.reset_rad:
+            if abs(zi - pred) > reset_rad:
                 self.resets += 1
                 return self._restart(t_s, z, v)
-            x.append(g * zi + (1.0 - g) * pred)  # g = 1: exactly the reading
+            x.append(g * zi + h * pred)  # g = 1: exactly the reading
         self._t, self._x, self._v = float(t_s), x, list(v)
         return list(x)
 

@@ -768,7 +768,7 @@ class DynamixelHead:
             self._hi,
             self.bus.pursuit_lead_s,
         )
-        sent = self._send(goal, [abs(x) for x in vc], clamped, ok=not bad)
+        sent = self._send(goal, list(map(abs, vc)), clamped, ok=not bad)
         return _new_tuple(CommandReport, (np.array(vc), tuple(clamped), sent))
 
     def _send(
@@ -786,12 +786,12 @@ class DynamixelHead:
             # Protocol 2.0: (Profile Velocity, Goal Position) per axis into the prebuilt
             # packet, sent through the SDK's txRxPacket as its syncWriteTxOnly does.
             # _Axis.speed_units and to_ticks, inlined (the same operations).
-            pack, ceil = _WRITE_DATA.pack, math.ceil
+            pack_into, ceil = _WRITE_DATA.pack_into, math.ceil
             for (off, abs_k, w, k, z, c, r), g, sp in zip(
                 self._write_units, goal_rad, speed_rad_s, strict=True
             ):
                 pv = max(1, ceil(abs_k * sp / w))
-                packet[off : off + 8] = pack(pv, round(c + k * (g - z) / r) & 0xFFFFFFFF)
+                pack_into(packet, off, pv, round(c + k * (g - z) / r) & 0xFFFFFFFF)
             port = self._port()
             if self._bus_clean:
                 port.input_known_clean()  # after a whole reply; the write gets none
