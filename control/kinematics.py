@@ -94,7 +94,12 @@ class PanTiltKinematics:
         return self.mount.camera_to_link(x, self.range_m)
 
     def target_angles(self, x: FloatArray, q: FloatArray) -> FloatArray:
-        return pan_tilt.target_angles(self._to_link(x), q)
+        x = self._to_link(x)
+        if is_pair(x) and is_pair(q):  # the loop's case: on the floats
+            xi, yi = x.tolist()
+            ap, at = q.tolist()
+            return np.array(pan_tilt.target_angles_of_floats(xi, yi, ap, at))
+        return pan_tilt.target_angles(x, q)
 
     def image_point(self, omega: FloatArray, q: FloatArray) -> FloatArray:
         x = pan_tilt.image_point(omega, q)

@@ -310,6 +310,13 @@ def target_pursuit_velocity(
     return pack(ns, np.where(seen, u0, 0.0), np.where(seen, u1, 0.0))
 
 
+def target_angles_of_floats(xi: float, yi: float, ap: float, at: float) -> tuple[float, float]:
+    """:func:`target_angles` of one image point and pose given as Python floats: the same
+    operations as its single-point path, without the dispatch on the arguments' shapes."""
+    dp, psi, _q = _error(M, xi, yi, at)
+    return ap + dp, psi
+
+
 def target_pursuit_velocity_of_floats(
     phi: float, psi: float, ap: float, at: float, op: float, ot: float, eps: float = DEFAULT_EPS
 ) -> tuple[float, float]:

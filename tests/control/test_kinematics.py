@@ -323,6 +323,8 @@ def test_pan_tilt_single_point_is_the_laws(w: list[float]) -> None:
     assert _outcome(kin.pose_for, omega, q, np.zeros(2)) == _outcome(
         pan_tilt.pose_for_target, omega, q
     )
+    x = np.array(w[0:2]) * 0.5  # an image point
+    assert _outcome(kin.target_angles, x, q) == _outcome(pan_tilt.target_angles, x, q)
 
 
 def test_pan_tilt_other_inputs_take_the_laws_own_dispatch() -> None:
