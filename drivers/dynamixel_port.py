@@ -27,9 +27,10 @@ same either way (a vanished device is a :class:`PortError`). Other URLs (``socke
 
 :func:`packet_handler` is the SDK's ``PacketHandler`` with, on Protocol 2.0, four of its
 methods computed faster and returning the same values: ``updateCRC`` (the SDK rebuilds
-its 256-entry table on every call and steps byte by byte; here a table derived once from
-the SDK's own steps the CRC two bytes at a time, and its state after a packet's first ten
-bytes, which repeat from cycle to cycle, is kept); ``addStuffing`` (the SDK copies every
+its 256-entry table on every call and indexes byte by byte; here the table, taken from
+the SDK's own function once, is a module constant, the CRC is updated on its two bytes, and
+its state after a packet's first ten bytes, which repeat from cycle to cycle, is kept);
+``addStuffing`` (the SDK copies every
 packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after its header,
 which needs no stuffing, is handed back as it is, and any other goes through the SDK's
 own); and ``txPacket`` and ``rxPacket``, the SDK's own steps in the same order (the same
@@ -47,14 +48,11 @@ import os
 import re
 import select
 import socket
-import sys
 import termios
 import time
-from array import array
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import serial
 from dynamixel_sdk import PacketHandler as _SdkPacketHandler
 from dynamixel_sdk import PortHandler as _SdkPortHandler
@@ -282,55 +280,36 @@ _CRC_TABLE: tuple[int, ...] = tuple(
 )
 
 
-def _crc_word_table(little_endian: bool) -> list[int]:
-    """The CRC's step over two bytes at once, indexed by the state and the two bytes as
-    ``array("H")`` reads them.
-
-    For a 16-bit CRC the register after two bytes ``b1, b2`` from state ``s`` is
-    ``t2[s ^ (b1 << 8 | b2)]``, ``t2[x]`` being the register after the bytes of ``x`` from
-    zero (the SDK's byte step twice). A little-endian word is ``b1 | b2 << 8``: the state is
-    then kept byte-swapped, and the table is ``t2`` with index and value byte-swapped."""
-    t = np.array(_CRC_TABLE, dtype=np.int64)
-    x = np.arange(1 << 16, dtype=np.int64)
-    c1 = t[x >> 8]  # after b1 from zero
-    t2 = ((c1 << 8) & 0xFFFF) ^ t[(c1 >> 8) ^ (x & 0xFF)]  # then b2
-    if not little_endian:
-        out: list[int] = t2.tolist()
-        return out
-    swapped = ((x & 0xFF) << 8) | (x >> 8)
-    out = (((t2[swapped] & 0xFF) << 8) | (t2[swapped] >> 8)).tolist()
-    return out
-
+_CRC_HI = bytes(c >> 8 for c in _CRC_TABLE)
+_CRC_LO = bytes(c & 0xFF for c in _CRC_TABLE)
 
 #: Bytes of a packet's start whose CRC state is kept (header, reserved byte, id, length,
-#: instruction and the next two: the same in every cycle's request and reply; even, so
-#: that the rest is read in the same two-byte steps).
+#: instruction and the next two: the same in every cycle's request and reply).
 _CRC_PREFIX = 10
 #: At most this many packet starts are kept (the head's few kinds of packet).
 _CRC_PREFIX_KEPT = 64
 
-_LITTLE = sys.byteorder == "little"
-_CRC_WORDS = _crc_word_table(_LITTLE)
+
+def _crc_run(hi: int, lo: int, data: bytes | bytearray) -> tuple[int, int]:
+    """The CRC's two bytes after ``data``, from ``hi``, ``lo``: the SDK's step
+    ``crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF`` on the two bytes,
+    ``i = hi ^ b``, then ``hi = lo ^ (table[i] >> 8)`` and ``lo = table[i] & 0xFF``.
+
+    Byte by byte on two 256-byte tables on purpose: a table of two-byte steps (65,536
+    entries) takes fewer instructions but misses the caches on every lookup when the loop
+    comes back to it after its 5 ms sleep, and costs more time than it saves."""
+    th, tl = _CRC_HI, _CRC_LO
+    for b in data:
+        i = hi ^ b
+        hi = lo ^ th[i]
+        lo = tl[i]
+    return hi, lo
 
 
 def _crc16(crc: int, data: bytes | bytearray) -> int:
-    """The SDK's CRC-16 over ``data`` continuing the 16-bit ``crc``, two bytes per step
-    (:func:`_crc_word_table`), the last byte of an odd length by the SDK's byte step."""
-    n = len(data)
-    if n >= 2:
-        words = array("H", data if not n & 1 else data[:-1])
-        table = _CRC_WORDS
-        if _LITTLE:
-            s = ((crc & 0xFF) << 8) | (crc >> 8)
-            for w in words:
-                s = table[s ^ w]
-            crc = ((s & 0xFF) << 8) | (s >> 8)
-        else:
-            for w in words:
-                crc = table[crc ^ w]
-    if n & 1:
-        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[(crc >> 8) ^ data[-1]]
-    return crc
+    """The SDK's CRC-16 over ``data`` continuing the 16-bit ``crc`` (:func:`_crc_run`)."""
+    hi, lo = _crc_run(crc >> 8, crc & 0xFF, data)
+    return (hi << 8) | lo
 
 
 class FastProtocol2PacketHandler(Protocol2PacketHandler):

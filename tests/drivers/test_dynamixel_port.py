@@ -271,26 +271,6 @@ def test_packet_handler_by_protocol() -> None:
     assert type(p1) is type(SdkPacketHandler(1.0))
 
 
-def test_the_two_byte_crc_tables_of_both_byte_orders() -> None:
-    # The table this machine does not use, checked through a byte-swapped read of the data.
-    import array
-    import sys
-
-    from foveate.drivers import dynamixel_port as dp
-
-    data = bytes(range(7, 7 + 2 * 40))
-    for little in (False, True):
-        table = dp._crc_word_table(little)
-        words = array.array("H", data)
-        if little != (sys.byteorder == "little"):
-            words.byteswap()  # the words as a machine of the other order reads them
-        s = 0
-        for w in words:
-            s = table[s ^ w]
-        crc = ((s & 0xFF) << 8) | (s >> 8) if little else s
-        assert crc == _SDK2.updateCRC(0, list(data), len(data))
-
-
 # --- the packet handler's transmit and receive, step for step the SDK's --------------
 
 
