@@ -37,6 +37,8 @@ from numpy.typing import ArrayLike
 
 from foveate.control.pose_history import PoseHistory
 
+_F64 = np.dtype(np.float64)
+
 #: One tick of a 4096-tick encoder, rad.
 TICK_RAD = 2.0 * math.pi / 4096.0
 
@@ -98,14 +100,15 @@ class QuantizedPoseFilter:
             if t_prev is not None:
                 self.resets += 1
             return self._restart(t_s, z, v)
-        g = self.gain
+        g, reset_rad = self.gain, self.reset_rad
+        h = 1.0 - g
         x = []
         for xi, vp, vi, zi in zip(self._x, self._v, v, z, strict=True):
             pred = xi + 0.5 * (vp + vi) * dt
-            if abs(zi - pred) > self.reset_rad:
+            if abs(zi - pred) > reset_rad:
                 self.resets += 1
                 return self._restart(t_s, z, v)
-            x.append(g * zi + (1.0 - g) * pred)  # g = 1: exactly the reading
+            x.append(g * zi + h * pred)  # g = 1: exactly the reading
         self._t, self._x, self._v = float(t_s), x, list(v)
         return list(x)
 
@@ -141,8 +144,15 @@ class FilteredPoseHistory(PoseHistory):
             return
         q, v = _flat(positions_rad), _flat(velocities_rad_s)
         # The filtered positions and the velocities as read, each in an array of its own
-        # (what PoseHistory.add would make of the two lists).
-        self._append(t_s, np.array(self.pose_filter.update(t_s, q, v)), np.array(v))
+        # (what PoseHistory.add would make of the two lists; a float64 row of velocities is
+        # copied as it is, the same values at a third of the cost).
+        w = velocities_rad_s
+        rates = w.copy() if type(w) is np.ndarray and w.ndim == 1 and w.dtype is _F64 else None
+        self._append(
+            t_s,
+            np.array(self.pose_filter.update(t_s, q, v)),
+            np.array(v) if rates is None else rates,
+        )
 
     def restore(self, t_s: float, positions_rad: ArrayLike, velocities_rad_s: ArrayLike) -> None:
         """Put back a sample that :meth:`samples` handed out (already filtered): kept as

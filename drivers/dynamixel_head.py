@@ -88,6 +88,8 @@ _FAST_SEGMENT = struct.Struct("<BBii")
 _WRITE_DATA = struct.Struct("<II")
 _READ_LENGTH = 8  # Present Velocity (4) + Present Position (4), adjacent on Protocol 2.0
 _F64 = np.dtype(np.float64)
+#: A named tuple made from all its fields at once (``tuple.__new__(cls, values)``).
+_new_tuple = tuple.__new__
 
 
 class BusError(FoveateError, ConnectionError):
@@ -239,7 +241,7 @@ class DynamixelHead:
         self._fast_read_packet: list[int] | None = None
         self._fast_read_framed: bytes | None = None  # the request as the SDK framed it
         self._bus_clean = False  # the last cycle's transaction ended cleanly
-        self._write_packet: list[int] | None = None
+        self._write_packet: bytearray | None = None
         if self.family.protocol == 2:
             read_start = self.family.reg("present_velocity").address
             assert self.family.reg("present_position").address == read_start + 4
@@ -250,7 +252,11 @@ class DynamixelHead:
                     INST_FAST_SYNC_READ, read_start, _READ_LENGTH, list(ids)
                 )
             params = [b for i in ids for b in (i, *[0] * 8)]
-            self._write_packet = self._sync_packet(INST_SYNC_WRITE, write_start, 8, params)
+            # A bytearray: the CRC and the write take it as it is (a list would be turned
+            # into bytes twice per cycle); the SDK indexes and slices it as its own list.
+            self._write_packet = bytearray(
+                self._sync_packet(INST_SYNC_WRITE, write_start, 8, params)
+            )
         #: Where each axis's 8 data bytes sit in the sync write packet.
         self._write_offsets = [PKT_PARAMETER0 + 4 + 9 * i + 1 for i in range(len(ids))]
         self._rx_timeout_length = (11 + _READ_LENGTH) * len(ids)  # as the SDK's syncReadTx
@@ -588,12 +594,15 @@ class DynamixelHead:
         self._last = pos, v
         self._last_q = q
         self._last_t = 0.5 * (t0 + t1)
-        return HeadState(pos, v, self._last_t, True, alert)
+        # Every field, in HeadState's order (the named tuple's __new__ is a Python call).
+        return _new_tuple(HeadState, (pos, v, self._last_t, True, alert, None, None))
 
     def _read_fast(self) -> tuple[list[int], list[int], bool]:
         """Fast sync read of Present Velocity + Present Position (Protocol 2.0): the
         prebuilt request through the SDK's txPacket, the reply through its rxPacket,
-        exactly as its syncReadTx + fastSyncReadRx send and receive them."""
+        exactly as its syncReadTx + fastSyncReadRx send and receive them (on Protocol 2.0
+        the packet handler's txPacket and rxPacket are the SDK's, computed faster: see
+        dynamixel_port)."""
         ph = self._ph()
         port = self._port()
         packet = self._fast_read_packet
@@ -621,7 +630,9 @@ class DynamixelHead:
                         last = COMM_TX_FAIL
                         continue
                 port.setPacketTimeout(self._rx_timeout_length)
-                rx, result = ph.rxPacket(port, True)
+                # The reply as the handler gathered it (a bytearray), where it can say so.
+                rx_raw = getattr(ph, "rx_packet_raw", None)
+                rx, result = (rx_raw or ph.rxPacket)(port, True)
                 if result != COMM_SUCCESS:
                     last = result
                     clean = False
@@ -633,7 +644,7 @@ class DynamixelHead:
             raise BusError(str(exc), BusErrorKind.PORT_GONE) from exc
         raise self._comm_error(last, "sync read")
 
-    def _parse_fast(self, rx: list[int]) -> tuple[list[int], list[int], bool]:
+    def _parse_fast(self, rx: Sequence[int]) -> tuple[list[int], list[int], bool]:
         """The servos' parts of a fast sync read status packet: per servo error, id,
         Present Velocity, Present Position and a CRC (checked by the SDK for the whole
         packet)."""
@@ -757,8 +768,8 @@ class DynamixelHead:
             self._hi,
             self.bus.pursuit_lead_s,
         )
-        sent = self._send(goal, [abs(x) for x in vc], clamped, ok=not bad)
-        return CommandReport(np.array(vc), tuple(clamped), sent)
+        sent = self._send(goal, list(map(abs, vc)), clamped, ok=not bad)
+        return _new_tuple(CommandReport, (np.array(vc), tuple(clamped), sent))
 
     def _send(
         self, goal_rad: Sequence[float], speed_rad_s: Sequence[float], clamped: list[bool], ok: bool
@@ -775,12 +786,12 @@ class DynamixelHead:
             # Protocol 2.0: (Profile Velocity, Goal Position) per axis into the prebuilt
             # packet, sent through the SDK's txRxPacket as its syncWriteTxOnly does.
             # _Axis.speed_units and to_ticks, inlined (the same operations).
-            pack, ceil = _WRITE_DATA.pack, math.ceil
+            pack_into, ceil = _WRITE_DATA.pack_into, math.ceil
             for (off, abs_k, w, k, z, c, r), g, sp in zip(
                 self._write_units, goal_rad, speed_rad_s, strict=True
             ):
                 pv = max(1, ceil(abs_k * sp / w))
-                packet[off : off + 8] = pack(pv, round(c + k * (g - z) / r) & 0xFFFFFFFF)
+                pack_into(packet, off, pv, round(c + k * (g - z) / r) & 0xFFFFFFFF)
             port = self._port()
             if self._bus_clean:
                 port.input_known_clean()  # after a whole reply; the write gets none
