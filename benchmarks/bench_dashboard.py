@@ -345,6 +345,12 @@ def main() -> int:
         metavar="US",
         help="loop.sched_slice_us of the daemon (default: the config's)",
     )
+    ap.add_argument(
+        "--wake-on-detection",
+        choices=("true", "false"),
+        default=None,
+        help="loop.wake_on_detection of the daemon (default: the config's)",
+    )
     args = ap.parse_args()
     why = browser_available()
     if why is not None:
@@ -359,6 +365,8 @@ def main() -> int:
     extra += f"[loop]\nsched_fifo_priority = {args.sched_fifo}\n"
     if args.slice_us is not None:
         extra += f"sched_slice_us = {args.slice_us}\n"
+    if args.wake_on_detection is not None:
+        extra += f"wake_on_detection = {args.wake_on_detection}\n"
     d = Daemon(tmp, extra)
     ctx = zmq.Context()
     sub = ctx.socket(zmq.SUB)
@@ -416,6 +424,7 @@ def main() -> int:
         "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
         "sched_fifo_priority": args.sched_fifo,
         "sched_slice_us": args.slice_us,
+        "wake_on_detection": args.wake_on_detection,
         "preview_max_width_px": args.preview_max_width_px,
         "preview_fps_config": args.preview_fps,
         "ratios": [round(r, 3) for r in ratios],

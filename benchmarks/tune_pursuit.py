@@ -320,7 +320,8 @@ def one(job: tuple[str, bool, str, dict[str, dict[str, Any]], int, str]) -> floa
             if not res.bus_errors:
                 break
         else:
-            print(f"warning: {name} × {controller}: bus errors in every attempt", file=sys.stderr)
+            if res is not None:
+                print(f"warning: {name} × {controller}: bus errors each time", file=sys.stderr)
         if res is None:
             print(f"warning: {name} × {controller}: no attempt ran: {failure}", file=sys.stderr)
             return math.inf

@@ -35,7 +35,7 @@ packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after i
 which needs no stuffing, is handed back as it is, and any other goes through the SDK's
 own); and ``txPacket`` and ``rxPacket``, the SDK's own steps in the same order (the same
 port calls with the same arguments, the same checks and results) without its per-byte
-helper calls, the reply gathered in a ``bytearray`` and its header found with ``find``.
+function calls, the reply gathered in a ``bytearray`` and its header found with ``find``.
 The SDK's packet format and its classes are kept; the tests compare every result and
 every port call with the SDK's methods.
 """
@@ -365,7 +365,7 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
 
     def txPacket(self, port: Any, txpacket: Any) -> int:
         """The SDK's ``txPacket``, step for step (stuffing, header, CRC, clear, write), with
-        its word and byte helpers computed in place."""
+        its word and byte functions computed in place."""
         if port.is_using:
             return COMM_PORT_BUSY
         port.is_using = True

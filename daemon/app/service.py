@@ -121,6 +121,7 @@ class Daemon:
                 context=self.context,
                 curve=self.curve,
                 overlay=self._preview_overlay,
+                after_ticks=True,
             )
         except BaseException:
             self.rig.close()
@@ -156,6 +157,8 @@ class Daemon:
             if rec.frame is not None:
                 pose = self.rig.loop.history.at(rec.frame.t_capture_s)
             recorder.tick(rec, pose)
+        if self.preview is not None:
+            self.preview.after_tick()  # its encoder runs while the loop sleeps
 
     def _record_frame(self, frame: Any, observation: Any = None) -> None:
         recorder = self.recorder

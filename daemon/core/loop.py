@@ -9,8 +9,9 @@ before anything else happens.
 
 Timing: absolute deadlines ``t0 + k / rate`` on the loop's clock (real or simulated);
 an overrun is counted and the loop skips to the next deadline in the future, never
-bursting catch-up ticks. Garbage collection is frozen after start-up and run only in
-slack time.
+bursting catch-up ticks. On the real clock a fresh detection may bring the next tick
+forward (``loop.wake_on_detection``, :mod:`foveate.daemon.core.tick_wait`). Garbage
+collection is frozen after start-up and run only in slack time.
 """
 
 from __future__ import annotations
@@ -167,7 +168,9 @@ class LoopSettings:
     sched_fifo_priority: int = 0
     sched_slice_us: float = 0.0  # 0: the kernel's default
     rearm_after_late_s: float = 0.04  # below half the servos' bus watchdog time
-    wake_on_detection: bool = False  # a fresh detection brings the next tick forward
+    # A fresh detection brings the next tick forward (daemon/core/tick_wait.py); the
+    # config's default is on, a loop built directly ticks on deadlines only.
+    wake_on_detection: bool = False
 
 
 @dataclass
@@ -215,7 +218,7 @@ class TickRecord(NamedTuple):
     head: HeadState | None = None  # the state as read this tick
     frame: FrameResult | None = None  # what perception handed out this tick
     paused: bool = False
-    lateness_s: float = 0.0  # how late this tick started after its deadline
+    lateness_s: float = 0.0  # how late this tick started after it was due (tick_wait)
 
 
 class TrackingLoop:

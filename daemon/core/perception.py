@@ -78,7 +78,7 @@ class Perception:
         #: stream and the recorder only hand the frame to their own threads).
         self.frame_hooks: list[Callable[[Frame, Observation | None], None]] = []
         self._arrival: Callable[[int], float | None] | None = getattr(source, "arrival_s", None)
-        #: When the newest result was posted (``time.monotonic()``; threaded only).
+        #: When a result not taken yet was first posted (``time.monotonic()``; threaded).
         self.posted_s = -math.inf
         self._wake: tuple[int, int] | None = None  # (read, write) ends of a pipe
         self._signalled = False  # a byte is in the pipe for a result not taken yet
@@ -193,7 +193,8 @@ class Perception:
             self._recent.append((frame.seq, frame.t_capture_s))
             if self.threaded:  # posted before the hooks run: the loop may be waiting for it
                 self._newest = res
-                self.posted_s = time.monotonic()
+                if not self._signalled:  # the moment the wake descriptor becomes readable
+                    self.posted_s = time.monotonic()
                 self._signal()
         for hook in self.frame_hooks:
             try:

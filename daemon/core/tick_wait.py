@@ -6,19 +6,21 @@ two deadlines would wait up to a whole period for the next one (2.5 ms on averag
 real clock with threaded perception: ``loop.wake_on_detection``), the loop's sleep also
 ends when :class:`~foveate.daemon.core.perception.Perception` posts a result: the tick the
 loop was waiting for runs at once, and the schedule goes on from the deadline after it.
-The tick is *brought forward*, never added, and never by more than one period (the wait for
-deadline ``t_k`` ends early only after ``t_(k-1)``): however fast detections come, there
-is at most one tick per period, so the loop's rate, its bus traffic and its CPU stay what
-they are, and two ticks are never more than two periods apart.
+The tick is *brought forward*, never added, by at most one period (the wait for deadline
+``t_k`` ends early only after ``t_(k-1)``) and never to within half a period of the tick
+before it: however fast detections come, the loop keeps its rate, bus traffic and CPU, and
+two ticks are between half a period and two periods apart.
 
 :meth:`TickWait.wait` returns the time the tick was due: the deadline, or for a tick
-brought forward the time the result was posted (or the wait began, when it was posted
-during the previous tick), so that the loop's lateness is measured against what woke it.
+brought forward the time the result was posted (or the wait could first end, when it was
+posted before), never later than the deadline, so that the loop's lateness is measured
+against what woke it.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import select
 import time
 
@@ -39,6 +41,7 @@ class TickWait:
         self.perception = perception
         self.early = early and perception.threaded and not clock.simulated
         self._fd = perception.wake_fd() if self.early else -1
+        self._last_s = -math.inf  # when the last tick started
 
     def wait(self, deadline_s: float) -> float:
         """Return at ``deadline_s``, or earlier when a result is posted (``early``); the
@@ -46,12 +49,21 @@ class TickWait:
         if not self.early:
             self.clock.sleep_until(deadline_s)
             return deadline_s
-        earliest_s = deadline_s - self.period_s
-        t_s = time.monotonic()
-        if t_s < earliest_s:  # a tick of this period already ran: none more before it ends
-            self.clock.sleep_until(earliest_s)
-            t_s = max(earliest_s, time.monotonic())
-        remaining_s = deadline_s - t_s
+        # The real clock (``early`` is off on a simulated one): monotonic time directly.
+        begin_s = time.monotonic()
+        # One tick per period, and never within half a period of the last one (two
+        # readings of the servos that close apart say nothing about their acceleration).
+        earliest_s = max(deadline_s - self.period_s, self._last_s + 0.5 * self.period_s)
+        due_s = self._wait(deadline_s, max(begin_s, earliest_s))
+        self._last_s = time.monotonic()  # the tick starts now
+        return due_s
+
+    def _wait(self, deadline_s: float, earliest_s: float) -> float:
+        if earliest_s >= deadline_s:
+            self.clock.sleep_until(deadline_s)
+            return deadline_s
+        self.clock.sleep_until(earliest_s)
+        remaining_s = deadline_s - time.monotonic()
         if remaining_s <= 0.0:
             return deadline_s
         try:
@@ -63,4 +75,6 @@ class TickWait:
             return deadline_s
         if not ready:
             return deadline_s
-        return max(t_s, self.perception.posted_s)
+        # Due when the result was posted (or when the wait may first end), never after the
+        # deadline: a wake-up late past it is late by as much as any other.
+        return min(deadline_s, max(earliest_s, self.perception.posted_s))

@@ -35,6 +35,7 @@ import itertools
 import json
 import logging
 import os
+import re
 import struct
 import time
 from collections.abc import Callable
@@ -62,6 +63,8 @@ STATUS_BATCH_S = 0.1
 #: after this long without an acknowledgement (a page that does not answer still gets a
 #: frame this often).
 FRAME_ACK_TIMEOUT_S = 1.0
+#: A page's acknowledgement of a preview frame: ``{"ack": <seq>}`` and nothing else.
+_ACK = re.compile(r'\{\s*"ack"\s*:\s*\d+\s*\}')
 #: A command not answered by the daemon within this time gets an error reply.
 COMMAND_TIMEOUT_S = 5.0
 #: A reply that comes after the timeout still reaches the page (marked late) this long.
@@ -294,7 +297,7 @@ class Dashboard:
         try:
             async for msg in ws:
                 if msg.type is WSMsgType.TEXT:
-                    if msg.data.startswith('{"ack":'):
+                    if _ACK.fullmatch(msg.data):
                         page.ack()  # the page drew a frame (not a command: no reply)
                         continue
                     asyncio.create_task(self._from_page(page, msg.data))

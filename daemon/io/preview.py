@@ -63,6 +63,7 @@ class PreviewPublisher:
         overlay: Callable[[], dict[str, Any]] | None = None,
         clock: Callable[[], float] = time.monotonic,
         thread_nice: int = THREAD_NICE,
+        after_ticks: bool = False,
     ) -> None:
         check_bind("preview.endpoint", endpoint, curve)
         if context is None and curve is not None:
@@ -75,6 +76,9 @@ class PreviewPublisher:
         self.overlay = overlay
         self._clock = clock
         self.thread_nice = int(thread_nice)
+        #: A frame offered is encoded after the loop's next tick (:meth:`after_tick`), or
+        #: within :data:`WAKE_S` if no tick comes; else at once.
+        self.after_ticks = bool(after_ticks)
         sock = self.context.socket(zmq.XPUB)
         sock.setsockopt(zmq.LINGER, 0)
         sock.setsockopt(zmq.SNDHWM, 2)
@@ -120,7 +124,15 @@ class PreviewPublisher:
                 self.dropped += 1
             self._slot = (frame, obs)
         self.offered += 1
-        self._wake.set()
+        if not self.after_ticks:
+            self._wake.set()
+
+    def after_tick(self) -> None:
+        """The loop finished a tick: a frame waiting is encoded now, while the loop sleeps
+        (with ``after_ticks``; a frame's arrival also brings the loop's tick forward, and
+        the encoder's Python would otherwise run beside that tick)."""
+        if self._slot is not None:
+            self._wake.set()
 
     # -- the publisher thread -------------------------------------------------------------
 

@@ -94,9 +94,9 @@ def test_tick_wait_sleeps_to_the_deadline_when_no_detection_comes() -> None:
 
 def test_tick_wait_ends_when_a_detection_is_posted() -> None:
     p, source = _threaded()
+    timer = threading.Timer(0.05, lambda: source.push(frame_of(X, 1.0, 1)))
     try:
-        wait = TickWait(MonotonicClock(), p, period_s=100.0, early=True)
-        timer = threading.Timer(0.05, lambda: source.push(frame_of(X, 1.0, 1)))
+        wait = TickWait(MonotonicClock(), p, period_s=20.0, early=True)
         t0 = time.monotonic()
         deadline = t0 + 10.0
         timer.start()
@@ -106,15 +106,49 @@ def test_tick_wait_ends_when_a_detection_is_posted() -> None:
         assert t0 < due == p.posted_s <= woke  # due when the result was posted
         res = p.take()
         assert res is not None and res.seq == 1
-        # Posted while nobody waited (during a tick): the next wait returns at once,
-        # due when that wait began.
+        # Posted while nobody waited (during a tick): the next wait returns at once, due
+        # when that wait began.
         source.push(frame_of(X, 1.1, 2))
         assert source.wait_consumed(2)
+        fresh = TickWait(MonotonicClock(), p, period_s=20.0, early=True)
         t1 = time.monotonic()
-        due = wait.wait(time.monotonic() + 10.0)
-        assert time.monotonic() - t1 < 5.0 and due >= t1
+        due = fresh.wait(time.monotonic() + 10.0)
+        assert time.monotonic() - t1 < 5.0 and t1 <= due
     finally:
         timer.cancel()
+        p.close()
+
+
+def test_a_tick_is_never_brought_within_half_a_period_of_the_last() -> None:
+    p, source = _threaded()
+    try:
+        wait = TickWait(MonotonicClock(), p, period_s=0.4, early=True)
+        t0 = time.monotonic()
+        assert wait.wait(t0 + 0.01) == t0 + 0.01  # a tick at its deadline (not before)
+        source.push(frame_of(X, 1.0, 1))  # at once after it
+        assert source.wait_consumed(1)
+        due = wait.wait(t0 + 0.41)  # the next deadline, a period on
+        woke = time.monotonic()
+        assert t0 + 0.01 + 0.2 <= due <= woke < t0 + 0.41  # forward, but half a period on
+    finally:
+        p.close()
+
+
+def test_a_wake_up_past_the_deadline_is_due_at_the_deadline() -> None:
+    """A result posted while the loop thread could not run, after its deadline: the tick
+    is as late as any other (not measured from the post)."""
+    p, source = _threaded()
+    try:
+        wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
+        source.push(frame_of(X, 1.0, 1))
+        assert source.wait_consumed(1)
+        deadline = time.monotonic() - 0.01  # already gone
+        assert wait.wait(deadline) == deadline
+        p.posted_s = time.monotonic() + 5.0  # even if the post's stamp is later
+        deadline = time.monotonic() + 0.5
+        due = wait.wait(deadline)
+        assert due <= deadline
+    finally:
         p.close()
 
 

@@ -133,3 +133,28 @@ def test_a_page_that_does_not_ack_still_gets_a_frame_per_timeout(monkeypatch) ->
         assert got == sorted(got)
 
     _run_with_preview(body)
+
+
+def test_only_an_exact_ack_is_an_ack(monkeypatch) -> None:
+    """``{"ack": n}`` with any spacing acknowledges; a message that also carries a command
+    is a command (forwarded to the daemon), not swallowed as an acknowledgement."""
+    monkeypatch.setattr(server, "FRAME_ACK_TIMEOUT_S", 30.0)
+
+    async def body(ws: ClientWebSocketResponse, publish: Any, dash: Dashboard) -> None:
+        newest = await publish(3)
+        assert await _frames(ws, 0.3) == []
+        await ws.send_str('{"ack":1,"cmd":"help","id":9}')
+        reply = None
+        deadline = time.monotonic() + 8.0
+        while reply is None and time.monotonic() < deadline:
+            msg = await ws.receive(timeout=deadline - time.monotonic())
+            assert msg.type is WSMsgType.TEXT  # no frame: nothing was acknowledged
+            data = json.loads(msg.data)
+            if data.get("type") == "reply" and data.get("id") == 9:
+                reply = data
+        assert reply is not None  # answered as a command (here: no daemon to send it to)
+        assert await _frames(ws, 0.3) == []
+        await ws.send_str(f'{{ "ack" : {newest} }}')
+        assert await _frames(ws, 0.5) == [newest]
+
+    _run_with_preview(body)

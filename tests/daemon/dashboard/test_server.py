@@ -245,3 +245,38 @@ def test_a_reply_after_the_timeout_still_reaches_the_page_marked_late(
             ctx.term()
 
     _run(main())
+
+
+def test_a_preview_after_ticks_is_encoded_after_the_loops_tick(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With ``after_ticks`` (as the daemon runs it) an offered frame waits for the loop's
+    next tick to end, so that its encoding runs while the loop sleeps."""
+    from foveate.daemon.io import preview as preview_mod
+
+    ctx = zmq.Context()
+    pub = PreviewPublisher("tcp://127.0.0.1:*", fps=1000, jpeg_quality=70, max_width_px=320,
+                           context=ctx, after_ticks=True)  # fmt: skip
+    try:
+        sub = ctx.socket(zmq.SUB)
+        sub.setsockopt(zmq.LINGER, 0)
+        sub.setsockopt(zmq.SUBSCRIBE, b"preview")
+        sub.connect(pub.endpoint)
+        end = time.monotonic() + 5
+        while pub.subscribers == 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert pub.subscribers == 1
+        monkeypatch.setattr(preview_mod, "WAKE_S", 30.0)  # no idle wake-up to fall back on
+        time.sleep(0.1)  # the thread's current idle wait ends
+        pub.after_tick()  # nothing waiting: nothing sent
+        pub.offer(_frame(1), None)
+        assert not sub.poll(500)  # offered, but no tick has ended since
+        pub.after_tick()
+        assert sub.poll(3000)
+        topic, meta, _jpeg = sub.recv_multipart()
+        assert topic == b"preview" and json.loads(meta)["seq"] == 1
+        sub.close(linger=0)
+    finally:
+        monkeypatch.setattr(preview_mod, "WAKE_S", 0.02)
+        pub.close()
+        ctx.destroy(linger=0)
