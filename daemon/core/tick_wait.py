@@ -7,9 +7,10 @@ real clock with threaded perception: ``loop.wake_on_detection``), the loop's sle
 ends when :class:`~foveate.daemon.core.perception.Perception` posts a result: the tick the
 loop was waiting for runs at once, and the schedule goes on from the deadline after it.
 The tick is *brought forward*, never added, by at most one period (the wait for deadline
-``t_k`` ends early only after ``t_(k-1)``) and never to within half a period of the tick
-before it: however fast detections come, the loop keeps its rate, bus traffic and CPU, and
-two ticks are between half a period and two periods apart.
+``t_k`` ends early only after ``t_(k-1)``), never to within half a period of the tick
+before it, and only when that gains at least :data:`MIN_GAIN_S`: however fast detections
+come, the loop keeps its rate, bus traffic and CPU, and two ticks are between half a
+period and two periods apart.
 
 :meth:`TickWait.wait` returns the time the tick was due: the deadline, or for a tick
 brought forward the time the result was posted (or the wait could first end, when it was
@@ -28,6 +29,12 @@ from foveate.daemon.core.perception import Perception
 from foveate.drivers.interfaces import Clock
 
 log = logging.getLogger(__name__)
+
+#: A tick is brought forward only by this much or more: a detection that lands later waits
+#: for the deadline. At 500 Hz (half a period of spacing, 1 ms, and this) none is: there
+#: the gain is small and the ticks it would bring forward run beside the frame's
+#: hand-over (measured: lateness p99 ×1.3 at 500 Hz / 4 Mbps, no latency gained).
+MIN_GAIN_S = 0.001
 
 
 class TickWait:
@@ -59,12 +66,14 @@ class TickWait:
         return due_s
 
     def _wait(self, deadline_s: float, earliest_s: float) -> float:
-        if earliest_s >= deadline_s:
+        last_s = deadline_s - MIN_GAIN_S  # a tick is brought forward by MIN_GAIN_S or more
+        if earliest_s >= last_s:
             self.clock.sleep_until(deadline_s)
             return deadline_s
         self.clock.sleep_until(earliest_s)
-        remaining_s = deadline_s - time.monotonic()
+        remaining_s = last_s - time.monotonic()
         if remaining_s <= 0.0:
+            self.clock.sleep_until(deadline_s)
             return deadline_s
         try:
             ready, _, _ = select.select((self._fd,), (), (), remaining_s)
@@ -74,6 +83,7 @@ class TickWait:
             self.clock.sleep_until(deadline_s)
             return deadline_s
         if not ready:
+            self.clock.sleep_until(deadline_s)
             return deadline_s
         # Due when the result was posted (or when the wait may first end), never after the
         # deadline: a wake-up late past it is late by as much as any other.

@@ -251,3 +251,18 @@ def test_the_loop_keeps_to_its_deadlines_when_waking_is_off() -> None:
     _run_with_frames(loop, source, 0.5)
     assert loop.stats.frames_used > 5
     assert loop.stats.brought_forward == 0
+
+
+def test_a_tick_less_than_the_least_gain_from_its_deadline_keeps_it() -> None:
+    from foveate.daemon.core.tick_wait import MIN_GAIN_S
+
+    p, source = _threaded()
+    try:
+        wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
+        source.push(frame_of(X, 1.0, 1))
+        assert source.wait_consumed(1)
+        deadline = time.monotonic() + 0.5 * MIN_GAIN_S
+        assert wait.wait(deadline) == deadline  # too little to gain: at the deadline
+        assert time.monotonic() >= deadline
+    finally:
+        p.close()
