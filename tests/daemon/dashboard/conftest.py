@@ -53,6 +53,25 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def fake_stream(ctx: Any, stream: str) -> tuple[Any, Any]:
+    """A PUB socket standing in for the daemon's ``stream`` (``"status"`` or ``"preview"``),
+    bound on a free port, and a dashboard (not started) subscribed to it; its other
+    endpoints lead nowhere."""
+    from foveate.daemon.dashboard.server import Dashboard, DashboardSettings
+
+    pub = ctx.socket(zmq.PUB)
+    pub.setsockopt(zmq.LINGER, 0)
+    ends = {k: f"tcp://127.0.0.1:{free_port()}" for k in ("status", "commands", "preview")}
+    pub.bind(ends[stream])
+    settings = DashboardSettings(
+        port=0,
+        status_endpoint=ends["status"],
+        commands_endpoint=ends["commands"],
+        preview_endpoint=ends["preview"],
+    )
+    return pub, Dashboard(settings)
+
+
 def _stop(proc: subprocess.Popen[Any]) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)

@@ -14,9 +14,8 @@ import zmq.asyncio
 from aiohttp import ClientSession, WSMsgType
 
 import foveate.daemon.dashboard.server as server
-from foveate.daemon.dashboard.server import Dashboard, DashboardSettings
 
-from .conftest import free_port
+from .conftest import fake_stream
 
 
 def _status(i: int, state: str) -> bytes:
@@ -40,18 +39,7 @@ def test_samples_are_batched_in_order_and_a_change_of_state_goes_at_once(monkeyp
 
     async def main() -> None:
         ctx = zmq.asyncio.Context()
-        pub = ctx.socket(zmq.PUB)
-        pub.setsockopt(zmq.LINGER, 0)
-        status = f"tcp://127.0.0.1:{free_port()}"
-        pub.bind(status)
-        dash = Dashboard(
-            DashboardSettings(
-                port=0,
-                status_endpoint=status,
-                commands_endpoint=f"tcp://127.0.0.1:{free_port()}",
-                preview_endpoint=f"tcp://127.0.0.1:{free_port()}",
-            )
-        )
+        pub, dash = fake_stream(ctx, "status")
         await dash.start()
         try:
             async with ClientSession() as s:

@@ -16,9 +16,9 @@ import zmq.asyncio
 from aiohttp import ClientSession, ClientWebSocketResponse, WSMsgType
 
 import foveate.daemon.dashboard.server as server
-from foveate.daemon.dashboard.server import Dashboard, DashboardSettings
+from foveate.daemon.dashboard.server import Dashboard
 
-from .conftest import free_port
+from .conftest import fake_stream
 
 
 def _seq(data: bytes) -> int:
@@ -46,18 +46,7 @@ async def _frames(ws: ClientWebSocketResponse, within_s: float) -> list[int]:
 def _run_with_preview(body: Any) -> None:
     async def main() -> None:
         ctx = zmq.asyncio.Context()
-        pub = ctx.socket(zmq.PUB)
-        pub.setsockopt(zmq.LINGER, 0)
-        preview = f"tcp://127.0.0.1:{free_port()}"
-        pub.bind(preview)
-        dash = Dashboard(
-            DashboardSettings(
-                port=0,
-                status_endpoint=f"tcp://127.0.0.1:{free_port()}",
-                commands_endpoint=f"tcp://127.0.0.1:{free_port()}",
-                preview_endpoint=preview,
-            )
-        )
+        pub, dash = fake_stream(ctx, "preview")
         await dash.start()
         seq = 0
 

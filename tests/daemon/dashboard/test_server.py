@@ -9,6 +9,7 @@ import json
 import time
 import urllib.error
 import urllib.request
+from typing import Any
 
 import numpy as np
 import pytest
@@ -153,6 +154,19 @@ def _frame(seq: int) -> Frame:
     return Frame(img, time.monotonic(), seq)
 
 
+def _watch(ctx: zmq.Context[Any], pub: PreviewPublisher) -> Any:
+    """A preview subscriber, once the publisher has seen its subscription."""
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.setsockopt(zmq.SUBSCRIBE, b"preview")
+    sub.connect(pub.endpoint)
+    end = time.monotonic() + 5
+    while pub.subscribers == 0 and time.monotonic() < end:
+        time.sleep(0.01)
+    assert pub.subscribers == 1
+    return sub
+
+
 def test_preview_encodes_only_while_subscribed_and_drops_instead_of_queueing() -> None:
     ctx = zmq.Context()
     ticks = itertools.count()
@@ -164,14 +178,7 @@ def test_preview_encodes_only_while_subscribed_and_drops_instead_of_queueing() -
             pub.offer(_frame(i), None)
         time.sleep(0.1)
         assert pub.offered == 0 and pub.sent == 0  # nobody watches: nothing encoded
-        sub = ctx.socket(zmq.SUB)
-        sub.setsockopt(zmq.LINGER, 0)
-        sub.setsockopt(zmq.SUBSCRIBE, b"preview")
-        sub.connect(pub.endpoint)
-        end = time.monotonic() + 5
-        while pub.subscribers == 0 and time.monotonic() < end:
-            time.sleep(0.01)
-        assert pub.subscribers == 1
+        sub = _watch(ctx, pub)
         # A burst faster than the encoder: the mailbox keeps only the newest.
         for i in range(100, 400):
             pub.offer(_frame(i), None)
@@ -258,14 +265,7 @@ def test_a_preview_after_ticks_is_encoded_after_the_loops_tick(
     pub = PreviewPublisher("tcp://127.0.0.1:*", fps=1000, jpeg_quality=70, max_width_px=320,
                            context=ctx, after_ticks=True)  # fmt: skip
     try:
-        sub = ctx.socket(zmq.SUB)
-        sub.setsockopt(zmq.LINGER, 0)
-        sub.setsockopt(zmq.SUBSCRIBE, b"preview")
-        sub.connect(pub.endpoint)
-        end = time.monotonic() + 5
-        while pub.subscribers == 0 and time.monotonic() < end:
-            time.sleep(0.01)
-        assert pub.subscribers == 1
+        sub = _watch(ctx, pub)
         monkeypatch.setattr(preview_mod, "WAKE_S", 30.0)  # no idle wake-up to fall back on
         time.sleep(0.1)  # the thread's current idle wait ends
         pub.after_tick()  # nothing waiting: nothing sent
