@@ -78,7 +78,7 @@ class Perception:
         #: stream and the recorder only hand the frame to their own threads).
         self.frame_hooks: list[Callable[[Frame, Observation | None], None]] = []
         self._arrival: Callable[[int], float | None] | None = getattr(source, "arrival_s", None)
-        #: When a result not taken yet was first posted (``time.monotonic()``; threaded).
+        #: When the wake descriptor last became readable (``time.monotonic()``).
         self.posted_s = -math.inf
         self._wake: tuple[int, int] | None = None  # (read, write) ends of a pipe
         self._signalled = False  # a byte is in the pipe for a result not taken yet
@@ -97,9 +97,10 @@ class Perception:
             return self._wake[0]
 
     def _signal(self) -> None:
-        """Make the wake descriptor readable (the lock held)."""
+        """Make the wake descriptor readable, and say when (the lock held)."""
         if self._wake is not None and not self._signalled:
             self._signalled = True
+            self.posted_s = time.monotonic()
             os.write(self._wake[1], b"\0")
 
     def capture_time(self, seq: int) -> float | None:
@@ -193,8 +194,6 @@ class Perception:
             self._recent.append((frame.seq, frame.t_capture_s))
             if self.threaded:  # posted before the hooks run: the loop may be waiting for it
                 self._newest = res
-                if not self._signalled:  # the moment the wake descriptor becomes readable
-                    self.posted_s = time.monotonic()
                 self._signal()
         for hook in self.frame_hooks:
             try:

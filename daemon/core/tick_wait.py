@@ -53,38 +53,38 @@ class TickWait:
     def wait(self, deadline_s: float) -> float:
         """Return at ``deadline_s``, or earlier when a result is posted (``early``); the
         time the tick was due (see the module docstring)."""
-        if not self.early:
+        due_s = self._brought_forward(deadline_s) if self.early else None
+        if due_s is None:
             self.clock.sleep_until(deadline_s)
-            return deadline_s
-        # The real clock (``early`` is off on a simulated one): monotonic time directly.
-        begin_s = time.monotonic()
-        # One tick per period, and never within half a period of the last one (two
-        # readings of the servos that close apart say nothing about their acceleration).
-        earliest_s = max(deadline_s - self.period_s, self._last_s + 0.5 * self.period_s)
-        due_s = self._wait(deadline_s, max(begin_s, earliest_s))
-        self._last_s = time.monotonic()  # the tick starts now
+            due_s = deadline_s
+        if self.early:
+            self._last_s = time.monotonic()  # the tick starts now
         return due_s
 
-    def _wait(self, deadline_s: float, earliest_s: float) -> float:
-        last_s = deadline_s - MIN_GAIN_S  # a tick is brought forward by MIN_GAIN_S or more
+    def _brought_forward(self, deadline_s: float) -> float | None:
+        """Wait for a result until it is too late to gain :data:`MIN_GAIN_S`; the time the
+        tick is due if one came, else None. The real clock (``early`` is off on a simulated
+        one): monotonic time directly."""
+        # One tick per period, and never within half a period of the last one (two
+        # readings of the servos that close apart say nothing about their acceleration).
+        earliest_s = max(
+            time.monotonic(), deadline_s - self.period_s, self._last_s + 0.5 * self.period_s
+        )
+        last_s = deadline_s - MIN_GAIN_S
         if earliest_s >= last_s:
-            self.clock.sleep_until(deadline_s)
-            return deadline_s
+            return None
         self.clock.sleep_until(earliest_s)
         remaining_s = last_s - time.monotonic()
         if remaining_s <= 0.0:
-            self.clock.sleep_until(deadline_s)
-            return deadline_s
+            return None
         try:
             ready, _, _ = select.select((self._fd,), (), (), remaining_s)
         except (OSError, ValueError) as exc:  # the perception closed under the loop
             log.warning("waking on detections stopped (%s): ticking on deadlines only", exc)
             self.early = False
-            self.clock.sleep_until(deadline_s)
-            return deadline_s
+            return None
         if not ready:
-            self.clock.sleep_until(deadline_s)
-            return deadline_s
+            return None
         # Due when the result was posted (or when the wait may first end), never after the
         # deadline: a wake-up late past it is late by as much as any other.
         return min(deadline_s, max(earliest_s, self.perception.posted_s))

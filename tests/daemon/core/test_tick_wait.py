@@ -9,8 +9,10 @@ from __future__ import annotations
 import select
 import threading
 import time
+from collections.abc import Iterator
 
 import numpy as np
+import pytest
 
 from foveate.control.estimators import ConstantVelocityKalman
 from foveate.control.kinematics import PanTiltKinematics
@@ -18,7 +20,7 @@ from foveate.daemon.core.behaviour import Behaviour
 from foveate.daemon.core.controllers import ExactController
 from foveate.daemon.core.loop import TrackingLoop
 from foveate.daemon.core.perception import Perception
-from foveate.daemon.core.tick_wait import TickWait
+from foveate.daemon.core.tick_wait import MIN_GAIN_S, TickWait
 from foveate.drivers.interfaces import MonotonicClock
 
 from .conftest import (
@@ -38,62 +40,64 @@ def _readable(fd: int, timeout_s: float = 0.0) -> bool:
     return bool(select.select((fd,), (), (), timeout_s)[0])
 
 
-def _threaded() -> tuple[Perception, FakeFrameSource]:
+Running = tuple[Perception, FakeFrameSource]
+
+
+def _threaded() -> Running:
     source = FakeFrameSource()
     p = Perception(source, FakeDetector(), threaded=True)
     p.start()
     return p, source
 
 
-def test_a_posted_result_makes_the_wake_fd_readable_until_it_is_taken() -> None:
+@pytest.fixture
+def running() -> Iterator[Running]:
+    """A threaded perception on a fake camera, closed after the test."""
     p, source = _threaded()
-    try:
-        fd = p.wake_fd()
-        assert p.wake_fd() == fd  # made once
-        assert not _readable(fd)
-        t_push = time.monotonic()
-        source.push(frame_of(X, 1.0, 1))
-        assert _readable(fd, 5.0)
-        assert t_push <= p.posted_s <= time.monotonic()
-        assert _readable(fd)  # still: nothing took it
-        source.push(frame_of(X, 1.1, 2))  # a second result before the loop looks
-        assert source.wait_consumed(2)
-        res = p.take()
-        assert res is not None and res.seq == 2
-        assert not _readable(fd)  # one take clears it, however many were posted
-        assert p.take() is None
-    finally:
-        p.close()
+    yield p, source
+    p.close()
 
 
-def test_a_wake_fd_made_after_a_result_was_posted_is_readable() -> None:
-    p, source = _threaded()
-    try:
-        source.push(frame_of(X, 1.0, 1))
-        assert source.wait_consumed(1)
-        assert _readable(p.wake_fd())
-        assert p.take() is not None
-        assert not _readable(p.wake_fd())
-    finally:
-        p.close()
+def test_a_posted_result_makes_the_wake_fd_readable_until_it_is_taken(running: Running) -> None:
+    p, source = running
+    fd = p.wake_fd()
+    assert p.wake_fd() == fd  # made once
+    assert not _readable(fd)
+    t_push = time.monotonic()
+    source.push(frame_of(X, 1.0, 1))
+    assert _readable(fd, 5.0)
+    assert t_push <= p.posted_s <= time.monotonic()
+    assert _readable(fd)  # still: nothing took it
+    source.push(frame_of(X, 1.1, 2))  # a second result before the loop looks
+    assert source.wait_consumed(2)
+    res = p.take()
+    assert res is not None and res.seq == 2
+    assert not _readable(fd)  # one take clears it, however many were posted
+    assert p.take() is None
 
 
-def test_tick_wait_sleeps_to_the_deadline_when_no_detection_comes() -> None:
-    p, _ = _threaded()
-    try:
-        wait = TickWait(MonotonicClock(), p, period_s=100.0, early=True)
-        assert wait.early
-        deadline = time.monotonic() + 0.05
-        assert wait.wait(deadline) == deadline
-        assert time.monotonic() >= deadline
-        past = time.monotonic() - 1.0
-        assert wait.wait(past) == past  # a deadline already gone: no sleep
-    finally:
-        p.close()
+def test_a_wake_fd_made_after_a_result_was_posted_is_readable(running: Running) -> None:
+    p, source = running
+    source.push(frame_of(X, 1.0, 1))
+    assert source.wait_consumed(1)
+    assert _readable(p.wake_fd())
+    assert p.take() is not None
+    assert not _readable(p.wake_fd())
 
 
-def test_tick_wait_ends_when_a_detection_is_posted() -> None:
-    p, source = _threaded()
+def test_tick_wait_sleeps_to_the_deadline_when_no_detection_comes(running: Running) -> None:
+    p, _ = running
+    wait = TickWait(MonotonicClock(), p, period_s=100.0, early=True)
+    assert wait.early
+    deadline = time.monotonic() + 0.05
+    assert wait.wait(deadline) == deadline
+    assert time.monotonic() >= deadline
+    past = time.monotonic() - 1.0
+    assert wait.wait(past) == past  # a deadline already gone: no sleep
+
+
+def test_tick_wait_ends_when_a_detection_is_posted(running: Running) -> None:
+    p, source = running
     timer = threading.Timer(0.05, lambda: source.push(frame_of(X, 1.0, 1)))
     try:
         wait = TickWait(MonotonicClock(), p, period_s=20.0, early=True)
@@ -116,59 +120,51 @@ def test_tick_wait_ends_when_a_detection_is_posted() -> None:
         assert time.monotonic() - t1 < 5.0 and t1 <= due
     finally:
         timer.cancel()
-        p.close()
 
 
-def test_a_tick_is_never_brought_within_half_a_period_of_the_last() -> None:
-    p, source = _threaded()
-    try:
-        wait = TickWait(MonotonicClock(), p, period_s=0.4, early=True)
-        t0 = time.monotonic()
-        assert wait.wait(t0 + 0.01) == t0 + 0.01  # a tick at its deadline (not before)
-        source.push(frame_of(X, 1.0, 1))  # at once after it
-        assert source.wait_consumed(1)
-        due = wait.wait(t0 + 0.41)  # the next deadline, a period on
-        woke = time.monotonic()
-        assert t0 + 0.01 + 0.2 <= due <= woke < t0 + 0.41  # forward, but half a period on
-    finally:
-        p.close()
+def test_a_tick_is_never_brought_within_half_a_period_of_the_last(running: Running) -> None:
+    p, source = running
+    wait = TickWait(MonotonicClock(), p, period_s=0.4, early=True)
+    t0 = time.monotonic()
+    assert wait.wait(t0 + 0.01) == t0 + 0.01  # a tick at its deadline (not before)
+    source.push(frame_of(X, 1.0, 1))  # at once after it
+    assert source.wait_consumed(1)
+    due = wait.wait(t0 + 0.41)  # the next deadline, a period on
+    woke = time.monotonic()
+    assert t0 + 0.01 + 0.2 <= due <= woke < t0 + 0.41  # forward, but half a period on
 
 
-def test_a_wake_up_past_the_deadline_is_due_at_the_deadline() -> None:
+def test_a_wake_up_past_the_deadline_is_due_at_the_deadline(running: Running) -> None:
     """A result posted while the loop thread could not run, after its deadline: the tick
     is as late as any other (not measured from the post)."""
-    p, source = _threaded()
-    try:
-        wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
-        source.push(frame_of(X, 1.0, 1))
-        assert source.wait_consumed(1)
-        deadline = time.monotonic() - 0.01  # already gone
-        assert wait.wait(deadline) == deadline
-        p.posted_s = time.monotonic() + 5.0  # even if the post's stamp is later
-        deadline = time.monotonic() + 0.5
-        due = wait.wait(deadline)
-        assert due <= deadline
-    finally:
-        p.close()
+    p, source = running
+    wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
+    source.push(frame_of(X, 1.0, 1))
+    assert source.wait_consumed(1)
+    deadline = time.monotonic() - 0.01  # already gone
+    assert wait.wait(deadline) == deadline
+    p.posted_s = time.monotonic() + 5.0  # even if the post's stamp is later
+    deadline = time.monotonic() + 0.5
+    due = wait.wait(deadline)
+    assert due <= deadline
 
 
-def test_tick_wait_brings_a_tick_forward_by_at_most_one_period() -> None:
-    p, source = _threaded()
-    try:
-        wait = TickWait(MonotonicClock(), p, period_s=0.2, early=True)
-        source.push(frame_of(X, 1.0, 1))
-        assert source.wait_consumed(1)
-        t0 = time.monotonic()
-        deadline = t0 + 0.3  # the period before it ends at t0 + 0.1
-        due = wait.wait(deadline)
-        woke = time.monotonic()
-        assert t0 + 0.1 <= due <= woke < deadline  # not at once: at the period's start
-    finally:
-        p.close()
+def test_tick_wait_brings_a_tick_forward_by_at_most_one_period(running: Running) -> None:
+    p, source = running
+    wait = TickWait(MonotonicClock(), p, period_s=0.2, early=True)
+    source.push(frame_of(X, 1.0, 1))
+    assert source.wait_consumed(1)
+    t0 = time.monotonic()
+    deadline = t0 + 0.3  # the period before it ends at t0 + 0.1
+    due = wait.wait(deadline)
+    woke = time.monotonic()
+    assert t0 + 0.1 <= due <= woke < deadline  # not at once: at the period's start
 
 
-def test_tick_wait_falls_back_to_the_deadline_when_the_perception_closes() -> None:
-    p, _ = _threaded()
+def test_tick_wait_falls_back_to_the_deadline_when_the_perception_closes(
+    running: Running,
+) -> None:
+    p, _ = running
     wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
     p.close()  # its wake descriptor is gone
     deadline = time.monotonic() + 0.05
@@ -253,16 +249,11 @@ def test_the_loop_keeps_to_its_deadlines_when_waking_is_off() -> None:
     assert loop.stats.brought_forward == 0
 
 
-def test_a_tick_less_than_the_least_gain_from_its_deadline_keeps_it() -> None:
-    from foveate.daemon.core.tick_wait import MIN_GAIN_S
-
-    p, source = _threaded()
-    try:
-        wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
-        source.push(frame_of(X, 1.0, 1))
-        assert source.wait_consumed(1)
-        deadline = time.monotonic() + 0.5 * MIN_GAIN_S
-        assert wait.wait(deadline) == deadline  # too little to gain: at the deadline
-        assert time.monotonic() >= deadline
-    finally:
-        p.close()
+def test_a_tick_less_than_the_least_gain_from_its_deadline_keeps_it(running: Running) -> None:
+    p, source = running
+    wait = TickWait(MonotonicClock(), p, period_s=1.0, early=True)
+    source.push(frame_of(X, 1.0, 1))
+    assert source.wait_consumed(1)
+    deadline = time.monotonic() + 0.5 * MIN_GAIN_S
+    assert wait.wait(deadline) == deadline  # too little to gain: at the deadline
+    assert time.monotonic() >= deadline
