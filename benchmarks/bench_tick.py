@@ -15,17 +15,23 @@ stage of the tick is wrapped to measure the loop thread's CPU time
 ``process_cpu_per_tick_us`` is the whole daemon process's CPU per tick (detection thread,
 status publisher, command channel included).
 
-Every wrapper costs two ``thread_time_ns`` system calls, which the tick total includes:
-the breakdown of ``control`` (``--detail``: pose history, error, behaviour, control law)
-adds eight more per tick and is off by default.
+The stage wrappers cost the tick what they measure (two ``thread_time_ns`` system calls
+and a Python call each, ~12 % of a tick in interleaved runs here), so the tick's own figure
+comes from runs without them: ``--runs N`` (default 3) runs of each kind, interleaved — the
+tick alone (two clock reads per tick, ``tick_cpu_median_us``, ``tick_cpu_p99_us``,
+``process_cpu_per_tick_us``) and the tick with its stages wrapped (``stage_cpu_median_us``,
+and their tick's total as ``tick_cpu_with_stage_meters_median_us``), each a fresh plant and
+daemon; every figure is the median over its runs (``runs`` lists each run's). The breakdown
+of ``control`` (``--detail``: pose history, error, behaviour, control law) adds eight more
+clock reads per tick and is off by default.
 
 ``--profile`` runs cProfile on the loop thread with the thread's CPU clock as its timer
 (so that time asleep and other threads' work do not show; the profiler's own cost
 inflates every figure of such a run).
 
-Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ] [--detail] [--profile]``;
-last line one JSON object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``, ``stage_cpu_median_us``,
-``backend``, ``process_cpu_per_tick_us``.
+Run: ``python benchmarks/bench_tick.py [--duration S] [--rate HZ] [--runs N] [--detail]
+[--profile]``; last line one JSON object with ``tick_cpu_median_us``, ``tick_cpu_p99_us``,
+``stage_cpu_median_us``, ``backend``, ``process_cpu_per_tick_us``.
 
 Thread CPU time on a shared virtual machine moves with the host's load; instruction counts
 do not. ``--callgrind N`` runs N ticks of the same loop on the simulated rig instead (the
@@ -112,7 +118,11 @@ def run(
     detail: bool = False,
     profile_sort: str = "tottime",
     profile_lines: int = 30,
+    stages: bool = True,
 ) -> dict[str, Any]:
+    """One run: a fresh plant and daemon, ``duration_s`` measured after a 1 s warm-up.
+    Without ``stages`` only the tick's total is measured (``stage_cpu_median_us`` is then
+    None)."""
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         sim, _link, _frames = start_sim(tmp, "tick", 1_000_000, wire_model=False)
@@ -122,6 +132,8 @@ def run(
             daemon.start()
             loop, head = daemon.rig.loop, daemon.rig.head
             meter = _Meter()
+            if not stages:
+                meter.wrap = lambda _stage, fn: fn  # type: ignore[method-assign]
             head.read_state = meter.wrap("bus_read", head.read_state)  # type: ignore[method-assign]
             head.command_velocity = meter.wrap("bus_write", head.command_velocity)  # type: ignore[method-assign]
             head.command_position = meter.wrap("bus_write", head.command_position)  # type: ignore[method-assign]
@@ -163,11 +175,13 @@ def run(
         "tick_cpu_p99_us": round(float(np.percentile(totals_us, 99)), 1),
         "stage_cpu_median_us": {
             s: round(float(np.median([t[s] for t in meter.ticks])) / 1e3, 1) for s in STAGES
-        },
+        }
+        if stages
+        else None,
         "control_detail_median_us": {
             s: round(float(np.median([t[s] for t in meter.ticks])) / 1e3, 1) for s in DETAIL
         }
-        if detail
+        if detail and stages
         else None,
         "backend": cfg.bus.backend if hasattr(cfg.bus, "backend") else "dynamixel-sdk",
         "process_cpu_per_tick_us": round(proc_s / max(n, 1) * 1e6, 1),
@@ -226,10 +240,60 @@ def callgrind_ticks(n: int, scenario: str, controller: str) -> dict[str, Any]:
     }
 
 
+def measure(runs: int, duration_s: float, rate_hz: float, detail: bool = False) -> dict[str, Any]:
+    """``runs`` runs of the tick alone and ``runs`` with its stages wrapped, interleaved;
+    medians over the runs of each kind (module docstring)."""
+    alone: list[dict[str, Any]] = []
+    staged: list[dict[str, Any]] = []
+    for i in range(runs):
+        order = (False, True) if i % 2 == 0 else (True, False)
+        for stages in order:
+            r = run(duration_s, rate_hz, detail=detail, stages=stages)
+            (staged if stages else alone).append(r)
+
+    def med(rows: list[dict[str, Any]], *path: str) -> float:
+        vals = []
+        for row in rows:
+            v: Any = row
+            for k in path:
+                v = v[k]
+            vals.append(float(v))
+        return round(float(np.median(vals)), 1)
+
+    out = dict(alone[0])
+    out.update(
+        tick_cpu_median_us=med(alone, "tick_cpu_median_us"),
+        tick_cpu_p99_us=med(alone, "tick_cpu_p99_us"),
+        process_cpu_per_tick_us=med(alone, "process_cpu_per_tick_us"),
+        ticks=sum(int(r["ticks"]) for r in alone),
+        fault=next((r["fault"] for r in alone + staged if r["fault"]), None),
+        bus_errors={
+            k: sum(int(r["bus_errors"].get(k, 0)) for r in alone + staged)
+            for k in alone[0]["bus_errors"]
+        },
+        stage_cpu_median_us={s: med(staged, "stage_cpu_median_us", s) for s in STAGES},
+        control_detail_median_us={s: med(staged, "control_detail_median_us", s) for s in DETAIL}
+        if detail
+        else None,
+        tick_cpu_with_stage_meters_median_us=med(staged, "tick_cpu_median_us"),
+        runs=[
+            {
+                "stages": bool(r["stage_cpu_median_us"]),
+                "tick_cpu_median_us": r["tick_cpu_median_us"],
+                "process_cpu_per_tick_us": r["process_cpu_per_tick_us"],
+            }
+            for pair in zip(alone, staged, strict=True)
+            for r in pair
+        ],
+    )
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="seconds measured")
     ap.add_argument("--rate", type=float, default=200.0, help="loop rate, Hz")
+    ap.add_argument("--runs", type=int, default=3, help="runs of each kind (module docstring)")
     ap.add_argument("--profile", action="store_true", help="cProfile of the loop, on stderr")
     ap.add_argument("--detail", action="store_true", help="break the control stage down too")
     ap.add_argument("--profile-sort", default="tottime", help="pstats sort key of --profile")
@@ -241,9 +305,17 @@ def main() -> None:
     if args.callgrind > 0:
         print(json.dumps(callgrind_ticks(args.callgrind, args.scenario, args.controller)))
         return
-    out = run(
-        args.duration, args.rate, args.profile, args.detail, args.profile_sort, args.profile_lines
-    )
+    if args.profile:
+        out = run(
+            args.duration,
+            args.rate,
+            args.profile,
+            args.detail,
+            args.profile_sort,
+            args.profile_lines,
+        )
+    else:
+        out = measure(max(1, args.runs), args.duration, args.rate, args.detail)
     print(
         f"tick CPU {out['tick_cpu_median_us']} µs median, {out['tick_cpu_p99_us']} µs p99 "
         f"(goal ≤ {GOAL_TICK_CPU_US:.0f} µs median); stages {out['stage_cpu_median_us']}; "

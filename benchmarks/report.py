@@ -351,6 +351,9 @@ def _tick(t: Doc | None) -> list[str]:
         "",
         "The daemon on the real clock at 200 Hz against `foveate sim` in its own process (wire",
         "model off); CPU time of the loop thread (`time.thread_time`) per tick and by stage.",
+        "The tick's figure comes from runs with only its own two clock reads; the stages from",
+        "runs with each stage wrapped (two more reads each), whose ticks cost more by the",
+        "meters' own work. Medians over three runs of each kind, interleaved.",
         "",
         "| figure | measured | target |",
         "|---|---|---|",
@@ -361,6 +364,11 @@ def _tick(t: Doc | None) -> list[str]:
             "≤ 250 µs median",
         ),
         _row("by stage (median, µs)", fmt(stages) if stages else DASH, ""),
+        _row(
+            "tick CPU with the stages metered",
+            fmt(get(t, "tick_cpu_with_stage_meters_median_us"), "µs", "median"),
+            "",
+        ),
         _row("whole process's CPU per tick", fmt(get(t, "process_cpu_per_tick_us"), "µs"), ""),
         _row("bus backend", fmt(get(t, "backend")), ""),
     ]
