@@ -27,10 +27,9 @@ same either way (a vanished device is a :class:`PortError`). Other URLs (``socke
 
 :func:`packet_handler` is the SDK's ``PacketHandler`` with, on Protocol 2.0, four of its
 methods computed faster and returning the same values: ``updateCRC`` (the SDK rebuilds
-its 256-entry table on every call and indexes byte by byte; here the table, taken from
-the SDK's own function once, is a module constant, the CRC is updated on its two bytes, and
-its state after a packet's first ten bytes, which repeat from cycle to cycle, is kept);
-``addStuffing`` (the SDK copies every
+its 256-entry table on every call and indexes byte by byte in Python; here the CRC is
+``fastcrc``'s CRC-16/UMTS, the same polynomial 0x8005 with no reflection, in compiled
+code); ``addStuffing`` (the SDK copies every
 packet through a fresh 1,024-entry list; here a packet with no 0xFD byte after its header,
 which needs no stuffing, is handed back as it is, and any other goes through the SDK's
 own); and ``txPacket`` and ``rxPacket``, the SDK's own steps in the same order (the same
@@ -79,6 +78,7 @@ from dynamixel_sdk.robotis_def import (
     COMM_TX_FAIL,
     MAX_ID,
 )
+from fastcrc.crc16 import umts as _crc16_umts
 
 from foveate.control.errors import FoveateError
 
@@ -273,56 +273,14 @@ class PortHandler(_SdkPortHandler):
             raise self._failed(exc) from exc
 
 
-#: The SDK's CRC-16 table (polynomial 0x8005), read out of its own ``updateCRC`` (with a
-#: zero accumulator, one byte ``b`` gives ``table[b]``).
-_CRC_TABLE: tuple[int, ...] = tuple(
-    Protocol2PacketHandler().updateCRC(0, [b], 1) for b in range(256)
-)
-
-
-_CRC_HI = bytes(c >> 8 for c in _CRC_TABLE)
-_CRC_LO = bytes(c & 0xFF for c in _CRC_TABLE)
-
-#: Bytes of a packet's start whose CRC state is kept (header, reserved byte, id, length,
-#: instruction and the next two: the same in every cycle's request and reply).
-_CRC_PREFIX = 10
-#: At most this many packet starts are kept (the head's few kinds of packet).
-_CRC_PREFIX_KEPT = 64
-
-
-def _crc_run(hi: int, lo: int, data: bytes | bytearray) -> tuple[int, int]:
-    """The CRC's two bytes after ``data``, from ``hi``, ``lo``: the SDK's step
-    ``crc = ((crc << 8) ^ table[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF`` on the two bytes,
-    ``i = hi ^ b``, then ``hi = lo ^ (table[i] >> 8)`` and ``lo = table[i] & 0xFF``.
-
-    Byte by byte on two 256-byte tables on purpose: a table of two-byte steps (65,536
-    entries) takes fewer instructions but misses the caches on every lookup when the loop
-    comes back to it after its 5 ms sleep, and costs more time than it saves."""
-    th, tl = _CRC_HI, _CRC_LO
-    for b in data:
-        i = hi ^ b
-        hi = lo ^ th[i]
-        lo = tl[i]
-    return hi, lo
-
-
-def _crc16(crc: int, data: bytes | bytearray) -> int:
-    """The SDK's CRC-16 over ``data`` continuing the 16-bit ``crc`` (:func:`_crc_run`)."""
-    hi, lo = _crc_run(crc >> 8, crc & 0xFF, data)
-    return (hi << 8) | lo
-
-
 class FastProtocol2PacketHandler(Protocol2PacketHandler):
     """The SDK's Protocol 2.0 packet handler with ``updateCRC``, ``addStuffing``,
     ``txPacket`` and ``rxPacket`` computed faster, to the same results (module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__()
-        self._crc_prefix: dict[bytes, int] = {}
-
     def updateCRC(self, crc_accum: int, data_blk_ptr: Any, data_blk_size: int) -> int:
         """The SDK's CRC-16 of the first ``data_blk_size`` bytes, continuing ``crc_accum``
-        (:func:`_crc16`). Data that are not all bytes (0–255) take the SDK's own."""
+        (CRC-16/UMTS in ``fastcrc``: the SDK's polynomial, 0x8005, with no reflection and
+        nothing XORed out). Data that are not all bytes (0–255) take the SDK's own."""
         if data_blk_size <= 0:
             return crc_accum
         try:
@@ -333,19 +291,8 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
             crc: int = super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
             return crc
         # Only the accumulator's low 16 bits reach the result (the SDK's first step).
-        crc = crc_accum & 0xFFFF
-        if crc == 0 and data_blk_size > _CRC_PREFIX:
-            # A packet's first bytes (header, id, length, instruction, ...) repeat from
-            # packet to packet: the CRC's state after them is kept, keyed by those bytes.
-            head = data[:_CRC_PREFIX]
-            state = self._crc_prefix.get(head)
-            if state is None:
-                state = _crc16(0, head)
-                if len(self._crc_prefix) >= _CRC_PREFIX_KEPT:
-                    self._crc_prefix.clear()
-                self._crc_prefix[head] = state
-            return _crc16(state, data[_CRC_PREFIX:])
-        return _crc16(crc, data)
+        crc = _crc16_umts(data, crc_accum & 0xFFFF)
+        return crc
 
     def addStuffing(self, packet: Any) -> Any:
         """The SDK's byte stuffing; a packet that needs none (no 0xFD after its length

@@ -49,9 +49,10 @@ ID 0xFE and a valid final CRC.
 from __future__ import annotations
 
 import logging
-import sys
 from collections.abc import Iterable, Sequence
 from typing import NamedTuple
+
+from fastcrc.crc16 import umts as _crc16_umts
 
 from foveate.drivers.control_tables import BROADCAST_ID
 from foveate.sim_backend.framing import (
@@ -128,57 +129,14 @@ _STUFFED = b"\xff\xff\xfd\xfd"
 # ------------------------------------------------------------------------------- CRC-16
 
 
-def _make_byte_table() -> list[int]:
-    table = []
-    for i in range(256):
-        c = i << 8
-        for _ in range(8):
-            c = ((c << 1) ^ 0x8005) if c & 0x8000 else (c << 1)
-        table.append(c & 0xFFFF)
-    return table
-
-
-_T8 = _make_byte_table()
-
-
-def _make_word_table() -> list[int]:
-    # _TW[w] advances the CRC over two bytes at once, for a 16-bit word w read from the data
-    # in *native* byte order and a CRC state kept in native byte order as well, so that the
-    # inner loop is a single lookup per two bytes of a ``memoryview.cast("H")``.
-    t8 = _T8
-    # Big-endian word (b0 << 8 | b1) from state 0: crc after b0 is t8[b0]; then b1.
-    by_be = [
-        ((t8[w >> 8] << 8) & 0xFF00) ^ t8[(t8[w >> 8] >> 8) ^ (w & 0xFF)] for w in range(65536)
-    ]
-    if sys.byteorder == "big":
-        return by_be
-    swapped = [((w & 0xFF) << 8) | (w >> 8) for w in range(65536)]
-    table = [0] * 65536
-    for w in range(65536):
-        table[swapped[w]] = swapped[by_be[w]]
-    return table
-
-
-_TW = _make_word_table()
-_LITTLE = sys.byteorder == "little"
-
-
 def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     """CRC-16/BUYPASS (polynomial 0x8005, no reflection) of ``data``, continuing from ``crc``.
 
-    ``crc16(a + b) == crc16(b, crc16(a))``. This is dynamixel_sdk's ``updateCRC``.
+    ``crc16(a + b) == crc16(b, crc16(a))``. This is dynamixel_sdk's ``updateCRC``, computed
+    by ``fastcrc`` (its CRC-16/UMTS: the same parameters).
     """
-    mv = memoryview(data).cast("B")
-    n = len(mv)
-    even = n & ~1
-    state = ((crc & 0xFF) << 8) | ((crc >> 8) & 0xFF) if _LITTLE else crc & 0xFFFF
-    table = _TW
-    for word in mv[:even].cast("H"):
-        state = table[state ^ word]
-    crc = ((state & 0xFF) << 8) | (state >> 8) if _LITTLE else state
-    if n & 1:
-        crc = ((crc << 8) & 0xFF00) ^ _T8[(crc >> 8) ^ mv[n - 1]]
-    return crc
+    value: int = _crc16_umts(data, crc & 0xFFFF)
+    return value
 
 
 # ------------------------------------------------------------------------ byte stuffing
