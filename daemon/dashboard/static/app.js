@@ -9,10 +9,16 @@
 // next preview frame (without frames, a timer asks for that render when they are due: no
 // render is requested for a sample alone); a preview frame is
 // decoded off the main thread (ImageDecoder on the message's bytes: no Blob, which costs
-// a round trip through the browser process) only when the previous decode is done (the
+// a round trip through the browser process; createImageBitmap once ImageDecoder failed
+// where it did not) only when the previous decode is done (the
 // newest waiting frame wins) and drawn at the next animation frame (opaque canvas); once
 // drawn, the page acknowledges it ({"ack": seq}) and only then does the server send the
-// next (flow control: frames the page could not draw are not sent at all). A hidden tab
+// next (flow control: frames the page could not draw are not sent at all). Frames come in
+// the order the daemon published them, never one sent before: a frame whose
+// seq equals the last one taken is a duplicate (dropped and acknowledged), and a lower seq
+// means the daemon or its camera started again (taken: the page goes on from it, it does
+// not wait for the old numbers). A frame that cannot be decoded is dropped and
+// acknowledged. A hidden tab
 // decodes and draws nothing, so it acknowledges nothing (the plots still receive every
 // sample) and catches up when shown. All DOM writes skip values that did not change.
 (() => {
@@ -35,9 +41,13 @@
   let pendingFrame = null, decoding = false, viewDirty = false, statusDirty = false;
   let textDirty = false, lastTextMs = -Infinity, lastPlotMs = -Infinity, lastStale = null;
   let rafId = null, timerId = null, timerDue = Infinity, lastKey = null, ackSeq = null;
+  // The decoded frame waiting to be drawn (bitmap, its meta), and the seq of the last frame
+  // accepted for drawing; state.meta and state.frameSeq are those of the frame on screen.
+  let bitmapMeta = null, acceptedSeq = null;
   // WebCodecs decodes the message's bytes; createImageBitmap needs a Blob (a round trip
-  // through the browser process per frame), used only where there is no ImageDecoder.
-  const USE_DECODER = typeof ImageDecoder === "function";
+  // through the browser process per frame), used where there is no ImageDecoder or once
+  // it failed on a frame that createImageBitmap could decode.
+  let useDecoder = typeof ImageDecoder === "function";
   // The times of the last status samples (topic status) received, for tests: none is lost.
   const sampleTimes = new Float64Array(1024);
   let sampleCount = 0;
@@ -48,6 +58,13 @@
     }
     return n;
   };
+
+  // What went wrong in the page (the last 50, for tests), also on the console.
+  function problem(text) {
+    console.warn(text);
+    state.errors.push(text);
+    if (state.errors.length > 50) state.errors.shift();
+  }
 
   // DOM writes only when the value changes: a write of the same text still relayouts.
   const shown = new Map();
@@ -179,18 +196,26 @@
     pendingFrame = null;
     decoding = true;
     try {
-      const dv = new DataView(buf);
-      const n = dv.getUint32(0);
-      const meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
-      if (state.meta && meta.seq <= state.meta.seq) { ack(meta.seq); return; }
+      let meta, jpeg;
+      try {
+        const n = new DataView(buf).getUint32(0);
+        meta = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 4, n)));
+        jpeg = new Uint8Array(buf, 4 + n);
+        if (!Number.isSafeInteger(meta.seq) || meta.seq < 0) throw new Error(`seq ${meta.seq}`);
+      } catch (err) {
+        problem(`unreadable preview frame: ${err}`);
+        ack(0); // the server sends the next frame whatever the number
+        return;
+      }
+      // A lower seq is a source that started again (taken); only an equal one is a
+      // duplicate.
+      if (meta.seq === acceptedSeq) { ack(meta.seq); return; }
       let bmp;
-      try { bmp = await decodeJpeg(new Uint8Array(buf, 4 + n)); } catch (err) { ack(meta.seq); return; }
-      if (state.meta && meta.seq <= state.meta.seq) { bmp.close(); ack(meta.seq); return; }
+      try { bmp = await decodeJpeg(jpeg); } catch (err) { ack(meta.seq); return; }
       if (bitmap) bitmap.close();
       bitmap = bmp;
-      state.meta = meta;
-      state.frameSeq = meta.seq;
-      state.frames += 1;
+      bitmapMeta = meta;
+      acceptedSeq = meta.seq;
       lastFrameAtMs = performance.now();
       viewDirty = true;
       ackSeq = meta.seq; // acknowledged once drawn
@@ -201,12 +226,20 @@
     }
   }
 
+  // ImageDecoder, else (none, or it failed) createImageBitmap. A JPEG neither decodes is
+  // a bad frame (it throws; ImageDecoder stays in use); one only ImageDecoder fails on
+  // means ImageDecoder does not work here: the following frames go to createImageBitmap.
   async function decodeJpeg(bytes) {
-    if (USE_DECODER) {
+    if (!useDecoder) return createImageBitmap(new Blob([bytes], { type: "image/jpeg" }));
+    let failure;
+    try {
       const dec = new ImageDecoder({ data: bytes, type: "image/jpeg" });
       try { return (await dec.decode()).image; } finally { dec.close(); }
-    }
-    return createImageBitmap(new Blob([bytes], { type: "image/jpeg" }));
+    } catch (err) { failure = err; }
+    const bmp = await createImageBitmap(new Blob([bytes], { type: "image/jpeg" }));
+    useDecoder = false;
+    problem(`ImageDecoder failed (${failure}): createImageBitmap from now on`);
+    return bmp;
   }
 
   // The server sends this page its next preview frame when it has drawn the last one.
@@ -273,9 +306,14 @@
     schedule();
   });
 
+  // Draws the last decoded frame; from now on it is the frame on screen (the one a click
+  // refers to).
   function drawView() {
-    const meta = state.meta;
+    const meta = bitmapMeta;
     if (!bitmap || !meta) return;
+    state.meta = meta;
+    state.frameSeq = meta.seq;
+    state.frames += 1;
     // The canvas works in captured (full-resolution) pixels whatever the JPEG size (a
     // smaller canvas, scaled by the page, moves the scaling to the compositor: no cheaper).
     if (view.width !== meta.full_width_px || view.height !== meta.full_height_px) {

@@ -8,6 +8,7 @@ where a missing browser fails them.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -300,3 +301,25 @@ def wait_js(drv: Any, expr: str, timeout_s: float = 15.0) -> Any:
             return val
         time.sleep(0.05)
     raise AssertionError(f"timed out waiting for {expr}")
+
+
+@contextlib.contextmanager
+def serving(dash: Any) -> Iterator[str]:
+    """Run ``dash`` (a :class:`Dashboard` not started, e.g. from :func:`fake_stream`) on an
+    event loop of its own thread, for a synchronous test (a browser's); yields its URL."""
+    import asyncio
+    import threading
+
+    loop = asyncio.new_event_loop()
+    thread = threading.Thread(target=loop.run_forever, name="dashboard", daemon=True)
+    thread.start()
+    try:
+        asyncio.run_coroutine_threadsafe(dash.start(), loop).result(timeout=10)
+        try:
+            yield dash.url()
+        finally:
+            asyncio.run_coroutine_threadsafe(dash.close(), loop).result(timeout=10)
+    finally:
+        loop.call_soon_threadsafe(loop.stop)
+        thread.join(timeout=10)
+        loop.close()

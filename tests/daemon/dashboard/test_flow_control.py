@@ -11,6 +11,7 @@ import struct
 import time
 from typing import Any
 
+import pytest
 import zmq
 import zmq.asyncio
 from aiohttp import ClientSession, ClientWebSocketResponse, WSMsgType
@@ -50,8 +51,11 @@ def _run_with_preview(body: Any) -> None:
         await dash.start()
         seq = 0
 
-        async def publish(n: int) -> int:
+        async def publish(n: int, *, from_seq: int | None = None) -> int:
+            """Publish ``n`` frames, numbered on (or from ``from_seq``); the last seq."""
             nonlocal seq
+            if from_seq is not None:
+                seq = from_seq - 1
             for _ in range(n):
                 seq += 1
                 meta = json.dumps({"seq": seq}).encode()
@@ -144,6 +148,26 @@ def test_only_an_exact_ack_is_an_ack(monkeypatch) -> None:
         assert reply is not None  # answered as a command (here: no daemon to send it to)
         assert await _frames(ws, 0.3) == []
         await ws.send_str(f'{{ "ack" : {newest} }}')
+        assert await _frames(ws, 0.5) == [newest]
+
+    _run_with_preview(body)
+
+
+def test_frames_numbered_again_from_1_flow_as_before(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The daemon (or its camera) restarted: the server forwards the frames numbered from 1
+    again as any other, the newest waiting one after an ack, whatever number it carries."""
+    monkeypatch.setattr(server, "FRAME_ACK_TIMEOUT_S", 30.0)
+
+    async def body(ws: ClientWebSocketResponse, publish: Any, dash: Dashboard) -> None:
+        newest = await publish(50, from_seq=100)
+        await ws.send_str('{"ack":1}')
+        assert await _frames(ws, 0.5) == [newest]
+        await ws.send_str(f'{{"ack":{newest}}}')
+        await asyncio.sleep(0.1)
+        assert await publish(1, from_seq=1) == 1
+        assert await _frames(ws, 0.5) == [1]
+        newest = await publish(5)
+        await ws.send_str('{"ack":1}')
         assert await _frames(ws, 0.5) == [newest]
 
     _run_with_preview(body)
