@@ -111,8 +111,17 @@ def test_a_reload_is_replayed_at_its_tick(run: dict[str, Any]) -> None:
     assert s["mode_mismatches"] == 0 and s["command_diff_max_rad_s"] <= 1e-9
     # Without the reload the replay agrees up to the reload's tick and not after it:
     # the reload really changed the commands, and at that tick, not one before or after.
+    # A tick whose head reading was lost (a reply the emulator got out too late for the
+    # driver's real-time timeout, on a busy host) sends no command and keeps the last
+    # one, in the run as in its replays: the reload's tick is the first tick after it
+    # with a fresh reading, the first to compute a command.
     without = replay(dataclasses.replace(rec, reloads=[]))
-    k = next(i for i, t in enumerate(got.t_s) if t > t_reload)
+    assert got.t_s == [tk["t_s"] for tk in rec.ticks]
+    k = next(
+        i
+        for i, (t, tk) in enumerate(zip(got.t_s, rec.ticks, strict=True))
+        if t > t_reload and tk["head"]["fresh"]
+    )
     assert without.commands[:k] == got.commands[:k]
     assert without.commands[k] != got.commands[k]
     assert without.summary()["command_diff_max_rad_s"] > 1e-6
