@@ -63,8 +63,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
         print(f"foveate: config error: {exc}", file=sys.stderr)
         return EX_CONFIG
     stop = threading.Event()
-    camera_off_until = [-math.inf]  # monotonic time the camera comes back
-    camera_size: list[tuple[int, int] | None] = [None]  # the size it comes back with
+    # (monotonic time the camera comes back, the size it comes back with), set as one by
+    # camera_unplug (on the control server's thread) and read once per frame: a frame the
+    # loop sends after seeing the camera on has that camera's size, never the size of an
+    # unplug that came in meanwhile (a camera sends nothing in its new mode before it
+    # has gone away)
+    camera: list[tuple[float, tuple[int, int] | None]] = [(-math.inf, None)]
 
     def unplug_bus(request: Mapping[str, Any]) -> dict[str, Any]:
         for_s = request_duration_s(request)
@@ -81,8 +85,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             size = (int(w), int(h))
             if min(size) <= 0:
                 raise ValueError(f"camera_unplug: the size must be positive, got {size}")
-        camera_off_until[0] = clock.now_s() + for_s
-        camera_size[0] = size
+        camera[0] = (clock.now_s() + for_s, size)
         return {"ok": True, "for_s": for_s, "size_px": size}
 
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -109,7 +112,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             if end is not None and now >= end:
                 break
             plant.true_pose.record(now)
-            if now < camera_off_until[0]:
+            off_until_s, size = camera[0]
+            if now < off_until_s:
                 if publisher is not None:  # the device is gone: so is its endpoint
                     publisher.close()
                     publisher = None
@@ -120,7 +124,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
                     log.info("camera plugged in again")
                 frame = plant.camera.latest(0.0)
                 if frame is not None:
-                    size = camera_size[0]
                     if size is not None:
                         import cv2
 
