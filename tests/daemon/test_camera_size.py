@@ -66,8 +66,20 @@ def test_camera_back_at_another_size_is_refused_and_nothing_is_driven(
             control_request(plant.control, {"cmd": "camera_unplug", "for_s": 0.2})
             t_back = time.monotonic()
             assert _until(lambda: obs.first_state("PURSUIT", t_back) is not None, 20.0, 0.05)
-            last = obs.statuses(t_back, time.monotonic())[-1]
-            assert last["camera"]["error"] is None and last["camera"]["state"] == "ok"
+            t_tracked = obs.first_state("PURSUIT", t_back)
+            assert t_tracked is not None
+
+            def ok() -> list[dict]:
+                return [
+                    m for m in obs.statuses(t_tracked, time.monotonic())
+                    if m["camera"]["error"] is None and m["camera"]["state"] == "ok"
+                ]  # fmt: skip
+
+            # The camera is "ok" while its newest frame is younger than three frame periods
+            # (a status of a busy host may say "stale"); the size error never comes back.
+            assert _until(lambda: bool(ok()), 10.0, 0.05)
+            back = obs.statuses(t_tracked, time.monotonic())
+            assert all(m["camera"]["error"] is None for m in back), [m["camera"] for m in back]
             assert "camera_size_ok" in [m["kind"] for t, m in obs.events() if t >= t_back]
             assert daemon.poll() is None
         finally:
