@@ -8,7 +8,9 @@ stage of the tick is wrapped to measure the loop thread's CPU time
 - ``bus_read``: ``Head.read_state`` (one fast sync read through ``dynamixel-sdk``);
 - ``perception``: taking the newest detection (detection itself runs on its own thread);
 - ``estimate``: the measurement into world angles and the Kalman update and prediction;
-- ``control``: error, state machine and control law (the tick less every other stage);
+- ``control``: error, state machine and control law (the tick less every other stage, so
+  it also carries the stage meters' own calls: ``stage_meters_us``, the metered tick less
+  the unmetered one);
 - ``bus_write``: ``Head.command_velocity`` / ``command_position`` (one sync write);
 - ``status``: the status reporter (``on_tick``).
 
@@ -242,14 +244,19 @@ def callgrind_ticks(n: int, scenario: str, controller: str) -> dict[str, Any]:
 
 def measure(runs: int, duration_s: float, rate_hz: float, detail: bool = False) -> dict[str, Any]:
     """``runs`` runs of the tick alone and ``runs`` with its stages wrapped, interleaved;
-    medians over the runs of each kind (module docstring)."""
-    alone: list[dict[str, Any]] = []
-    staged: list[dict[str, Any]] = []
+    medians over the runs of each kind (module docstring). A run that ended in FAULT
+    (no bus writes: not comparable) is listed but left out of the medians, unless every
+    run of its kind did."""
+    order: list[dict[str, Any]] = []
     for i in range(runs):
-        order = (False, True) if i % 2 == 0 else (True, False)
-        for stages in order:
-            r = run(duration_s, rate_hz, detail=detail, stages=stages)
-            (staged if stages else alone).append(r)
+        for stages in (False, True) if i % 2 == 0 else (True, False):
+            order.append(run(duration_s, rate_hz, detail=detail, stages=stages))
+
+    def kind(stages: bool) -> list[dict[str, Any]]:
+        rows = [r for r in order if (r["stage_cpu_median_us"] is not None) == stages]
+        return [r for r in rows if not r["fault"]] or rows
+
+    alone, staged = kind(False), kind(True)
 
     def med(rows: list[dict[str, Any]], *path: str) -> float:
         vals = []
@@ -260,30 +267,34 @@ def measure(runs: int, duration_s: float, rate_hz: float, detail: bool = False) 
             vals.append(float(v))
         return round(float(np.median(vals)), 1)
 
+    with_meters = med(staged, "tick_cpu_median_us")
     out = dict(alone[0])
     out.update(
         tick_cpu_median_us=med(alone, "tick_cpu_median_us"),
         tick_cpu_p99_us=med(alone, "tick_cpu_p99_us"),
         process_cpu_per_tick_us=med(alone, "process_cpu_per_tick_us"),
         ticks=sum(int(r["ticks"]) for r in alone),
-        fault=next((r["fault"] for r in alone + staged if r["fault"]), None),
+        fault=next((r["fault"] for r in order if r["fault"]), None),
         bus_errors={
-            k: sum(int(r["bus_errors"].get(k, 0)) for r in alone + staged)
-            for k in alone[0]["bus_errors"]
+            k: sum(int(r["bus_errors"].get(k, 0)) for r in order) for k in order[0]["bus_errors"]
         },
         stage_cpu_median_us={s: med(staged, "stage_cpu_median_us", s) for s in STAGES},
         control_detail_median_us={s: med(staged, "control_detail_median_us", s) for s in DETAIL}
         if detail
         else None,
-        tick_cpu_with_stage_meters_median_us=med(staged, "tick_cpu_median_us"),
-        runs=[
+        tick_cpu_with_stage_meters_median_us=with_meters,
+        # What the meters add to a tick (their calls fall in ``control``, the remainder).
+        stage_meters_us=round(with_meters - med(alone, "tick_cpu_median_us"), 1),
+        runs=[  # in the order they ran
             {
-                "stages": bool(r["stage_cpu_median_us"]),
+                "stages": r["stage_cpu_median_us"] is not None,
                 "tick_cpu_median_us": r["tick_cpu_median_us"],
+                "tick_cpu_p99_us": r["tick_cpu_p99_us"],
                 "process_cpu_per_tick_us": r["process_cpu_per_tick_us"],
+                "fault": r["fault"],
+                "bus_errors": r["bus_errors"],
             }
-            for pair in zip(alone, staged, strict=True)
-            for r in pair
+            for r in order
         ],
     )
     return out

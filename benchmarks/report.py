@@ -344,6 +344,11 @@ def _calibration(k: Doc | None) -> list[str]:
     ]
 
 
+def _runs_of_each(t: Doc | None) -> str:
+    runs = get(t, "runs")
+    return str(len(runs) // 2) if isinstance(runs, list) and runs else DASH
+
+
 def _tick(t: Doc | None) -> list[str]:
     stages = get(t, "stage_cpu_median_us")
     return [
@@ -353,7 +358,8 @@ def _tick(t: Doc | None) -> list[str]:
         "model off); CPU time of the loop thread (`time.thread_time`) per tick and by stage.",
         "The tick's figure comes from runs with only its own two clock reads; the stages from",
         "runs with each stage wrapped (two more reads each), whose ticks cost more by the",
-        "meters' own work. Medians over three runs of each kind, interleaved.",
+        "meters' own work, which falls in `control` (the tick less the other stages). Medians",
+        f"over {_runs_of_each(t)} runs of each kind, interleaved.",
         "",
         "| figure | measured | target |",
         "|---|---|---|",
@@ -366,7 +372,8 @@ def _tick(t: Doc | None) -> list[str]:
         _row("by stage (median, µs)", fmt(stages) if stages else DASH, ""),
         _row(
             "tick CPU with the stages metered",
-            fmt(get(t, "tick_cpu_with_stage_meters_median_us"), "µs", "median"),
+            f"{fmt(get(t, 'tick_cpu_with_stage_meters_median_us'), 'µs', 'median')} "
+            f"(the meters: {fmt(get(t, 'stage_meters_us'), 'µs')})",
             "",
         ),
         _row("whole process's CPU per tick", fmt(get(t, "process_cpu_per_tick_us"), "µs"), ""),

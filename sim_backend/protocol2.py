@@ -133,7 +133,7 @@ def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     """CRC-16/BUYPASS (polynomial 0x8005, no reflection) of ``data``, continuing from ``crc``.
 
     ``crc16(a + b) == crc16(b, crc16(a))``. This is dynamixel_sdk's ``updateCRC``, computed
-    by ``fastcrc`` (its CRC-16/UMTS: the same parameters).
+    by ``fastcrc`` (CRC-16/UMTS: the catalogues' other name for CRC-16/BUYPASS).
     """
     value: int = _crc16_umts(data, crc & 0xFFFF)
     return value

@@ -68,7 +68,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     # loop sends after seeing the camera on has that camera's size, never the size of an
     # unplug that came in meanwhile (a camera sends nothing in its new mode before it
     # has gone away)
-    camera: list[tuple[float, tuple[int, int] | None]] = [(-math.inf, None)]
+    camera_back: list[tuple[float, tuple[int, int] | None]] = [(-math.inf, None)]
 
     def unplug_bus(request: Mapping[str, Any]) -> dict[str, Any]:
         for_s = request_duration_s(request)
@@ -85,7 +85,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             size = (int(w), int(h))
             if min(size) <= 0:
                 raise ValueError(f"camera_unplug: the size must be positive, got {size}")
-        camera[0] = (clock.now_s() + for_s, size)
+        camera_back[0] = (clock.now_s() + for_s, size)
         return {"ok": True, "for_s": for_s, "size_px": size}
 
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -112,7 +112,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             if end is not None and now >= end:
                 break
             plant.true_pose.record(now)
-            off_until_s, size = camera[0]
+            off_until_s, size = camera_back[0]
             if now < off_until_s:
                 if publisher is not None:  # the device is gone: so is its endpoint
                     publisher.close()

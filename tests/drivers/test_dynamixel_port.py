@@ -224,11 +224,13 @@ def test_crc_of_values_that_are_not_bytes_is_the_sdks(data: list[int]) -> None:
 def test_crc_of_packets_sharing_their_start_is_the_sdks(
     start: list[int], tails: list[list[int]]
 ) -> None:
-    # One handler for all of them: the state kept after the shared start is reused.
+    # One handler for all of them, on lists and on the bytearray a reply is gathered in.
     ph = FastProtocol2PacketHandler()
     for tail in tails:
         data = start + tail
-        assert ph.updateCRC(0, data, len(data)) == _SDK2.updateCRC(0, data, len(data))
+        want = _SDK2.updateCRC(0, data, len(data))
+        assert ph.updateCRC(0, data, len(data)) == want
+        assert ph.updateCRC(0, bytearray(data + [0, 0]), len(data)) == want
 
 
 def test_crc_of_a_known_packet() -> None:

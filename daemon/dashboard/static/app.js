@@ -9,8 +9,8 @@
 // next preview frame (without frames, a timer asks for that render when they are due: no
 // render is requested for a sample alone); a preview frame is
 // decoded off the main thread (ImageDecoder on the message's bytes: no Blob, which costs
-// a round trip through the browser process; createImageBitmap once ImageDecoder failed
-// where it did not) only when the previous decode is done (the
+// a round trip through the browser process; createImageBitmap instead once ImageDecoder
+// failed on a frame that createImageBitmap decoded) only when the previous decode is done (the
 // newest waiting frame wins) and drawn at the next animation frame (opaque canvas); once
 // drawn, the page acknowledges it ({"ack": seq}) and only then does the server send the
 // next (flow control: frames the page could not draw are not sent at all). Frames come in
@@ -211,7 +211,11 @@
       // duplicate.
       if (meta.seq === acceptedSeq) { ack(meta.seq); return; }
       let bmp;
-      try { bmp = await decodeJpeg(jpeg); } catch (err) { ack(meta.seq); return; }
+      try { bmp = await decodeJpeg(jpeg); } catch (err) {
+        problem(`preview frame ${meta.seq} could not be decoded: ${err}`);
+        ack(meta.seq);
+        return;
+      }
       if (bitmap) bitmap.close();
       bitmap = bmp;
       bitmapMeta = meta;
@@ -268,7 +272,10 @@
     rafId = null;
     state.renders += 1;
     if (statusDirty && lastStatus) { statusDirty = false; showStatus(lastStatus); }
-    if (viewDirty) { viewDirty = false; drawView(); }
+    if (viewDirty) {
+      viewDirty = false;
+      try { drawView(); } catch (err) { problem(`drawing the camera view failed: ${err}`); }
+    }
     if (ackSeq !== null) { ack(ackSeq); ackSeq = null; }
     let wait = Infinity;
     if (textDirty) {
