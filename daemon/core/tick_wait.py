@@ -62,30 +62,29 @@ class TickWait:
         return due_s
 
     def _brought_forward(self, deadline_s: float) -> float | None:
-        """Wait for a result or the deadline; the time the tick is due if a result came in
-        time to gain :data:`MIN_GAIN_S`, else None. One wait on the descriptor covers the
-        whole period (most periods have no result: one wake-up, at the deadline). The real
-        clock (``early`` is off on a simulated one): monotonic time directly."""
+        """Wait for a result until it is too late to gain :data:`MIN_GAIN_S`; the time the
+        tick is due if one came, else None. The real clock (``early`` is off on a simulated
+        one): monotonic time directly."""
         # One tick per period, and never within half a period of the last one (two
         # readings of the servos that close apart say nothing about their acceleration).
-        now_s = time.monotonic()
-        earliest_s = max(now_s, deadline_s - self.period_s, self._last_s + 0.5 * self.period_s)
+        earliest_s = max(
+            time.monotonic(), deadline_s - self.period_s, self._last_s + 0.5 * self.period_s
+        )
         last_s = deadline_s - MIN_GAIN_S
         if earliest_s >= last_s:
             return None
+        self.clock.sleep_until(earliest_s)
+        remaining_s = last_s - time.monotonic()
+        if remaining_s <= 0.0:
+            return None
         try:
-            ready, _, _ = select.select((self._fd,), (), (), deadline_s - now_s)
+            ready, _, _ = select.select((self._fd,), (), (), remaining_s)
         except (OSError, ValueError) as exc:  # the perception closed under the loop
             log.warning("waking on detections stopped (%s): ticking on deadlines only", exc)
             self.early = False
             return None
         if not ready:
-            return None  # the deadline
-        posted_s = self.perception.posted_s
-        if posted_s >= last_s:
-            return None  # too late to gain enough: the deadline
-        if posted_s < earliest_s:
-            self.clock.sleep_until(earliest_s)  # posted before the tick may run
+            return None
         # Due when the result was posted (or when the wait may first end), never after the
         # deadline: a wake-up late past it is late by as much as any other.
-        return min(deadline_s, max(earliest_s, posted_s))
+        return min(deadline_s, max(earliest_s, self.perception.posted_s))

@@ -273,32 +273,3 @@ def test_a_detection_posted_in_the_last_least_gain_keeps_the_deadline(running: R
         assert source.wait_consumed(1)  # the detection came (and waits for that tick)
     finally:
         timer.cancel()
-
-
-class _SleepCountingClock(MonotonicClock):
-    """The real clock, counting the sleeps that did sleep."""
-
-    def __init__(self) -> None:
-        self.slept = 0
-
-    def sleep_until(self, t_s: float) -> None:
-        if t_s > time.monotonic():
-            self.slept += 1
-        super().sleep_until(t_s)
-
-
-def test_a_period_without_detection_wakes_the_loop_once(running: Running) -> None:
-    """The wait on the descriptor runs to the deadline itself: no other sleep (one
-    wake-up per period); a detection posted before the earliest allowed tick adds the
-    sleep to that time."""
-    p, source = running
-    clock = _SleepCountingClock()
-    wait = TickWait(clock, p, period_s=1.0, early=True)
-    deadline = time.monotonic() + 0.05
-    assert wait.wait(deadline) == deadline and time.monotonic() >= deadline
-    assert clock.slept == 0
-    source.push(frame_of(X, 1.0, 1))  # within half a period of that tick
-    assert source.wait_consumed(1)
-    next_deadline = time.monotonic() + 0.9
-    due = wait.wait(next_deadline)
-    assert clock.slept == 1 and due < next_deadline
