@@ -81,14 +81,19 @@ _cpu_ns = time.thread_time_ns
 
 
 class _Meter:
-    """Per-tick CPU time of the stages (the loop thread's only)."""
+    """Per-tick CPU time of the stages (the loop thread's only); with ``stages`` off, of
+    the tick alone (:meth:`wrap` hands the function back as it is)."""
 
-    def __init__(self) -> None:
+    def __init__(self, stages: bool = True) -> None:
+        self.stages = stages
         self.current = dict.fromkeys(STAGES + DETAIL, 0)
         self.ticks: list[dict[str, int]] = []
         self.totals: list[int] = []
 
     def wrap(self, stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        if not self.stages:
+            return fn
+
         def timed(*a: Any, **k: Any) -> Any:
             t0 = _cpu_ns()
             try:
@@ -133,9 +138,7 @@ def run(
             daemon = Daemon(cfg)
             daemon.start()
             loop, head = daemon.rig.loop, daemon.rig.head
-            meter = _Meter()
-            if not stages:
-                meter.wrap = lambda _stage, fn: fn  # type: ignore[method-assign]
+            meter = _Meter(stages)
             head.read_state = meter.wrap("bus_read", head.read_state)  # type: ignore[method-assign]
             head.command_velocity = meter.wrap("bus_write", head.command_velocity)  # type: ignore[method-assign]
             head.command_position = meter.wrap("bus_write", head.command_position)  # type: ignore[method-assign]
@@ -267,10 +270,10 @@ def measure(runs: int, duration_s: float, rate_hz: float, detail: bool = False) 
             vals.append(float(v))
         return round(float(np.median(vals)), 1)
 
-    with_meters = med(staged, "tick_cpu_median_us")
+    tick_us, with_meters = med(alone, "tick_cpu_median_us"), med(staged, "tick_cpu_median_us")
     out = dict(alone[0])
     out.update(
-        tick_cpu_median_us=med(alone, "tick_cpu_median_us"),
+        tick_cpu_median_us=tick_us,
         tick_cpu_p99_us=med(alone, "tick_cpu_p99_us"),
         process_cpu_per_tick_us=med(alone, "process_cpu_per_tick_us"),
         ticks=sum(int(r["ticks"]) for r in alone),
@@ -284,7 +287,7 @@ def measure(runs: int, duration_s: float, rate_hz: float, detail: bool = False) 
         else None,
         tick_cpu_with_stage_meters_median_us=with_meters,
         # What the meters add to a tick (their calls fall in ``control``, the remainder).
-        stage_meters_us=round(with_meters - med(alone, "tick_cpu_median_us"), 1),
+        stage_meters_us=round(with_meters - tick_us, 1),
         runs=[  # in the order they ran
             {
                 "stages": r["stage_cpu_median_us"] is not None,

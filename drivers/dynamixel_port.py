@@ -291,8 +291,7 @@ class FastProtocol2PacketHandler(Protocol2PacketHandler):
             crc: int = super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
             return crc
         # Only the accumulator's low 16 bits reach the result (the SDK's first step).
-        crc = _crc16_umts(data, crc_accum & 0xFFFF)
-        return crc
+        return _crc16_umts(data, crc_accum & 0xFFFF)
 
     def addStuffing(self, packet: Any) -> Any:
         """The SDK's byte stuffing; a packet that needs none (no 0xFD after its length

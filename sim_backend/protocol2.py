@@ -135,8 +135,7 @@ def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     ``crc16(a + b) == crc16(b, crc16(a))``. This is dynamixel_sdk's ``updateCRC``, computed
     by ``fastcrc`` (CRC-16/UMTS: the catalogues' other name for CRC-16/BUYPASS).
     """
-    value: int = _crc16_umts(data, crc & 0xFFFF)
-    return value
+    return _crc16_umts(data, crc & 0xFFFF)
 
 
 # ------------------------------------------------------------------------ byte stuffing

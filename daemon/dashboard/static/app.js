@@ -41,9 +41,9 @@
   let pendingFrame = null, decoding = false, viewDirty = false, statusDirty = false;
   let textDirty = false, lastTextMs = -Infinity, lastPlotMs = -Infinity, lastStale = null;
   let rafId = null, timerId = null, timerDue = Infinity, lastKey = null, ackSeq = null;
-  // The decoded frame waiting to be drawn (bitmap, its meta), and the seq of the last frame
-  // accepted for drawing; state.meta and state.frameSeq are those of the frame on screen.
-  let bitmapMeta = null, acceptedSeq = null;
+  // The meta of the last frame decoded (drawn next: bitmap); state.meta and
+  // state.frameSeq are those of the frame on screen.
+  let bitmapMeta = null;
   // WebCodecs decodes the message's bytes; createImageBitmap needs a Blob (a round trip
   // through the browser process per frame), used where there is no ImageDecoder or once
   // it failed on a frame that createImageBitmap could decode.
@@ -209,7 +209,7 @@
       }
       // A lower seq is a source that started again (taken); only an equal one is a
       // duplicate.
-      if (meta.seq === acceptedSeq) { ack(meta.seq); return; }
+      if (bitmapMeta && meta.seq === bitmapMeta.seq) { ack(meta.seq); return; }
       let bmp;
       try { bmp = await decodeJpeg(jpeg); } catch (err) {
         problem(`preview frame ${meta.seq} could not be decoded: ${err}`);
@@ -219,7 +219,6 @@
       if (bitmap) bitmap.close();
       bitmap = bmp;
       bitmapMeta = meta;
-      acceptedSeq = meta.seq;
       lastFrameAtMs = performance.now();
       viewDirty = true;
       ackSeq = meta.seq; // acknowledged once drawn
