@@ -31,10 +31,25 @@ runnable but not running, from ``schedstat``: CPU contention) with
 ``--preview-fps`` and ``--preview-max-width-px`` set the daemon's ``preview.fps`` and
 ``preview.max_width_px``, to measure what a slower or smaller preview saves the browser.
 
+``--remote-pages`` opens the three pages elsewhere, as it were: ``remote_pages.py`` (three
+WebSocket clients in one process that take every message and acknowledge every preview
+frame at once, drawing nothing) instead of Chromium, so that the dashboard's cost on this
+machine (its server, the preview's encoding, the traffic) is measured without the pages'
+rendering, which a browser on another machine does there (``remote_pages_cpu_pct``: the
+clients' own CPU, here all the same; no change-to-pixels figure).
+``--synthetic-load PCT`` runs neither dashboard nor browser in the *with* phases but
+``cpu_load.py``, a process that works through 4 MB of memory in place in 45 bursts a
+second for PCT per cent of a core (``synthetic_load_cpu_pct``: what it used): sized as the
+browser measured, it tells what this machine does to the loop beside a load of that size
+from what the dashboard does. In both variants the ``*_with_dashboard`` keys are the
+figures of the *with* phases, with the stand-in in the dashboard's place. The two cannot be
+combined.
+
 Last line: one JSON object with the keys ``lateness_p99_us_alone``,
 ``lateness_p99_us_with_dashboard``, ``lateness_ratio_median``, ``pairs``, ``preview_fps``,
 ``daemon_cpu_pct_alone``, ``daemon_cpu_pct_with_dashboard``, ``change_to_pixels_ms_median``,
-the proxies above and ``ratios`` (each pair's).
+the proxies above, ``ratios`` (each pair's), and the variants' ``remote_pages``,
+``remote_pages_cpu_pct``, ``synthetic_load_pct`` and ``synthetic_load_cpu_pct``.
 """
 
 from __future__ import annotations
@@ -164,10 +179,18 @@ class _Usage:
 
     names: dict[int, str] = {}
 
-    def __init__(self, daemon_pid: int, dashboard_pid: int | None, driver_pid: int | None):
+    def __init__(
+        self,
+        daemon_pid: int,
+        dashboard_pid: int | None,
+        driver_pid: int | None,
+        stand_in_pid: int | None = None,
+    ):
         self.daemon_pid = daemon_pid
         self.dashboard_pid = dashboard_pid
         self.browser = [] if driver_pid is None else _children(driver_pid)
+        self.stand_in_pid = stand_in_pid  # the remote pages' or the synthetic load's process
+        self.stand_in0 = 0.0 if stand_in_pid is None else _process_cpu_s(stand_in_pid)
         self.t0 = time.monotonic()
         self.threads0 = self._threads()
         self.browser0 = {p: _process_cpu_s(p) for p in self.browser}
@@ -215,6 +238,11 @@ class _Usage:
             "browser_min_nice": min((n for n in nices if n is not None), default=None),
             "browser_by_type": {k: round(v, 1) for k, v in sorted(by_type.items())},
             "dashboard": round((self._dash() - self.dash0) * pct, 1),
+            "stand_in": (
+                None
+                if self.stand_in_pid is None
+                else round((_process_cpu_s(self.stand_in_pid) - self.stand_in0) * pct, 1)
+            ),
             "loop_wait_pct": round((wait1 - wait0) * pct, 2),
             "loop_wait_us_per_slice": round(1e6 * (wait1 - wait0) / max(1, slices1 - slices0), 1),
             "loop_involuntary_per_s": round(
@@ -241,10 +269,11 @@ def _phase(
     phase_s: float,
     dashboard_pid: int | None = None,
     driver_pid: int | None = None,
+    stand_in_pid: int | None = None,
 ) -> tuple[float, float, dict[str, Any]]:
     assert d.proc is not None
     _latest_status(sub)
-    usage = _Usage(d.proc.pid, dashboard_pid, driver_pid)
+    usage = _Usage(d.proc.pid, dashboard_pid, driver_pid, stand_in_pid)
     c0, t0 = _cpu_s(d.proc.pid), time.monotonic()
     time.sleep(phase_s)
     c1, t1 = _cpu_s(d.proc.pid), time.monotonic()
@@ -262,6 +291,58 @@ def _open_dashboard(d: Daemon, tmp: Path, sys_nice: bool) -> tuple[Any, Any, str
         drv.get(url)
     drv.switch_to.window(drv.window_handles[0])
     return proc, drv, url
+
+
+def _open_remote_pages(d: Daemon) -> tuple[Any, subprocess.Popen[str]]:
+    """The dashboard with three pages that render elsewhere (``remote_pages.py``)."""
+    proc, url = start_dashboard(d.endpoints)
+    pages = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("remote_pages.py")), url, "--pages", "3"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert pages.stdout is not None
+    if pages.stdout.readline().strip() != "ready":
+        _end(pages)
+        _stop(proc)
+        raise RuntimeError("the remote pages got no preview frame")
+    return proc, pages
+
+
+def _page_frames(pages: subprocess.Popen[str]) -> list[int]:
+    """The frames each remote page has taken so far."""
+    assert pages.stdin is not None and pages.stdout is not None
+    pages.stdin.write("count\n")
+    pages.stdin.flush()
+    line = pages.stdout.readline()
+    if not line:
+        raise RuntimeError("the remote pages stopped")
+    return list(json.loads(line)["frames"])
+
+
+def _end(child: subprocess.Popen[str]) -> None:
+    """End a stand-in (its standard input closed, then killed if it does not go)."""
+    try:
+        child.communicate(input="", timeout=10)
+    except (subprocess.TimeoutExpired, OSError, ValueError):
+        child.kill()
+        child.wait()
+
+
+def _start_load(pct: float) -> subprocess.Popen[str]:
+    """``cpu_load.py`` at ``pct`` per cent of a core (see ``--synthetic-load``)."""
+    load = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("cpu_load.py")), "--pct", str(pct)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert load.stdout is not None
+    if load.stdout.readline().strip() != "ready":
+        _end(load)
+        raise RuntimeError("the synthetic load did not start")
+    return load
 
 
 def _wait_js(drv: Any, expr: str, timeout_s: float = 10.0) -> float:
@@ -323,6 +404,23 @@ def main() -> int:
         help="let Chromium keep CAP_SYS_NICE when run as root: it then raises its display "
         "threads to nice -8, above the loop (a user's browser cannot)",
     )
+    stand_in = ap.add_mutually_exclusive_group()
+    stand_in.add_argument(
+        "--remote-pages",
+        action="store_true",
+        help="the three pages render elsewhere: WebSocket clients that take and acknowledge "
+        "every frame (remote_pages.py) instead of Chromium, so that what the dashboard costs "
+        "this machine is measured without the pages' rendering (no change-to-pixels figure)",
+    )
+    stand_in.add_argument(
+        "--synthetic-load",
+        type=float,
+        default=None,
+        metavar="PCT",
+        help="instead of the dashboard and its browser, a process that is neither "
+        "(cpu_load.py: bursts over a few MB of memory, 45 a second) using PCT per cent of a "
+        "core: what the loop's lateness does beside any load of that size here",
+    )
     ap.add_argument(
         "--preview-fps",
         type=float,
@@ -352,7 +450,10 @@ def main() -> int:
         help="loop.wake_on_detection of the daemon (default: the config's)",
     )
     args = ap.parse_args()
-    why = browser_available()
+    if args.synthetic_load is not None and not 0 < args.synthetic_load <= 100:
+        ap.error(f"--synthetic-load {args.synthetic_load}: a share of one core, in (0, 100]")
+    stand_in_only = args.remote_pages or args.synthetic_load is not None
+    why = None if stand_in_only else browser_available()
     if why is not None:
         print(f"bench_dashboard: no browser ({why}); apt-get install chromium chromium-driver")
         return 1
@@ -391,6 +492,29 @@ def main() -> int:
                     print(f"pair {k}: alone p99 {alone[-1][0]:.0f} us cpu {alone[-1][1]:.0f} %"
                           f" {json.dumps(alone[-1][2])}")  # fmt: skip
                     continue
+                if args.synthetic_load is not None:
+                    load = _start_load(args.synthetic_load)
+                    try:
+                        withd.append(_phase(d, sub, args.phase_s, None, None, load.pid))
+                    finally:
+                        _end(load)
+                    print(f"pair {k}: load  p99 {withd[-1][0]:.0f} us cpu {withd[-1][1]:.0f} %"
+                          f" {json.dumps(withd[-1][2])}")  # fmt: skip
+                    continue
+                if args.remote_pages:
+                    proc, pages = _open_remote_pages(d)
+                    try:
+                        n0, t0 = _page_frames(pages), time.monotonic()
+                        withd.append(_phase(d, sub, args.phase_s, proc.pid, None, pages.pid))
+                        n1, t1 = _page_frames(pages), time.monotonic()
+                        taken = [b - a for a, b in zip(n0, n1, strict=True)]
+                        fps.append(statistics.median(taken) / (t1 - t0))
+                    finally:
+                        _end(pages)
+                        _stop(proc)
+                    print(f"pair {k}: with  p99 {withd[-1][0]:.0f} us cpu {withd[-1][1]:.0f} %"
+                          f" preview {fps[-1]:.1f} fps {json.dumps(withd[-1][2])}")  # fmt: skip
+                    continue
                 proc, drv, _url = _open_dashboard(d, tmp / f"chromium-{k}", args.browser_sys_nice)
                 try:
                     _wait_js(drv, "window.foveate.frameSeq")
@@ -418,7 +542,7 @@ def main() -> int:
         "lateness_p99_us_with_dashboard": round(statistics.median(w[0] for w in withd), 1),
         "lateness_ratio_median": round(statistics.median(ratios), 3),
         "pairs": len(ratios),
-        "preview_fps": round(statistics.median(fps), 2),
+        "preview_fps": round(statistics.median(fps), 2) if fps else None,
         "daemon_cpu_pct_alone": round(statistics.median(a[1] for a in alone), 1),
         "daemon_cpu_pct_with_dashboard": round(statistics.median(w[1] for w in withd), 1),
         "change_to_pixels_ms_median": round(statistics.median(changes), 1) if changes else None,
@@ -429,7 +553,16 @@ def main() -> int:
         "preview_fps_config": args.preview_fps,
         "ratios": [round(r, 3) for r in ratios],
         "browser_sys_nice": args.browser_sys_nice,
-        "browser_min_nice": min((w[2]["browser_min_nice"] for w in withd), default=None),
+        "remote_pages": args.remote_pages,
+        "remote_pages_cpu_pct": _median(withd, "stand_in") if args.remote_pages else None,
+        "synthetic_load_pct": args.synthetic_load,
+        "synthetic_load_cpu_pct": (
+            _median(withd, "stand_in") if args.synthetic_load is not None else None
+        ),
+        "browser_min_nice": min(
+            (w[2]["browser_min_nice"] for w in withd if w[2]["browser_min_nice"] is not None),
+            default=None,
+        ),
         "browser_cpu_pct": _median(withd, "browser"),
         "browser_cpu_pct_by_type": _median_dict(withd, "browser_by_type"),
         "dashboard_cpu_pct": _median(withd, "dashboard"),

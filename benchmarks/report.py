@@ -3,13 +3,15 @@
 Run: ``python benchmarks/report.py`` (all parts: an hour or more on 2 cores). Each part is one
 benchmark (:data:`PARTS`): ``control``, ``plant``, ``drivers``, ``bench`` (``foveate bench``:
 the scoreboard, ``--realtime`` and ``--faults``), ``calibration``, ``tick``,
-``plant_fidelity``, ``status``, ``record``, ``dashboard``, ``slice``; each script's last line is one
-JSON object. ``--only NAME[,NAME]`` runs those parts alone; ``--from FILE`` starts from the
-JSON line an earlier run printed, so ``--from OLD --only tick`` re-measures one part and keeps
-the others (``--from FILE`` alone re-renders, no new measurement). A part never measured is
-shown as "—". The report rewrites ``docs/benchmarks.md`` and the table between
-``<!-- figures:start -->`` and ``<!-- figures:end -->`` in ``README.md``, naming the machine
-it ran on (``--no-write``: neither). Last line: one JSON object with every part.
+``plant_fidelity``, ``status``, ``record``, ``dashboard``, ``dashboard_elsewhere`` and
+``dashboard_load`` (its variants ``--remote-pages`` and ``--synthetic-load``), ``slice``; each
+script's last line is one JSON object. ``--only NAME[,NAME]`` runs those parts alone;
+``--from FILE`` starts from the JSON line an earlier run printed, so ``--from OLD --only
+tick`` re-measures one part and keeps the others (``--from FILE`` alone re-renders, no new
+measurement). A part never measured is shown as "—". The report rewrites
+``docs/benchmarks.md`` and the table between ``<!-- figures:start -->`` and
+``<!-- figures:end -->`` in ``README.md``, naming the machine it ran on (``--no-write``:
+neither). Last line: one JSON object with every part.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ REALTIME_COLUMNS = (
     *(c for c in ("detections_per_s", "latency_arrival_p99_ms") if c not in TABLE_COLUMNS),
 )
 Doc = dict[str, Any]
+#: ``dashboard_load``'s size, per cent of a core: the three tabs' browser as measured.
+SYNTHETIC_LOAD_PCT = 21
 
 
 def _script(name: str, *args: str) -> Doc:
@@ -79,6 +83,12 @@ PARTS: dict[str, Callable[[], Doc]] = {
     "status": _runner("bench_status.py"),
     "record": _runner("bench_record.py"),
     "dashboard": _runner("bench_dashboard.py"),
+    # What the dashboard's ratio is made of: its pages rendering elsewhere, and a load of the
+    # browser's size (19-23 % of a core) that is nobody's dashboard.
+    "dashboard_elsewhere": lambda: _script("bench_dashboard.py", "--remote-pages"),
+    "dashboard_load": lambda: _script(
+        "bench_dashboard.py", "--synthetic-load", str(SYNTHETIC_LOAD_PCT)
+    ),
     "slice": _runner("bench_slice.py"),
 }
 
@@ -459,7 +469,7 @@ def _record(r: Doc | None) -> list[str]:
     ]
 
 
-def _dashboard(d: Doc | None) -> list[str]:
+def _dashboard(d: Doc | None, elsewhere: Doc | None, load: Doc | None) -> list[str]:
     return [
         "## The dashboard's cost (`bench_dashboard.py`)",
         "",
@@ -493,6 +503,20 @@ def _dashboard(d: Doc | None) -> list[str]:
             "loop thread runnable but waiting, alone / with dashboard",
             f"{fmt(get(d, 'loop_runqueue_wait_pct_alone'))} / "
             f"{fmt(get(d, 'loop_runqueue_wait_pct_with_dashboard'), '%')} of wall time",
+            "",
+        ),
+        _row(
+            "lateness p99 ratio, the three pages rendering elsewhere (`--remote-pages`)",
+            f"{fmt(get(elsewhere, 'lateness_ratio_median'))} over "
+            f"{fmt(get(elsewhere, 'pairs'))} pairs ({fmt(get(elsewhere, 'preview_fps'))} fps"
+            f" a page; dashboard server {fmt(get(elsewhere, 'dashboard_cpu_pct'), '%')})",
+            "",
+        ),
+        _row(
+            "lateness p99 ratio beside a load of the browser's size that is nobody's "
+            f"dashboard (`--synthetic-load {SYNTHETIC_LOAD_PCT}`)",
+            f"{fmt(get(load, 'lateness_ratio_median'))} over {fmt(get(load, 'pairs'))} pairs "
+            f"({fmt(get(load, 'synthetic_load_cpu_pct'), '%')} of a core)",
             "",
         ),
     ]
@@ -548,7 +572,9 @@ def render(parts: Doc, when: str | None = None, where: str | None = None) -> str
         _fidelity(parts.get("plant_fidelity")),
         _status(parts.get("status")),
         _record(parts.get("record")),
-        _dashboard(parts.get("dashboard")),
+        _dashboard(
+            parts.get("dashboard"), parts.get("dashboard_elsewhere"), parts.get("dashboard_load")
+        ),
         _slice(parts.get("slice")),
     ]
     for s in sections:
@@ -597,7 +623,11 @@ NOTES = [
     "  meters cost the tick ~12 % (5 interleaved pairs, ratio 0.880 without them): the tick's",
     "  figure comes from runs without them. A tick a detection brings forward",
     "  (`loop.wake_on_detection`) costs 30–40 µs more than a scheduled one (it runs right",
-    "  after the frame's hand-over): +25 µs at the median.",
+    "  after the frame's hand-over): +25 µs at the median. Of the instructions, the",
+    "  interpreter's own loop is 34 %, numpy's array creation 6 %, `zip(..., strict=True)`",
+    "  4 % (its keyword parsing) and `tolist` 2 %; no function of ours is above ~6 %. Camera",
+    "  frames at 2, 15 or 60 a second moved the tick by less than the runs' spread (207–244,",
+    "  211–256, 252–253 µs, 3 runs each).",
     "- **fast-crossing ≤ ⅓ pixel-pid:** the oracle itself scores 1.381 px against the 0.979",
     "  allowed; breaking the tilt axis's static friction (`loop.stiction_max_deg`) takes",
     "  exact to 1.081 px but the oracle to 0.572 (exact/oracle 1.89), so it stays off",
@@ -608,19 +638,27 @@ NOTES = [
     "  against 8.68 / 8.98 / 8.65 ms without. What is left is the hand-over to the detection",
     "  process and back (shared memory, a pipe each way, a child that slept 16 ms: p99 ~3 ms)",
     "  and the tick's bus read before the command.",
-    "- **the dashboard's ratio and the subscribers case:** what is left with three tabs is",
-    "  contention for two cores with a browser decoding 45 JPEGs a second (19–23 % of a core)",
-    "  and the dashboard server; pairs of runs range from 0.8 to 2.3. A detection's tick",
-    "  brought forward used to run beside the preview's encoder (ratio 2.01 against 1.05",
-    "  without, 3 pairs): the encoder now starts after the tick (1.14). On a slow hour of",
-    "  this host the same code gave 1.18 and 1.66 in two runs of 5 pairs. The subscribers case",
-    "  of the fault suite (pairs 0.73–2.35) is the same measurement as `bench_status.py`,",
-    "  which meets it in the same report.",
-    "- **this host's speed:** a `time.monotonic()` loop took 115–189 ns during this report",
-    "  (68 ns on a fast hour), and one tick part's six runs of one code ran 283 to 393 µs;",
-    "  every CPU and lateness figure here carries that. The 500 Hz lateness p99 at 1 Mbps was",
-    "  975 µs in the report's first full run and 1,136 / 1,198 / 1,556 µs in the three runs of",
-    "  its `bench` part an hour later, after a change to the tick wait was reverted.",
+    "- **the dashboard's ratio and the subscribers case:** the loop's ratio grows with any",
+    "  load beside it, ours or not. Pooled over one day's runs (`benchmarks/pool_dashboard.py`):",
+    "  a process that is nobody's dashboard gives 0.98 / 1.09 / 1.15 at 5 / 10 / 20 % of a",
+    "  core (the last the browser's size alone), three Chromium tabs with the dashboard 1.26",
+    "  (26 pairs), and with the loop at SCHED_FIFO (no involuntary switches) 1.18; the",
+    "  dashboard with its pages drawn elsewhere (`dashboard_elsewhere`, an upper bound: the",
+    "  stand-in clients run here) 1.11 (40 pairs). One run by the bench's rule (the median of",
+    "  5–9 pairs) gave 0.93 to 3.02 for the same code in one day; single pairs range from 0.1",
+    '  to 20 when the host stalls in one phase (`docs/dashboard.md`, "What the ratio is made',
+    '  of"). The subscribers case of the fault suite (pairs 0.73–2.35) is the same',
+    "  measurement as `bench_status.py`, which meets it in the same report.",
+    "- **this host's speed:** a `time.monotonic()` loop took 73–118 ns on the day of this",
+    "  report (68 ns on a fast hour); the same code's tick ran 207–291 µs in single runs that",
+    "  day, and a bare 5 ms sleep loop's p99 ranged from 0.24 to 2.1 ms from one minute to the",
+    "  next. The 500 Hz lateness p99 at 1 Mbps was 1,263 µs (runs 1,263 / 650 / 1,284) in this",
+    "  report's `bench` part, 975 and 1,198 µs in the last report's two. Measured and not",
+    "  kept: the plant's interpreter switch interval at 0.5 ms instead of 5 ms (4 interleaved",
+    "  pairs at 500 Hz / 1 Mbps: p99 1.6–2.2 ms against 1.3–1.9 ms), the loop thread alone on",
+    "  one core and everything else on the other (tick 214–233 against 220–245 µs, 3 pairs),",
+    "  a spin through the last 300 µs before each deadline (tick 232–280 against 261–291 µs,",
+    "  process CPU +7–15 %).",
     "- **exposure → command latency:** the simulated camera delivers a frame 8 ms after its",
     "  exposure starts, and a frame waits up to one frame period for the next tick to use it;",
     "  the part the daemon owns is frame arrival → command (`latency_arrival_p99_ms`).",

@@ -147,3 +147,38 @@ def test_only_merges_with_a_previous_run(
     assert "9.9 µs median" in readme  # the kept control part
     doc = (tmp_path / "docs" / "benchmarks.md").read_text()
     assert "parts measured: control, tick" in doc
+
+
+def _load_script(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(f"foveate_{name}", ROOT / "benchmarks" / name)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_pool_dashboard_takes_the_median_over_every_pair_of_a_group() -> None:
+    pool = _load_script("pool_dashboard.py").pool
+    runs = [
+        {"group": "a", "label": "A", "ratios": [1.0, 9.0, 2.0]},
+        {"group": "b", "label": "B", "ratios": [0.5]},
+        {"group": "a", "label": "A", "ratios": [3.0, 4.0]},
+    ]
+    out = pool(runs)
+    # group a's five pairs sorted: 1, 2, 3, 4, 9; its runs' own medians 2 and 3.5
+    assert out["a"] == {"label": "A", "pooled_median": 3.0, "pairs": 5, "runs": [2.0, 3.5]}
+    assert out["b"]["pooled_median"] == 0.5 and out["b"]["pairs"] == 1
+
+
+def test_the_saved_dashboard_runs_pool() -> None:
+    doc = json.loads((ROOT / "benchmarks" / "results" / "dashboard_variants.json").read_text())
+    out = _load_script("pool_dashboard.py").pool(doc["runs"])
+    assert {"chromium", "remote_pages"} <= set(out)
+    assert all(g["pairs"] >= 5 for g in out.values())
+
+
+def test_remote_pages_keeps_the_token_of_the_page_url() -> None:
+    ws_url = _load_script("remote_pages.py").ws_url
+    assert ws_url("http://127.0.0.1:7720/") == "ws://127.0.0.1:7720/ws"
+    assert ws_url("http://10.0.0.2:7720/?token=abc") == "ws://10.0.0.2:7720/ws?token=abc"

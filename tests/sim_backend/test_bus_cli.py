@@ -16,15 +16,20 @@ from foveate.daemon.cli.main import main as foveate_main
 from foveate.sim_backend.bus_cli import EX_CONFIG, load_config
 from foveate.sim_backend.control_server import control_request
 
+#: The SDK's packet timeout here, ms: the emulator is a process of its own, which a loaded
+#: host can keep off the CPU for longer than the SDK's ~34 ms; only the dropped reply
+#: below waits for all of it.
+PACKET_TIMEOUT_MS = 500.0
+
 
 class SlackPortHandler(sdk.PortHandler):
-    """The SDK's PortHandler with a packet timeout of at least 80 ms (shared machine)."""
+    """The SDK's PortHandler with a packet timeout of at least PACKET_TIMEOUT_MS."""
 
     packet_timeout: float
 
     def setPacketTimeout(self, packet_length: int) -> None:
         super().setPacketTimeout(packet_length)
-        self.packet_timeout = max(self.packet_timeout, 80.0)
+        self.packet_timeout = max(self.packet_timeout, PACKET_TIMEOUT_MS)
 
 
 def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:

@@ -4,17 +4,13 @@ The servos run on a simulated clock, but over the pty the emulator answers on it
 thread, in real time, and the SDK declares a reply lost by the wall clock (its packet
 timeout, raised to PACKET_TIMEOUT_MS). On a loaded host that thread can be off the CPU
 for longer than that, and a reply the emulator did send would count as lost. The pty
-rigs therefore keep a :class:`ReplyLedger` of the exchange: the port's timeout only runs
-out once the emulator has taken in every request byte and the client has read every
-reply the emulator produced in time; a reply that is never sent (a dropped or offline
-servo, another id, a status return level of 0) still costs the ordinary timeout.
+rigs therefore keep a ``ReplyLedger`` of the exchange (``conftest``): the port's timeout
+only runs out once the emulator owes no reply.
 """
 
 from __future__ import annotations
 
-import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterator
 
 import dynamixel_sdk as sdk
@@ -27,9 +23,8 @@ from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.instructions import Opcode
 from foveate.sim_backend.servo import REBOOT_DURATION_S
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
-from foveate.sim_backend.wire_faults import Reply
 
-from .conftest import InProcessPortHandler, Rig, SlackPortHandler
+from .conftest import InProcessPortHandler, LedgerPortHandler, ReplyLedger, Rig, SlackPortHandler
 
 AX = ct.get_model("AX-12A")
 MX = ct.get_model("MX-28")
@@ -40,86 +35,6 @@ def A(name: str, model: ct.ModelSpec = AX) -> int:
 
 
 MakeRig = Callable[..., Rig]
-
-#: How long a port waits for a reply the emulator owes before it gives up all the same
-#: (the emulator's thread stuck), ms.
-OWED_REPLY_WAIT_MS = 10_000.0
-
-
-class ReplyLedger:
-    """The bus as the pty transport sees it (``feed``, on the transport's thread), counting
-    the request bytes the client sent and the emulator took in, and the replies the
-    emulator produced that the client has not read yet (in order: bytes left, delay)."""
-
-    def __init__(self, bus: Bus) -> None:
-        self._bus = bus
-        self._lock = threading.Lock()
-        self._sent = 0
-        self._fed = 0
-        self._unread: deque[tuple[int, float]] = deque()
-
-    def feed(self, data: bytes) -> list[Reply]:
-        replies = self._bus.feed(data)
-        with self._lock:
-            self._fed += len(data)
-            self._unread.extend((len(r.data), r.delay_s) for r in replies if r.data)
-        return replies
-
-    def sent(self, n: int) -> None:
-        with self._lock:
-            self._sent += n
-
-    def read(self, n: int) -> None:
-        with self._lock:
-            while n > 0 and self._unread:
-                left, delay_s = self._unread[0]
-                take = min(n, left)
-                n -= take
-                if take < left:
-                    self._unread[0] = (left - take, delay_s)
-                else:
-                    self._unread.popleft()
-
-    def owes(self, within_ms: float) -> bool:
-        """A request not taken in yet, or a reply due within ``within_ms`` not read yet."""
-        with self._lock:
-            return self._fed < self._sent or any(
-                delay_s * 1000.0 <= within_ms for _, delay_s in self._unread
-            )
-
-
-class LedgerPortHandler(SlackPortHandler):
-    """The tests' port handler whose packet timeout runs out only when ``ledger`` says the
-    emulator owes nothing (or after OWED_REPLY_WAIT_MS all the same)."""
-
-    def __init__(self, port_name: str, ledger: ReplyLedger) -> None:
-        super().__init__(port_name)
-        self.ledger = ledger
-
-    def writePort(self, packet: list[int] | bytes) -> int:
-        n = int(super().writePort(packet))
-        self.ledger.sent(n)
-        return n
-
-    def readPort(self, length: int) -> bytes:
-        data = bytes(super().readPort(length))
-        if data:
-            self.ledger.read(len(data))
-        return data
-
-    def clearPort(self) -> None:
-        # what has arrived is read and dropped (counted), as reset_input_buffer drops it
-        waiting = self.ser.in_waiting
-        if waiting:
-            self.ledger.read(len(self.ser.read(waiting)))
-
-    def isPacketTimeout(self) -> bool:
-        waited_ms = self.getTimeSinceStart()
-        if waited_ms <= self.packet_timeout:
-            return False  # the SDK's own test, first: the ledger only once that has run out
-        if waited_ms < OWED_REPLY_WAIT_MS and self.ledger.owes(self.packet_timeout):
-            return False
-        return bool(super().isPacketTimeout())
 
 
 @pytest.fixture

@@ -4,7 +4,8 @@ Most tests run over the real pseudo-terminal; those marked with the ``transport`
 fixture also over the in-process pyserial port. Simulated time (a SimClock) moves only
 where a test advances it between SDK calls. A lost reply costs the SDK's packet timeout
 (its own is about 34 ms: 2 x its 16 ms latency timer + 2 ms; the tests' PortHandler
-raises it to PACKET_TIMEOUT_MS).
+raises it to PACKET_TIMEOUT_MS, and over the pty lets it run out only once the emulator
+owes no reply: ``ReplyLedger`` in ``conftest``).
 """
 
 from __future__ import annotations
@@ -25,7 +26,13 @@ from foveate.sim_backend.plant import Dynamics
 from foveate.sim_backend.servo import REBOOT_DURATION_S
 from foveate.sim_backend.transport import PtyBus, register_bus, unregister_bus
 
-from .conftest import InProcessPortHandler, Rig, SlackPortHandler
+from .conftest import (
+    InProcessPortHandler,
+    LedgerPortHandler,
+    ReplyLedger,
+    Rig,
+    SlackPortHandler,
+)
 
 P2_MODELS = ["XM430-W350", "XL430-W250", "XM540-W270", "XL330-M288", "MX-28(2.0)"]
 XM = ct.get_model("XM430-W350")
@@ -54,10 +61,12 @@ def make_rig(request: pytest.FixtureRequest) -> Iterator[MakeRig]:
         bus = Bus(2, clock, timing=timing)
         for model, sid in servos:
             bus.add(model, sid, dynamics=dynamics)
+        port: SlackPortHandler
         if transport == "pty":
-            pty = PtyBus(bus)
+            ledger = ReplyLedger(bus)
+            pty = PtyBus(ledger)
             closers.append(pty.close)
-            port = SlackPortHandler(pty.path)
+            port = LedgerPortHandler(pty.path, ledger)
         else:
             counter[0] += 1
             name = f"sdk2-{request.node.name}-{counter[0]}"
@@ -425,8 +434,9 @@ def test_each_hardware_fault_as_the_sdk_sees_it(make_rig: MakeRig, fault: ct.Har
 def test_real_clock_moves_the_servo_in_real_time() -> None:
     bus = Bus(2, MonotonicClock())
     bus.add("XM430-W350", 1)
-    with PtyBus(bus) as pty:
-        port = SlackPortHandler(pty.path)
+    ledger = ReplyLedger(bus)
+    with PtyBus(ledger) as pty:
+        port = LedgerPortHandler(pty.path, ledger)
         assert port.openPort()
         ph = sdk.PacketHandler(2.0)
         try:
