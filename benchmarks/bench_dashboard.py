@@ -293,21 +293,29 @@ def _open_dashboard(d: Daemon, tmp: Path, sys_nice: bool) -> tuple[Any, Any, str
     return proc, drv, url
 
 
-def _open_remote_pages(d: Daemon) -> tuple[Any, subprocess.Popen[str]]:
-    """The dashboard with three pages that render elsewhere (``remote_pages.py``)."""
-    proc, url = start_dashboard(d.endpoints)
-    pages = subprocess.Popen(
-        [sys.executable, str(Path(__file__).with_name("remote_pages.py")), url, "--pages", "3"],
+def _start_stand_in(script: str, *args: str) -> subprocess.Popen[str]:
+    """One of the stand-ins (``remote_pages.py``, ``cpu_load.py``), once it says ``ready``."""
+    child = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name(script)), *args],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,
     )
-    assert pages.stdout is not None
-    if pages.stdout.readline().strip() != "ready":
-        _end(pages)
+    assert child.stdout is not None
+    if child.stdout.readline().strip() != "ready":
+        _end(child)
+        raise RuntimeError(f"{script} did not get ready")
+    return child
+
+
+def _open_remote_pages(d: Daemon) -> tuple[Any, subprocess.Popen[str]]:
+    """The dashboard with three pages that render elsewhere (``remote_pages.py``)."""
+    proc, url = start_dashboard(d.endpoints)
+    try:
+        return proc, _start_stand_in("remote_pages.py", url, "--pages", "3")
+    except RuntimeError:
         _stop(proc)
-        raise RuntimeError("the remote pages got no preview frame")
-    return proc, pages
+        raise
 
 
 def _page_frames(pages: subprocess.Popen[str]) -> list[int]:
@@ -328,21 +336,6 @@ def _end(child: subprocess.Popen[str]) -> None:
     except (subprocess.TimeoutExpired, OSError, ValueError):
         child.kill()
         child.wait()
-
-
-def _start_load(pct: float) -> subprocess.Popen[str]:
-    """``cpu_load.py`` at ``pct`` per cent of a core (see ``--synthetic-load``)."""
-    load = subprocess.Popen(
-        [sys.executable, str(Path(__file__).with_name("cpu_load.py")), "--pct", str(pct)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    assert load.stdout is not None
-    if load.stdout.readline().strip() != "ready":
-        _end(load)
-        raise RuntimeError("the synthetic load did not start")
-    return load
 
 
 def _wait_js(drv: Any, expr: str, timeout_s: float = 10.0) -> float:
@@ -493,7 +486,7 @@ def main() -> int:
                           f" {json.dumps(alone[-1][2])}")  # fmt: skip
                     continue
                 if args.synthetic_load is not None:
-                    load = _start_load(args.synthetic_load)
+                    load = _start_stand_in("cpu_load.py", "--pct", str(args.synthetic_load))
                     try:
                         withd.append(_phase(d, sub, args.phase_s, None, None, load.pid))
                     finally:

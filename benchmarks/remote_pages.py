@@ -71,15 +71,13 @@ async def _main(url: str, pages: int) -> int:
                     break
                 if line.strip() == "count":
                     print(json.dumps({"frames": frames}), flush=True)
-                failed = [t for t in tasks if t.done()]
-                if failed:
-                    break
+                if any(t.done() for t in tasks):
+                    break  # a page's connection ended: reported below
         finally:
             for t in tasks:
                 t.cancel()
             results = await asyncio.gather(*tasks, return_exceptions=True)
-    errors = [r for r in results if isinstance(r, BaseException)]
-    errors = [e for e in errors if not isinstance(e, asyncio.CancelledError)]
+    errors = [r for r in results if isinstance(r, Exception)]  # not the cancellations
     for e in errors:
         print(f"remote_pages: {e}", file=sys.stderr)
     return 1 if errors else 0
