@@ -1,8 +1,9 @@
 """Regenerate ``docs/benchmarks.md`` and the README's figures table from fresh runs.
 
 Run: ``python benchmarks/report.py`` (all parts: an hour or more on 2 cores). Each part is one
-benchmark (:data:`PARTS`): ``control``, ``plant``, ``drivers``, ``bench`` (``foveate bench``:
-the scoreboard, ``--realtime`` and ``--faults``), ``calibration``, ``tick``,
+benchmark (:data:`PARTS`): ``control``, ``plant``, ``camera`` (the plant's simulated camera),
+``drivers``, ``bench`` (``foveate bench``: the scoreboard, ``--realtime`` and ``--faults``),
+``calibration``, ``tick``,
 ``plant_fidelity``, ``status``, ``record``, ``dashboard``, ``dashboard_elsewhere`` and
 ``dashboard_load`` (its variants ``--remote-pages`` and ``--synthetic-load``), ``slice``; each
 script's last line is one JSON object. ``--only NAME[,NAME]`` runs those parts alone;
@@ -75,6 +76,7 @@ def _runner(script: str) -> Callable[[], Doc]:
 PARTS: dict[str, Callable[[], Doc]] = {
     "control": _runner("bench_control.py"),
     "plant": _runner("bench_plant.py"),
+    "camera": _runner("bench_sim_camera.py"),
     "drivers": _runner("bench_drivers.py"),
     "bench": _bench,
     "calibration": _runner("bench_calibration.py"),
@@ -210,6 +212,29 @@ def _control(c: Doc | None) -> list[str]:
             "vectorised over 10⁶ points",
             f"{fmt(get(c, 'vector_points_per_s'), 'points/s')}",
             "≥ 5·10⁶ points/s",
+        ),
+    ]
+
+
+def _camera(m: Doc | None) -> list[str]:
+    disc, marker = get(m, "disc"), get(m, "marker")
+    paced = "paced at the camera's rate" if get(m, "paced") else "back to back"
+    return [
+        "",
+        f"The plant's simulated camera (`bench_sim_camera.py`, 640×480, CPU per frame, {paced}):",
+        "",
+        "| figure | measured |",
+        "|---|---|",
+        _row(
+            "render, disc",
+            f"{fmt(get(disc, 'render_cpu_median_us'), 'µs', 'median')}, "
+            f"{fmt(get(disc, 'render_cpu_p99_us'), 'µs')} p99",
+        ),
+        _row("render, marker", fmt(get(marker, "render_cpu_median_us"), "µs", "median")),
+        _row("publish (zero-copy)", fmt(get(disc, "publish_cpu_median_us"), "µs", "median")),
+        _row(
+            "disc coverage by runs of samples / by testing every sample",
+            fmt(get(m, "coverage_ratio"), "×"),
         ),
     ]
 
@@ -564,7 +589,7 @@ def render(parts: Doc, when: str | None = None, where: str | None = None) -> str
     ]
     sections: list[list[str]] = [
         _control(parts.get("control")),
-        _plant(parts.get("plant")),
+        _plant(parts.get("plant")) + _camera(parts.get("camera")),
         _drivers(parts.get("drivers")),
         _bench_sections(parts.get("bench")),
         _calibration(parts.get("calibration")),

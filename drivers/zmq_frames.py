@@ -158,9 +158,13 @@ def _check_payload(header: dict[str, Any], payload: bytes | memoryview) -> None:
 
 
 def _decode_image(header: dict[str, Any], payload: bytes | memoryview) -> np.ndarray:
+    """The image of a checked message: a raw one read-only, where the payload lies (no
+    copy: ~0.1 ms a VGA frame), a JPEG one decoded."""
     shape = tuple(header["shape"])
     if header["encoding"] == "raw":
-        return np.frombuffer(payload, dtype=np.dtype(header["dtype"])).reshape(shape).copy()
+        view = np.frombuffer(payload, dtype=np.dtype(header["dtype"])).reshape(shape)
+        view.flags.writeable = False
+        return view
     flag = cv2.IMREAD_GRAYSCALE if len(shape) == 2 else cv2.IMREAD_COLOR
     image = cv2.imdecode(np.frombuffer(payload, dtype=np.uint8), flag)
     if image is None:
@@ -174,7 +178,10 @@ def _decode_image(header: dict[str, Any], payload: bytes | memoryview) -> np.nda
 
 
 def decode_frame(header_json: bytes, payload: bytes | memoryview) -> Frame:
-    """The frame in ``(header_json, payload)``; ``ValueError`` when it is malformed."""
+    """The frame in ``(header_json, payload)``; ``ValueError`` when it is malformed.
+
+    A raw image is a read-only view of ``payload`` (which it keeps alive), not a copy.
+    """
     header = _parse_header(header_json)
     _check_payload(header, payload)
     return Frame(
@@ -210,6 +217,9 @@ class ZmqFramePublisher:
         sndhwm: send high-water mark in messages; frames beyond it are refused.
         context: a shared ``zmq.Context`` (not terminated by :meth:`close`); by default the
             publisher owns one.
+        zero_copy: hand a raw image to ZeroMQ without copying it (a VGA frame's copy is
+            ~0.1 ms); the image must then not change after :meth:`send` (a camera that
+            captures into a buffer it reuses must leave this off).
     """
 
     def __init__(
@@ -222,6 +232,7 @@ class ZmqFramePublisher:
         jpeg_quality: int = 90,
         sndhwm: int = 2,
         context: zmq.Context[Any] | None = None,
+        zero_copy: bool = False,
     ) -> None:
         if encoding not in ("raw", "jpeg"):
             raise ValueError(f"unknown encoding {encoding!r} (use 'raw' or 'jpeg')")
@@ -230,6 +241,7 @@ class ZmqFramePublisher:
         if sndhwm < 1:
             raise ValueError(f"sndhwm must be >= 1, got {sndhwm}")
         self._encoding: Literal["raw", "jpeg"] = encoding
+        self._copy = not (zero_copy and encoding == "raw")
         self._jpeg_quality = jpeg_quality
         self._topic = bytes(topic)
         self._owns_context = context is None
@@ -280,14 +292,14 @@ class ZmqFramePublisher:
                 raise ValueError(f"publisher on {self._endpoint!r} is closed")
             parts = [self._topic, header, payload]
             try:
-                self._socket.send_multipart(parts, flags=zmq.NOBLOCK)
+                self._socket.send_multipart(parts, flags=zmq.NOBLOCK, copy=self._copy)
             except zmq.Again:
                 # The queue's fill level is refreshed from the I/O thread only now and then
                 # (libzmq throttles command processing in send); reading ZMQ_EVENTS applies
                 # pending updates, so retry once before calling the frame dropped.
                 self._socket.getsockopt(zmq.EVENTS)
                 try:
-                    self._socket.send_multipart(parts, flags=zmq.NOBLOCK)
+                    self._socket.send_multipart(parts, flags=zmq.NOBLOCK, copy=self._copy)
                 except zmq.Again:
                     self._dropped += 1
                     return False

@@ -83,7 +83,11 @@ OLD_TIMESTAMP_OFFSET_S = 0.5
 _BACKGROUND_BANK = 4
 _EPS_FRAME = 1e-9
 _M64 = (1 << 64) - 1
-_STENCIL = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+#: The step of the finite differences of the disc's projected size, in normalized units.
+_STEP = 1e-6
+#: The offsets :meth:`SimCamera._project` projects: the point itself, or with its stencil.
+_CENTRE = np.zeros((1, 2))
+_STENCIL = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]) * _STEP
 
 
 class SimCameraError(FoveateError, ValueError):
@@ -400,28 +404,42 @@ class SimCamera:
 
     def _pixel(self, p_cam: FloatArray) -> tuple[FloatArray, FloatArray] | None:
         """``(pixels, normalized)`` of a camera-frame point, or None if it does not project."""
+        projected = self._project(p_cam, _CENTRE)
+        return None if projected is None else (projected[0][0], projected[1])
+
+    def _project(
+        self, p_cam: FloatArray, offsets: FloatArray
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """``(pixels of x + offsets, x)`` for the normalized image point ``x`` of a camera-
+        frame point (one pass through the lens model for all of them), or None if the point
+        does not project; the first offset is ``(0, 0)``."""
         if not bool(self.camera.visible(p_cam)):
             return None
         x = np.asarray(self.camera.project(p_cam), dtype=float)
         if not np.all(np.isfinite(x)):
             return None
-        px = np.asarray(self.camera.to_pixels(x), dtype=float)
-        if not np.all(np.isfinite(px)):
+        px = np.asarray(self.camera.to_pixels(x + offsets), dtype=float)
+        if not np.all(np.isfinite(px[0])):
             return None
         return px, x
 
-    def _disc_radius_px(self, p_cam: FloatArray, x: FloatArray) -> float | None:
-        """Projected radius of the sphere of radius ``disc_radius_m`` centred at ``p_cam``."""
+    def _disc_radius_px(
+        self, p_cam: FloatArray, stencil_px: FloatArray | None = None
+    ) -> float | None:
+        """Projected radius of the sphere of radius ``disc_radius_m`` centred at ``p_cam``;
+        ``stencil_px`` (perspective camera): the pixels of its image point ± ``_STEP`` along
+        each axis (rows 1-4 of :meth:`_project` with ``_STENCIL``)."""
         r = self.config.disc_radius_m
         d = float(np.linalg.norm(p_cam))
         if d <= r * (1.0 + 1e-9):
             return None
         tan_half = r / math.sqrt(d * d - r * r)
-        step = 1e-6
+        step = _STEP
         if isinstance(self.camera, Perspective):
             # f·r/sqrt(d² - r²), f the local pixel scale (lens distortion included)
-            q = self.camera.to_pixels(x + step * _STENCIL)
-            cols = [(q[0] - q[1]) / (2 * step), (q[2] - q[3]) / (2 * step)]
+            q = stencil_px
+            assert q is not None
+            cols = [(q[1] - q[2]) / (2 * step), (q[3] - q[4]) / (2 * step)]
         else:
             # the local scale of the projection on the viewing sphere
             n = p_cam / d
@@ -473,13 +491,14 @@ class SimCamera:
             return None
         p_world = np.asarray(self.trajectory.position(tw), dtype=float)
         R = self.world_to_camera(self._pose(t_s))
-        p_cam = self.to_camera(self._pose(t_s), p_world)
-        projected = self._pixel(p_cam)
+        p_cam = R @ p_world + self._t_cam if self.rig == "pan_tilt" else R @ p_world
+        disc = self.config.target == "disc"
+        projected = self._project(p_cam, _STENCIL if disc else _CENTRE)
         if projected is None:
             return None
-        px, x = projected
-        if self.config.target == "disc":
-            radius = self._disc_radius_px(p_cam, x)
+        px = projected[0][0]
+        if disc:
+            radius = self._disc_radius_px(p_cam, projected[0])
             if radius is None:
                 return None
             lo, hi = px - radius - 3, px + radius + 3
@@ -542,8 +561,11 @@ class SimCamera:
         if not drawn:
             return image
         h, w = self._shape
-        lo = np.min([p.lo_px for p in drawn], axis=0)
-        hi = np.max([p.hi_px for p in drawn], axis=0)
+        if len(drawn) == 1:
+            lo, hi = drawn[0].lo_px, drawn[0].hi_px
+        else:
+            lo = np.min([p.lo_px for p in drawn], axis=0)
+            hi = np.max([p.hi_px for p in drawn], axis=0)
         u0, v0 = max(0, math.floor(lo[0])), max(0, math.floor(lo[1]))
         u1, v1 = min(w, math.ceil(hi[0]) + 1), min(h, math.ceil(hi[1]) + 1)
         if u0 >= u1 or v0 >= v1:

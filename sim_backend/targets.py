@@ -81,15 +81,31 @@ def _colour(image: np.ndarray, value: ArrayLike) -> np.ndarray:
 
 
 def _blend(image: np.ndarray, rows: slice, cols: slice, alpha: np.ndarray, src: np.ndarray) -> None:
-    """``image[rows, cols] = alpha * src + (1 - alpha) * image`` with rounding."""
+    """``image[rows, cols] = alpha * src + (1 - alpha) * image`` with rounding; ``src`` is
+    an image of the region or one colour (a vector of the image's channels)."""
     region = image[rows, cols].astype(float)
     if image.ndim == 3:
         a = alpha[..., None]
-        src = src if src.ndim == 3 else src[..., None]
+        src = src if src.ndim in (1, 3) else src[..., None]
     else:
         a = alpha
     out = a * src + (1.0 - a) * region
     image[rows, cols] = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def _run_length(d2: np.ndarray, rr: float, ascending: np.ndarray) -> np.ndarray:
+    """For each ``d2``: how many leading entries ``a`` of ``ascending`` have
+    ``fl(d2 + a) <= rr`` (a prefix, as ``fl(d2 + a)`` does not fall as ``a`` grows)."""
+    n = ascending.size
+    if n == 0:
+        return np.zeros(d2.shape, np.intp)
+    count = np.searchsorted(ascending, rr - d2, side="right")
+    while True:  # the subtraction rounds: settle on the exact comparison
+        over = (count > 0) & (d2 + ascending[np.maximum(count - 1, 0)] > rr)
+        under = (count < n) & (d2 + ascending[np.minimum(count, n - 1)] <= rr)
+        if not (over.any() or under.any()):
+            return count
+        count = count - over + under
 
 
 def disc_coverage(
@@ -118,8 +134,19 @@ def disc_coverage(
     offsets = (np.arange(s) + 0.5) / s - 0.5
     xs = (np.arange(u0, u1)[:, None] + offsets[None, :]).ravel() - cx
     ys = (np.arange(v0, v1)[:, None] + offsets[None, :]).ravel() - cy
-    inside = (ys[:, None] ** 2 + xs[None, :] ** 2) <= r * r
-    alpha = inside.reshape(v1 - v0, s, u1 - u0, s).mean(axis=(1, 3))
+    # Sample (j, i) is inside when fl(ys[j]² + xs[i]²) <= r². Along a row of samples xs
+    # ascends, so xs² falls to the centre column and then rises, and fl(a + b) is monotone
+    # in b: the inside samples of a row are one run, found from both halves by bisection
+    # (the same comparisons as testing every sample, without the grid of them).
+    rr = r * r
+    xs2, ys2 = xs**2, ys**2
+    m = int(np.searchsorted(xs, 0.0))
+    first = m - _run_length(ys2, rr, xs2[:m][::-1])
+    end = m + _run_length(ys2, rr, xs2[m:])
+    starts = np.arange(0, xs.size, s)
+    overlap = np.minimum(end[:, None], starts + s) - np.maximum(first[:, None], starts)
+    counts = np.maximum(overlap, 0).reshape(v1 - v0, s, u1 - u0).sum(axis=1)
+    alpha = counts / (s * s)
     return slice(v0, v1), slice(u0, u1), alpha
 
 
@@ -140,7 +167,7 @@ def render_disc(
     colour = _colour(image, bgr)
     rows, cols, alpha = disc_coverage(image.shape[:2], center_px, radius_px, supersample)
     if alpha.size:
-        _blend(image, rows, cols, alpha, np.broadcast_to(colour, (*alpha.shape, colour.size)))
+        _blend(image, rows, cols, alpha, colour)
     return image
 
 

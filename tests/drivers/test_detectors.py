@@ -99,6 +99,41 @@ def test_disc_coverage_has_the_disc_area_and_centroid() -> None:
     assert np.any((alpha > 0.0) & (alpha < 1.0))  # partially covered edge pixels
 
 
+def _coverage_by_every_sample(
+    shape: tuple[int, int], centre: tuple[float, float], r: float, s: int
+) -> np.ndarray:
+    """The definition: per pixel, the share of its s × s samples (at the centres of an
+    s × s grid over the pixel) within r of the centre, over the whole image."""
+    h, w = shape
+    offsets = (np.arange(s) + 0.5) / s - 0.5
+    xs = (np.arange(w)[:, None] + offsets).ravel() - centre[0]
+    ys = (np.arange(h)[:, None] + offsets).ravel() - centre[1]
+    inside = ys[:, None] ** 2 + xs[None, :] ** 2 <= r * r
+    out: np.ndarray = inside.reshape(h, s, w, s).sum(axis=(1, 3)) / (s * s)
+    return out
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    cx=st.floats(-8.0, 48.0),
+    cy=st.floats(-8.0, 40.0),
+    r=st.floats(0.01, 25.0),
+    s=st.integers(1, 12),
+    on_lattice=st.booleans(),
+)
+def test_disc_coverage_counts_exactly_the_samples_inside(
+    cx: float, cy: float, r: float, s: int, on_lattice: bool
+) -> None:
+    if on_lattice:  # centres and radii on the sample lattice put samples on the circle
+        cx, cy, r = (round(v * 2 * s) / (2 * s) for v in (cx, cy, r))
+        r = max(r, 0.5 / s)
+    shape = (33, 41)
+    rows, cols, alpha = disc_coverage(shape, (cx, cy), r, supersample=s)
+    full = np.zeros(shape)
+    full[rows, cols] = alpha
+    np.testing.assert_array_equal(full, _coverage_by_every_sample(shape, (cx, cy), r, s))
+
+
 def test_render_disc_blends_edges_and_clips_at_the_border() -> None:
     img = np.zeros((40, 40, 3), np.uint8)
     render_disc(img, (2.0, 20.0), 10.0, (0, 0, 255))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import time
 from collections.abc import Callable, Iterator
@@ -89,6 +90,7 @@ def _pair(
 
 
 def _lockstep(pub: ZmqFramePublisher, src: ZmqFrameSource, seqs: range, **kw: object) -> None:
+    kept: list[tuple[Frame, Frame]] = []
     for seq in seqs:
         sent = _frame(seq, **kw)
         assert pub.send(sent)
@@ -98,18 +100,26 @@ def _lockstep(pub: ZmqFramePublisher, src: ZmqFrameSource, seqs: range, **kw: ob
         assert got.t_capture_s == sent.t_capture_s
         assert got.image.dtype == sent.image.dtype
         np.testing.assert_array_equal(got.image, sent.image)
-        # The image is the frame's own (writable, not a view of ZeroMQ's received message).
-        assert got.image.flags.writeable and got.image.flags.owndata
+        # A raw image is read where ZeroMQ received it, read-only: nobody can change it
+        # under another reader of the frame.
+        assert not got.image.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            got.image.flat[0] = 0
+        kept.append((sent, got))
+    gc.collect()
+    for sent, got in kept:  # each image outlives the messages received after it
+        np.testing.assert_array_equal(got.image, sent.image)
 
 
 def test_source_is_a_frame_source() -> None:
     assert isinstance(ZmqFrameSource("tcp://127.0.0.1:5999"), FrameSource)
 
 
+@pytest.mark.parametrize("zero_copy", [False, True], ids=["copied", "zero-copy"])
 def test_ipc_frames_arrive_with_seq_and_time(
-    ipc_endpoint: str, closing: list[ZmqFramePublisher | ZmqFrameSource]
+    ipc_endpoint: str, closing: list[ZmqFramePublisher | ZmqFrameSource], zero_copy: bool
 ) -> None:
-    pub, src = _pair(ipc_endpoint, closing)
+    pub, src = _pair(ipc_endpoint, closing, zero_copy=zero_copy)
     first = _sync(lambda s: pub.send(_frame(s)), src)
     _lockstep(pub, src, range(first, first + 20))
 
@@ -277,7 +287,8 @@ def test_encode_decode_round_trip(dtype: str) -> None:
     assert out.seq == 42 and out.t_capture_s == 12.25
     assert out.image.dtype == image.dtype
     np.testing.assert_array_equal(out.image, image)
-    out.image[0, 0] = out.image[0, 1]  # a writable copy
+    with pytest.raises(ValueError, match="read-only"):  # a view of the payload, no copy
+        out.image[0, 0] = out.image[0, 1]
 
 
 def test_decode_frame_rejects_malformed() -> None:
