@@ -5,16 +5,22 @@ trajectory, 60 fps, the default lens) renders frames from a head that moves (a s
 pan-tilt motion), then the plant's publisher hands each to ZeroMQ, as ``foveate sim``
 does. Measured per frame, with :func:`time.thread_time` (this thread's CPU only):
 
-- ``render_cpu_median_us`` / ``render_cpu_p99_us``: :meth:`SimCamera.render_image`;
+- ``render_cpu_median_us`` / ``render_cpu_p99_us``: :meth:`SimCamera.render_image`, the
+  camera alone in the process;
 - ``publish_cpu_median_us``: :meth:`ZmqFramePublisher.send` (zero-copy, as the plant
-  publishes; ZeroMQ's I/O thread's write is not counted);
+  publishes) to a subscribed :class:`ZmqFrameSource` over ipc, in a second pass over the
+  same frames; ZeroMQ's I/O threads and the source's thread are not counted. Baseline in
+  the same run: every frame is also sent by a copying publisher
+  (``publish_copied_cpu_median_us``), the two in alternating order; ``publish_ratio`` is
+  the median of the per-frame ratios;
 - ``stages_cpu_median_us``: the render's parts (the noisy background's copy, the
   target's placement, its drawing; their meters, four CPU clock reads, are in the
   render's figure);
 
-the frames paced at the camera's rate (``--paced``, default: a frame every 1/fps s, so
-that each starts with the caches as the plant leaves them) or back to back. The marker
-target gets the same figures under ``marker``.
+the frames paced at the camera's rate (the default: a frame every 1/fps s, so that each
+starts with the caches as the plant leaves them) or back to back (``--no-paced``). The
+marker target gets the same figures under ``marker``; a paced run also renders the disc's
+frames back to back (``disc_back_to_back``: warm caches).
 
 Baseline in the same run: the disc's coverage (:func:`~foveate.sim_backend.targets.
 disc_coverage`, one run of inside samples per row of samples) against testing every
@@ -28,11 +34,13 @@ last line is one JSON object.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import statistics
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -40,7 +48,7 @@ import numpy as np
 from foveate.daemon.app.rig import camera_model, sim_lens
 from foveate.daemon.config.schema import load_default
 from foveate.drivers.interfaces import Frame
-from foveate.drivers.zmq_frames import ZmqFramePublisher
+from foveate.drivers.zmq_frames import ZmqFramePublisher, ZmqFrameSource
 from foveate.sim_backend import targets
 from foveate.sim_backend.clock import SimClock
 from foveate.sim_backend.sim_camera import SimCamera, SimCameraConfig
@@ -90,42 +98,102 @@ class _Stages:
         return timed
 
 
-def _frames(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
+class _Link:
+    """A publisher as the plant's and a frame source as the daemon's, connected over ipc."""
+
+    def __init__(self, directory: str, name: str, zero_copy: bool) -> None:
+        endpoint = f"ipc://{directory}/{name}"
+        self.publisher = ZmqFramePublisher(endpoint, zero_copy=zero_copy)
+        self.source = ZmqFrameSource(endpoint)
+        self.source.start()
+        self.cpu_s: list[float] = []
+
+    def connect(self, image: np.ndarray) -> None:
+        """Send until the source receives (a subscription takes a moment to arrive)."""
+        deadline = time.monotonic() + 10.0
+        seq = 0
+        while self.source.latest(0.02) is None:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the frame source never received a frame")
+            self.publisher.send(Frame(image, 0.0, seq))
+            seq += 1
+
+    def send(self, frame: Frame) -> None:
+        c0 = time.thread_time()
+        self.publisher.send(frame)
+        self.cpu_s.append(time.thread_time() - c0)
+
+    def close(self) -> None:
+        self.source.close()
+        self.publisher.close()
+
+
+def _pace(fps: float, paced: bool) -> Iterator[int]:
+    """Frame indices, each at its frame time when ``paced``."""
+    t0 = time.monotonic()
+    k = 0
+    while True:
+        if paced:
+            time.sleep(max(0.0, t0 + k / fps - time.monotonic()))
+        yield k
+        k += 1
+
+
+def _renders(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
+    """CPU of ``n`` renders, and of the render's parts (the camera alone in this process)."""
     camera = _camera(target, fps)
-    publisher = ZmqFramePublisher("tcp://127.0.0.1:*", zero_copy=True)
     render_s: list[float] = []
-    publish_s: list[float] = []
     copy_s: list[float] = []
     stages = _Stages(camera)
     bank = camera._bank[0]
-    try:
-        t0 = time.monotonic()
-        for k in range(n):
-            if paced:
-                time.sleep(max(0.0, t0 + k / fps - time.monotonic()))
+    for k in itertools.islice(_pace(fps, paced), n):
+        c0 = time.thread_time()
+        camera.render_image(k / fps, k)
+        render_s.append(time.thread_time() - c0)
+        if k % 10 == 0:  # the background's copy alone, now and then
             c0 = time.thread_time()
-            image = camera.render_image(k / fps, k)
-            c1 = time.thread_time()
-            publisher.send(Frame(image, k / fps, k))
-            c2 = time.thread_time()
-            render_s.append(c1 - c0)
-            publish_s.append(c2 - c1)
-            if k % 10 == 0:  # the background's copy alone, now and then
-                c0 = time.thread_time()
-                bank.copy()
-                copy_s.append(time.thread_time() - c0)
-    finally:
-        publisher.close()
+            bank.copy()
+            copy_s.append(time.thread_time() - c0)
     us = 1e6
     return {
         "render_cpu_median_us": round(statistics.median(render_s) * us, 1),
         "render_cpu_p99_us": round(float(np.percentile(render_s, 99)) * us, 1),
-        "publish_cpu_median_us": round(statistics.median(publish_s) * us, 1),
         "stages_cpu_median_us": {
             "background_copy": round(statistics.median(copy_s) * us, 1),
             **{k: round(statistics.median(v) * us, 1) for k, v in stages.cpu_s.items()},
         },
     }
+
+
+def _publishes(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
+    """CPU of sending ``n`` rendered frames, zero-copy and copied, to subscribed sources."""
+    camera = _camera(target, fps)
+    with tempfile.TemporaryDirectory() as d:
+        # the plant's zero-copy publisher, and a copying one as the baseline: each frame is
+        # sent by both, in alternating order, each to a subscribed frame source
+        links = [_Link(d, "zero-copy", True), _Link(d, "copied", False)]
+        try:
+            for link in links:
+                link.connect(camera._bank[0])
+            for k in itertools.islice(_pace(fps, paced), n):
+                frame = Frame(camera.render_image(k / fps, k), k / fps, k + 1000)
+                for link in links if k % 2 == 0 else links[::-1]:
+                    link.send(frame)
+        finally:
+            for link in links:
+                link.close()
+    zero, copied = (link.cpu_s for link in links)
+    return {
+        "publish_cpu_median_us": round(statistics.median(zero) * 1e6, 1),
+        "publish_copied_cpu_median_us": round(statistics.median(copied) * 1e6, 1),
+        "publish_ratio": round(
+            statistics.median(a / b for a, b in zip(zero, copied, strict=True) if b > 0), 3
+        ),
+    }
+
+
+def _frames(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
+    return {**_renders(target, n, fps, paced), **_publishes(target, n, fps, paced)}
 
 
 def _every_sample(shape: tuple[int, int], centre: tuple[float, float], r: float, s: int) -> Any:
@@ -179,11 +247,14 @@ def main() -> None:
     out: dict[str, Any] = {"frames": args.frames, "fps": args.fps, "paced": args.paced}
     out["disc"] = _frames("disc", args.frames, args.fps, args.paced)
     out["marker"] = _frames("marker", args.frames, args.fps, args.paced)
+    if args.paced:  # the same renders back to back: warm caches
+        out["disc_back_to_back"] = _renders("disc", args.frames, args.fps, False)
     out.update(_coverage(max(1, args.pairs), 400))
     d = out["disc"]
     print(
         f"disc frame: render {d['render_cpu_median_us']} µs median "
-        f"({d['render_cpu_p99_us']} p99), publish {d['publish_cpu_median_us']} µs; "
+        f"({d['render_cpu_p99_us']} p99), publish {d['publish_cpu_median_us']} µs "
+        f"({d['publish_ratio']} × copied); "
         f"stages {d['stages_cpu_median_us']}; marker render "
         f"{out['marker']['render_cpu_median_us']} µs; coverage "
         f"{out['coverage_ratio']} × testing every sample"

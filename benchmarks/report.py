@@ -231,7 +231,16 @@ def _camera(m: Doc | None) -> list[str]:
             f"{fmt(get(disc, 'render_cpu_p99_us'), 'µs')} p99",
         ),
         _row("render, marker", fmt(get(marker, "render_cpu_median_us"), "µs", "median")),
-        _row("publish (zero-copy)", fmt(get(disc, "publish_cpu_median_us"), "µs", "median")),
+        _row(
+            "render, disc, back to back",
+            fmt(get(m, "disc_back_to_back", "render_cpu_median_us"), "µs", "median"),
+        ),
+        _row(
+            "publish to a subscriber, zero-copy / copied (the same frames, alternating)",
+            f"{fmt(get(disc, 'publish_cpu_median_us'))} / "
+            f"{fmt(get(disc, 'publish_copied_cpu_median_us'), 'µs')} median "
+            f"(ratio {fmt(get(disc, 'publish_ratio'))})",
+        ),
         _row(
             "disc coverage by runs of samples / by testing every sample",
             fmt(get(m, "coverage_ratio"), "×"),
@@ -693,8 +702,8 @@ NOTES = [
     "  10 too (0.80, 5 pairs, 0.46–2.10; arrival p99 up to 12 ms), the true pose sampled every",
     "  5 ms instead of 2 (1.01). Servos answer on their own; the mock plant shares the cores.",
     "- **this host's speed:** a `time.monotonic()` loop took 111 ns on the day of this report's",
-    "  `bench`, `tick` and `camera` parts (68–118 ns on earlier days); single tick runs of one",
-    "  code ranged 207–291 µs in a day, and a bare 5 ms sleep loop's p99 from 0.24 to 2.1 ms",
+    "  `bench`, `tick` and `camera` parts (68–118 ns in earlier sessions); single tick runs of",
+    "  one code ranged 207–291 µs in a day, and a bare 5 ms sleep loop's p99 from 0.24 to 2.1 ms",
     "  from one minute to the next. Measured for the tick and not kept: the plant's interpreter",
     "  switch interval at 0.5 ms instead of 5 ms (4 interleaved pairs at 500 Hz / 1 Mbps: p99",
     "  1.6–2.2 ms against 1.3–1.9 ms), the loop thread alone on one core and everything else",

@@ -159,7 +159,7 @@ def _check_payload(header: dict[str, Any], payload: bytes | memoryview) -> None:
 
 def _decode_image(header: dict[str, Any], payload: bytes | memoryview) -> np.ndarray:
     """The image of a checked message: a raw one read-only, where the payload lies (no
-    copy: ~0.1 ms a VGA frame), a JPEG one decoded."""
+    copy), a JPEG one decoded."""
     shape = tuple(header["shape"])
     if header["encoding"] == "raw":
         view = np.frombuffer(payload, dtype=np.dtype(header["dtype"])).reshape(shape)
@@ -217,9 +217,10 @@ class ZmqFramePublisher:
         sndhwm: send high-water mark in messages; frames beyond it are refused.
         context: a shared ``zmq.Context`` (not terminated by :meth:`close`); by default the
             publisher owns one.
-        zero_copy: hand a raw image to ZeroMQ without copying it (a VGA frame's copy is
-            ~0.1 ms); the image must then not change after :meth:`send` (a camera that
-            captures into a buffer it reuses must leave this off).
+        zero_copy: hand a raw image to ZeroMQ without copying it (``publish_ratio`` in
+            ``benchmarks/bench_sim_camera.py``; pyzmq still copies messages under 64 KiB);
+            the image must then not change after :meth:`send` (a camera that captures into
+            a buffer it reuses must leave this off).
     """
 
     def __init__(

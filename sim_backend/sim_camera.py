@@ -21,8 +21,8 @@ Images are uint8 BGR: a seeded, smooth, low-saturation texture, the target (an a
 disc of the projected size of a sphere of radius ``disc_radius_m``, or a fiducial marker, a
 planar square of side ``marker_size_m`` facing the camera), and Gaussian noise. Everything is
 seeded by ``background_seed`` and the frame index, so the same configuration gives
-bit-identical frames. To stay cheap (a 640×480 disc frame: ~0.3 ms of CPU back to back,
-~1 ms paced at 60 fps on a 2-core host, `benchmarks/bench_sim_camera.py`) the noisy background
+bit-identical frames. To stay cheap (a 640×480 disc frame: ~0.6 ms of CPU back to back,
+~1.3 ms paced at 60 fps on a 2-core host: `benchmarks/bench_sim_camera.py`) the noisy background
 is taken from a small bank of pre-noised copies, and only the target's bounding box is
 rendered and noised afresh per frame.
 
@@ -424,12 +424,10 @@ class SimCamera:
             return None
         return px, x
 
-    def _disc_radius_px(
-        self, p_cam: FloatArray, stencil_px: FloatArray | None = None
-    ) -> float | None:
+    def _disc_radius_px(self, p_cam: FloatArray, stencil_px: FloatArray) -> float | None:
         """Projected radius of the sphere of radius ``disc_radius_m`` centred at ``p_cam``;
-        ``stencil_px`` (perspective camera): the pixels of its image point ± ``_STEP`` along
-        each axis (rows 1-4 of :meth:`_project` with ``_STENCIL``)."""
+        ``stencil_px``: the pixels of its image point and of that point ± ``_STEP`` along
+        each axis (:meth:`_project` with ``_STENCIL``; used by a perspective camera)."""
         r = self.config.disc_radius_m
         d = float(np.linalg.norm(p_cam))
         if d <= r * (1.0 + 1e-9):
@@ -439,7 +437,6 @@ class SimCamera:
         if isinstance(self.camera, Perspective):
             # f·r/sqrt(d² - r²), f the local pixel scale (lens distortion included)
             q = stencil_px
-            assert q is not None
             cols = [(q[1] - q[2]) / (2 * step), (q[3] - q[4]) / (2 * step)]
         else:
             # the local scale of the projection on the viewing sphere

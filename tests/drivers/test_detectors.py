@@ -144,6 +144,16 @@ def test_render_disc_blends_edges_and_clips_at_the_border() -> None:
     assert np.all(img[..., :2] == 0)
 
 
+def test_render_disc_on_a_grey_image_blends_by_coverage() -> None:
+    img = np.full((30, 30), 40, np.uint8)
+    render_disc(img, (14.3, 15.6), 6.5, 240)
+    rows, cols, alpha = disc_coverage(img.shape, (14.3, 15.6), 6.5)
+    expected = np.full((30, 30), 40.0)
+    expected[rows, cols] = alpha * 240 + (1 - alpha) * 40
+    np.testing.assert_array_equal(img, np.rint(expected).astype(np.uint8))
+    assert img[16, 14] == 240 and img[0, 0] == 40
+
+
 def test_renderers_reject_bad_arguments() -> None:
     img = np.zeros((10, 10, 3), np.uint8)
     with pytest.raises(TargetRenderError, match="radius"):

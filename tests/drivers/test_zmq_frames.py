@@ -115,13 +115,18 @@ def test_source_is_a_frame_source() -> None:
     assert isinstance(ZmqFrameSource("tcp://127.0.0.1:5999"), FrameSource)
 
 
+# VGA frames too: pyzmq copies a message under 64 KiB even when told not to
+@pytest.mark.parametrize("shape", [(24, 32, 3), (480, 640, 3)], ids=["small", "vga"])
 @pytest.mark.parametrize("zero_copy", [False, True], ids=["copied", "zero-copy"])
 def test_ipc_frames_arrive_with_seq_and_time(
-    ipc_endpoint: str, closing: list[ZmqFramePublisher | ZmqFrameSource], zero_copy: bool
+    ipc_endpoint: str,
+    closing: list[ZmqFramePublisher | ZmqFrameSource],
+    zero_copy: bool,
+    shape: tuple[int, ...],
 ) -> None:
     pub, src = _pair(ipc_endpoint, closing, zero_copy=zero_copy)
-    first = _sync(lambda s: pub.send(_frame(s)), src)
-    _lockstep(pub, src, range(first, first + 20))
+    first = _sync(lambda s: pub.send(_frame(s, shape=shape)), src)
+    _lockstep(pub, src, range(first, first + 20), shape=shape)
 
 
 def test_each_frame_is_stamped_on_arrival(
