@@ -9,7 +9,9 @@ does. Measured per frame, with :func:`time.thread_time` (this thread's CPU only)
   camera alone in the process;
 - ``publish_cpu_median_us``: :meth:`ZmqFramePublisher.send` (zero-copy, as the plant
   publishes) to a subscribed :class:`ZmqFrameSource` over ipc, in a second pass over the
-  same frames; ZeroMQ's I/O threads and the source's thread are not counted. Baseline in
+  same frames, with the CPU of pyzmq's thread that frees the sent buffers
+  (``publish_freeing_cpu_us`` a send); ZeroMQ's I/O threads and the source's thread are
+  not counted. Baseline in
   the same run: every frame is also sent by a copying publisher
   (``publish_copied_cpu_median_us``), the two in alternating order; ``publish_ratio`` is
   the median of the per-frame ratios;
@@ -175,21 +177,38 @@ def _publishes(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
         try:
             for link in links:
                 link.connect(camera._bank[0])
+            # a zero-copy send's buffer is released later by pyzmq's garbage-collector
+            # thread: its CPU over the run counts, spread over the zero-copy sends
+            freeing_clock = _freeing_thread_clock()
+            freeing0_s = time.clock_gettime(freeing_clock)
             for k in itertools.islice(_pace(fps, paced), n):
                 frame = Frame(camera.render_image(k / fps, k), k / fps, k + 1000)
                 for link in links if k % 2 == 0 else links[::-1]:
                     link.send(frame)
+            freeing_s = (time.clock_gettime(freeing_clock) - freeing0_s) / n
         finally:
             for link in links:
                 link.close()
-    zero, copied = (link.cpu_s for link in links)
+    zero = [c + freeing_s for c in links[0].cpu_s]
+    copied = links[1].cpu_s
     return {
         "publish_cpu_median_us": round(statistics.median(zero) * 1e6, 1),
+        "publish_freeing_cpu_us": round(freeing_s * 1e6, 1),
         "publish_copied_cpu_median_us": round(statistics.median(copied) * 1e6, 1),
         "publish_ratio": round(
             statistics.median(a / b for a, b in zip(zero, copied, strict=True) if b > 0), 3
         ),
     }
+
+
+def _freeing_thread_clock() -> int:
+    """The CPU clock of pyzmq's garbage-collector thread (it frees zero-copy buffers)."""
+    from zmq.utils.garbage import gc
+
+    thread = gc.thread
+    if thread is None or thread.ident is None:
+        raise RuntimeError("pyzmq's garbage-collector thread is not running")
+    return time.pthread_getcpuclockid(thread.ident)
 
 
 def _frames(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:

@@ -236,7 +236,7 @@ def _camera(m: Doc | None) -> list[str]:
             fmt(get(m, "disc_back_to_back", "render_cpu_median_us"), "µs", "median"),
         ),
         _row(
-            "publish to a subscriber, zero-copy / copied (the same frames, alternating)",
+            "publish to a subscriber, zero-copy (pyzmq's freeing thread counted) / copied",
             f"{fmt(get(disc, 'publish_cpu_median_us'))} / "
             f"{fmt(get(disc, 'publish_copied_cpu_median_us'), 'µs')} median "
             f"(ratio {fmt(get(disc, 'publish_ratio'))})",
@@ -693,9 +693,11 @@ NOTES = [
     "  from one run of inside samples per row of samples), hands it to ZeroMQ without a copy,",
     "  and the daemon reads it where ZeroMQ received it: lateness p99 ratio 0.71 against the",
     "  code before (5 interleaved pairs, a fresh process each run: 475–909 against 789–1,267",
-    "  µs); a plant whose frames cost nothing (pre-rendered) gave 0.70. The same code's 24 runs",
-    "  that day (`benchmarks/results/realtime_500hz_1mbps.json`) range 314–2,092 µs, median",
-    "  877 µs, 17 within 1 ms; this report's three 1,426 / 955 / 1,206 µs. Measured and not",
+    "  µs); a plant whose frames cost nothing (pre-rendered) gave 0.70, the plant's send",
+    "  copying its frame again 1.48 (5 pairs; its CPU is about the same, pyzmq's freeing",
+    "  thread counted: `publish_ratio` above). The same code's 29 runs that day",
+    "  (`benchmarks/results/realtime_500hz_1mbps.json`) range 314–2,092 µs, median 887 µs,",
+    "  19 within 1 ms; this report's three 1,426 / 955 / 1,206 µs. Measured and not",
     "  kept: the plant's camera in a process of its own (ratio 1.19, 5 pairs), the plant's",
     "  switch interval at 0.2 or 0.5 ms, its threads at SCHED_FIFO (534 and 1,691 µs), its",
     "  camera thread at nice 10 (0.90, 7 pairs, 0.12–2.07), with the detector process at nice",

@@ -217,10 +217,12 @@ class ZmqFramePublisher:
         sndhwm: send high-water mark in messages; frames beyond it are refused.
         context: a shared ``zmq.Context`` (not terminated by :meth:`close`); by default the
             publisher owns one.
-        zero_copy: hand a raw image to ZeroMQ without copying it (``publish_ratio`` in
-            ``benchmarks/bench_sim_camera.py``; pyzmq still copies messages under 64 KiB);
-            the image must then not change after :meth:`send` (a camera that captures into
-            a buffer it reuses must leave this off).
+        zero_copy: hand a raw image to ZeroMQ without copying it (pyzmq still copies
+            messages under 64 KiB). About the same CPU as a copy once pyzmq's thread that
+            frees the buffers is counted, but the copy is not made in the sending thread:
+            the mock plant's copying send made a 500 Hz loop's lateness p99 1.5 × (see
+            ``docs/benchmarks.md``). The image must not change after :meth:`send` (a camera
+            that captures into a buffer it reuses must leave this off).
     """
 
     def __init__(
