@@ -7,14 +7,9 @@ does. Measured per frame, with :func:`time.thread_time` (this thread's CPU only)
 
 - ``render_cpu_median_us`` / ``render_cpu_p99_us``: :meth:`SimCamera.render_image`, the
   camera alone in the process;
-- ``publish_cpu_median_us``: :meth:`ZmqFramePublisher.send` (zero-copy, as the plant
-  publishes) to a subscribed :class:`ZmqFrameSource` over ipc, in a second pass over the
-  same frames, with the CPU of pyzmq's thread that frees the sent buffers
-  (``publish_freeing_cpu_us`` a send); ZeroMQ's I/O threads and the source's thread are
-  not counted. Baseline in
-  the same run: every frame is also sent by a copying publisher
-  (``publish_copied_cpu_median_us``), the two in alternating order; ``publish_ratio`` is
-  the median of the per-frame ratios;
+- ``publish_cpu_median_us``: :meth:`ZmqFramePublisher.send` to a subscribed
+  :class:`ZmqFrameSource` over ipc, in a second pass over the same frames (ZeroMQ's I/O
+  threads and the source's thread are not counted);
 - ``stages_cpu_median_us``: the render's parts (the noisy background's copy, the
   target's placement, its drawing; their meters, four CPU clock reads, are in the
   render's figure);
@@ -100,36 +95,6 @@ class _Stages:
         return timed
 
 
-class _Link:
-    """A publisher as the plant's and a frame source as the daemon's, connected over ipc."""
-
-    def __init__(self, directory: str, name: str, zero_copy: bool) -> None:
-        endpoint = f"ipc://{directory}/{name}"
-        self.publisher = ZmqFramePublisher(endpoint, zero_copy=zero_copy)
-        self.source = ZmqFrameSource(endpoint)
-        self.source.start()
-        self.cpu_s: list[float] = []
-
-    def connect(self, image: np.ndarray) -> None:
-        """Send until the source receives (a subscription takes a moment to arrive)."""
-        deadline = time.monotonic() + 10.0
-        seq = 0
-        while self.source.latest(0.02) is None:
-            if time.monotonic() > deadline:
-                raise RuntimeError("the frame source never received a frame")
-            self.publisher.send(Frame(image, 0.0, seq))
-            seq += 1
-
-    def send(self, frame: Frame) -> None:
-        c0 = time.thread_time()
-        self.publisher.send(frame)
-        self.cpu_s.append(time.thread_time() - c0)
-
-    def close(self) -> None:
-        self.source.close()
-        self.publisher.close()
-
-
 def _pace(fps: float, paced: bool) -> Iterator[int]:
     """Frame indices, each at its frame time when ``paced``."""
     t0 = time.monotonic()
@@ -168,47 +133,29 @@ def _renders(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
 
 
 def _publishes(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
-    """CPU of sending ``n`` rendered frames, zero-copy and copied, to subscribed sources."""
+    """CPU of sending ``n`` rendered frames to a subscribed frame source over ipc."""
     camera = _camera(target, fps)
+    cpu_s: list[float] = []
     with tempfile.TemporaryDirectory() as d:
-        # the plant's zero-copy publisher, and a copying one as the baseline: each frame is
-        # sent by both, in alternating order, each to a subscribed frame source
-        links = [_Link(d, "zero-copy", True), _Link(d, "copied", False)]
+        endpoint = f"ipc://{d}/frames"
+        publisher = ZmqFramePublisher(endpoint)
+        source = ZmqFrameSource(endpoint)
         try:
-            for link in links:
-                link.connect(camera._bank[0])
-            # a zero-copy send's buffer is released later by pyzmq's garbage-collector
-            # thread: its CPU over the run counts, spread over the zero-copy sends
-            freeing_clock = _freeing_thread_clock()
-            freeing0_s = time.clock_gettime(freeing_clock)
+            source.start()
+            deadline = time.monotonic() + 10.0
+            while source.latest(0.02) is None:  # the subscription takes a moment to arrive
+                if time.monotonic() > deadline:
+                    raise RuntimeError("the frame source never received a frame")
+                publisher.send(Frame(camera._bank[0], 0.0, 0))
             for k in itertools.islice(_pace(fps, paced), n):
-                frame = Frame(camera.render_image(k / fps, k), k / fps, k + 1000)
-                for link in links if k % 2 == 0 else links[::-1]:
-                    link.send(frame)
-            freeing_s = (time.clock_gettime(freeing_clock) - freeing0_s) / n
+                frame = Frame(camera.render_image(k / fps, k), k / fps, k + 1)
+                c0 = time.thread_time()
+                publisher.send(frame)
+                cpu_s.append(time.thread_time() - c0)
         finally:
-            for link in links:
-                link.close()
-    zero = [c + freeing_s for c in links[0].cpu_s]
-    copied = links[1].cpu_s
-    return {
-        "publish_cpu_median_us": round(statistics.median(zero) * 1e6, 1),
-        "publish_freeing_cpu_us": round(freeing_s * 1e6, 1),
-        "publish_copied_cpu_median_us": round(statistics.median(copied) * 1e6, 1),
-        "publish_ratio": round(
-            statistics.median(a / b for a, b in zip(zero, copied, strict=True) if b > 0), 3
-        ),
-    }
-
-
-def _freeing_thread_clock() -> int:
-    """The CPU clock of pyzmq's garbage-collector thread (it frees zero-copy buffers)."""
-    from zmq.utils.garbage import gc
-
-    thread = gc.thread
-    if thread is None or thread.ident is None:
-        raise RuntimeError("pyzmq's garbage-collector thread is not running")
-    return time.pthread_getcpuclockid(thread.ident)
+            source.close()
+            publisher.close()
+    return {"publish_cpu_median_us": round(statistics.median(cpu_s) * 1e6, 1)}
 
 
 def _frames(target: str, n: int, fps: float, paced: bool) -> dict[str, Any]:
@@ -272,8 +219,7 @@ def main() -> None:
     d = out["disc"]
     print(
         f"disc frame: render {d['render_cpu_median_us']} µs median "
-        f"({d['render_cpu_p99_us']} p99), publish {d['publish_cpu_median_us']} µs "
-        f"({d['publish_ratio']} × copied); "
+        f"({d['render_cpu_p99_us']} p99), publish {d['publish_cpu_median_us']} µs; "
         f"stages {d['stages_cpu_median_us']}; marker render "
         f"{out['marker']['render_cpu_median_us']} µs; coverage "
         f"{out['coverage_ratio']} × testing every sample"

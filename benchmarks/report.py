@@ -235,12 +235,7 @@ def _camera(m: Doc | None) -> list[str]:
             "render, disc, back to back",
             fmt(get(m, "disc_back_to_back", "render_cpu_median_us"), "µs", "median"),
         ),
-        _row(
-            "publish to a subscriber, zero-copy (pyzmq's freeing thread counted) / copied",
-            f"{fmt(get(disc, 'publish_cpu_median_us'))} / "
-            f"{fmt(get(disc, 'publish_copied_cpu_median_us'), 'µs')} median "
-            f"(ratio {fmt(get(disc, 'publish_ratio'))})",
-        ),
+        _row("publish to a subscriber", fmt(get(disc, "publish_cpu_median_us"), "µs", "median")),
         _row(
             "disc coverage by runs of samples / by testing every sample",
             fmt(get(m, "coverage_ratio"), "×"),

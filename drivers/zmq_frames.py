@@ -217,12 +217,6 @@ class ZmqFramePublisher:
         sndhwm: send high-water mark in messages; frames beyond it are refused.
         context: a shared ``zmq.Context`` (not terminated by :meth:`close`); by default the
             publisher owns one.
-        zero_copy: hand a raw image to ZeroMQ without copying it (pyzmq still copies
-            messages under 64 KiB). About the same CPU as a copy once pyzmq's thread that
-            frees the buffers is counted, but the copy is not made in the sending thread:
-            the mock plant's copying send made a 500 Hz loop's lateness p99 1.5 × (see
-            ``docs/benchmarks.md``). The image must not change after :meth:`send` (a camera
-            that captures into a buffer it reuses must leave this off).
     """
 
     def __init__(
@@ -235,7 +229,6 @@ class ZmqFramePublisher:
         jpeg_quality: int = 90,
         sndhwm: int = 2,
         context: zmq.Context[Any] | None = None,
-        zero_copy: bool = False,
     ) -> None:
         if encoding not in ("raw", "jpeg"):
             raise ValueError(f"unknown encoding {encoding!r} (use 'raw' or 'jpeg')")
@@ -244,7 +237,6 @@ class ZmqFramePublisher:
         if sndhwm < 1:
             raise ValueError(f"sndhwm must be >= 1, got {sndhwm}")
         self._encoding: Literal["raw", "jpeg"] = encoding
-        self._copy = not (zero_copy and encoding == "raw")
         self._jpeg_quality = jpeg_quality
         self._topic = bytes(topic)
         self._owns_context = context is None
@@ -295,14 +287,14 @@ class ZmqFramePublisher:
                 raise ValueError(f"publisher on {self._endpoint!r} is closed")
             parts = [self._topic, header, payload]
             try:
-                self._socket.send_multipart(parts, flags=zmq.NOBLOCK, copy=self._copy)
+                self._socket.send_multipart(parts, flags=zmq.NOBLOCK)
             except zmq.Again:
                 # The queue's fill level is refreshed from the I/O thread only now and then
                 # (libzmq throttles command processing in send); reading ZMQ_EVENTS applies
                 # pending updates, so retry once before calling the frame dropped.
                 self._socket.getsockopt(zmq.EVENTS)
                 try:
-                    self._socket.send_multipart(parts, flags=zmq.NOBLOCK, copy=self._copy)
+                    self._socket.send_multipart(parts, flags=zmq.NOBLOCK)
                 except zmq.Again:
                     self._dropped += 1
                     return False

@@ -92,7 +92,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     control = None
     publisher = None
     try:
-        publisher = ZmqFramePublisher(args.frames, zero_copy=True)
+        publisher = ZmqFramePublisher(args.frames)
         if args.control:
             from foveate.sim_backend.control_server import ControlServer
 
@@ -120,7 +120,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
                     log.info("camera unplugged")
             else:
                 if publisher is None:
-                    publisher = ZmqFramePublisher(args.frames, zero_copy=True)
+                    publisher = ZmqFramePublisher(args.frames)
                     log.info("camera plugged in again")
                 frame = plant.camera.latest(0.0)
                 if frame is not None:

@@ -115,16 +115,15 @@ def test_source_is_a_frame_source() -> None:
     assert isinstance(ZmqFrameSource("tcp://127.0.0.1:5999"), FrameSource)
 
 
-# VGA frames too: pyzmq copies a message under 64 KiB even when told not to
+# VGA frames too: libzmq receives a large message into a buffer of its own, a small one
+# into a buffer it shares between messages
 @pytest.mark.parametrize("shape", [(24, 32, 3), (480, 640, 3)], ids=["small", "vga"])
-@pytest.mark.parametrize("zero_copy", [False, True], ids=["copied", "zero-copy"])
 def test_ipc_frames_arrive_with_seq_and_time(
     ipc_endpoint: str,
     closing: list[ZmqFramePublisher | ZmqFrameSource],
-    zero_copy: bool,
     shape: tuple[int, ...],
 ) -> None:
-    pub, src = _pair(ipc_endpoint, closing, zero_copy=zero_copy)
+    pub, src = _pair(ipc_endpoint, closing)
     first = _sync(lambda s: pub.send(_frame(s, shape=shape)), src)
     _lockstep(pub, src, range(first, first + 20), shape=shape)
 
