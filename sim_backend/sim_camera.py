@@ -21,8 +21,8 @@ Images are uint8 BGR: a seeded, smooth, low-saturation texture, the target (an a
 disc of the projected size of a sphere of radius ``disc_radius_m``, or a fiducial marker, a
 planar square of side ``marker_size_m`` facing the camera), and Gaussian noise. Everything is
 seeded by ``background_seed`` and the frame index, so the same configuration gives
-bit-identical frames. To stay cheap (a 640×480 disc frame: ~0.5 ms of CPU back to back,
-~1.2 ms paced at 60 fps on a 2-core host: `benchmarks/bench_sim_camera.py`) the noisy background
+bit-identical frames. To stay cheap (a 640×480 disc frame: 0.3–0.6 ms of CPU back to back,
+0.9–1.3 ms paced at 60 fps on a 2-core host: `benchmarks/bench_sim_camera.py`) the noisy background
 is taken from a small bank of pre-noised copies, and only the target's bounding box is
 rendered and noised afresh per frame.
 
