@@ -22,9 +22,9 @@ disc of the projected size of a sphere of radius ``disc_radius_m``, or a fiducia
 planar square of side ``marker_size_m`` facing the camera), and Gaussian noise. Everything is
 seeded by ``background_seed`` and the frame index, so the same configuration gives
 bit-identical frames. To stay cheap (a 640×480 disc frame: 0.3–0.6 ms of CPU back to back,
-0.9–1.3 ms paced at 60 fps on a 2-core host: `benchmarks/bench_sim_camera.py`) the noisy background
-is taken from a small bank of pre-noised copies, and only the target's bounding box is
-rendered and noised afresh per frame.
+0.9–1.3 ms paced at 60 fps on a 2-core host: `benchmarks/bench_sim_camera.py`) the noisy
+background is taken from a small bank of pre-noised copies, and only the target's bounding
+box is rendered and noised afresh per frame.
 
 Through a distorting lens or a mirror the image of a square is not exactly projective; the
 marker is drawn with the homography of its four projected corners, shifted so that its
@@ -436,7 +436,7 @@ class SimCamera:
         step = _STEP
         if isinstance(self.camera, Perspective):
             # f·r/sqrt(d² - r²), f the local pixel scale (lens distortion included)
-            q = stencil_px
+            q = stencil_px  # rows: the point, then ± step along u, ± step along v
             cols = [(q[1] - q[2]) / (2 * step), (q[3] - q[4]) / (2 * step)]
         else:
             # the local scale of the projection on the viewing sphere
@@ -559,11 +559,8 @@ class SimCamera:
         if not drawn:
             return image
         h, w = self._shape
-        if len(drawn) == 1:
-            lo, hi = drawn[0].lo_px, drawn[0].hi_px
-        else:
-            lo = np.min([p.lo_px for p in drawn], axis=0)
-            hi = np.max([p.hi_px for p in drawn], axis=0)
+        lo = np.min([p.lo_px for p in drawn], axis=0)
+        hi = np.max([p.hi_px for p in drawn], axis=0)
         u0, v0 = max(0, math.floor(lo[0])), max(0, math.floor(lo[1]))
         u1, v1 = min(w, math.ceil(hi[0]) + 1), min(h, math.ceil(hi[1]) + 1)
         if u0 >= u1 or v0 >= v1:
